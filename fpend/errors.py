@@ -1,0 +1,53 @@
+"""Exceptions of fpend and the exit status each maps to (INTERFACE.md, "Exit status")."""
+
+from __future__ import annotations
+
+EXIT_OK = 0
+EXIT_INTERNAL = 1
+EXIT_USAGE = 2
+EXIT_NUMERICAL = 3
+EXIT_INTERRUPTED = 130
+
+
+class FpendError(Exception):
+    """Base of every error fpend reports to a user without a traceback."""
+
+    exit_code: int = EXIT_INTERNAL
+
+
+class UsageError(FpendError):
+    """Bad command-line use (a missing input file, an unknown suffix, ...)."""
+
+    exit_code = EXIT_USAGE
+
+
+class ConfigError(FpendError):
+    """A bad config or override value: printed as one line ``FILE:LINE: key.path: message``."""
+
+    exit_code = EXIT_USAGE
+
+    def __init__(
+        self,
+        message: str,
+        file: str | None = None,
+        line: int | None = None,
+        key: str | None = None,
+    ) -> None:
+        super().__init__(message)
+        self.message = message
+        self.file = file
+        self.line = line
+        self.key = key
+
+    def __str__(self) -> str:
+        location = ""
+        if self.file is not None:
+            location = f"{self.file}:{self.line}: " if self.line is not None else f"{self.file}: "
+        key = f"{self.key}: " if self.key else ""
+        return f"{location}{key}{self.message}"
+
+
+class NumericalError(FpendError):
+    """The run diverged or cannot reach t_end at the asked accuracy."""
+
+    exit_code = EXIT_NUMERICAL
