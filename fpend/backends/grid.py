@@ -1,0 +1,62 @@
+"""Step-size sequences: uniform steps that land on every output time, with a graded start.
+
+Under Riemann-Liouville a stretched creep element gives an acceleration ~ t^-alpha near 0
+(MODEL.md §2), so the solution is only C^(2-alpha) there and a uniform grid caps the order of a
+second-order scheme at 2 - alpha. A graded layer ``t_i = T0 (i/K)^r`` on ``[0, T0]`` with
+``r > 2/(2-alpha)`` and ``K ~ r T0/dt`` (its last step matching dt) restores order 2; T0 is fixed
+by the model's time scale, not by dt, so the grading refines with dt.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+import numpy as np
+
+
+def output_times(t_end: float, output_dt: float) -> np.ndarray:
+    """0, output_dt, 2 output_dt, ... and t_end itself as the last sample."""
+    count = int(math.floor(t_end / output_dt * (1 + 1e-12)))
+    times = output_dt * np.arange(count + 1)
+    if t_end - times[-1] > 1e-9 * output_dt:
+        times = np.append(times, t_end)
+    else:
+        times[-1] = t_end
+    return times
+
+
+def graded_layer(layer_end: float, dt: float, grading: float) -> np.ndarray:
+    """Points ``T0 (i/K)^r``, i = 0..K, with the last step close to (at most) dt."""
+    count = max(1, int(math.ceil(grading * layer_end / dt)))
+    return layer_end * (np.arange(count + 1) / count) ** grading
+
+
+def step_points(
+    t_end: float, dt: float, outputs: np.ndarray, layer: np.ndarray | None = None
+) -> Iterator[tuple[float, float, bool]]:
+    """Yield ``(t_new, h, is_output)`` for every step from 0 to t_end.
+
+    Between breakpoints (outputs and the end of the graded layer) the steps are equal and at
+    most dt; a step within 1e-10 relative of dt is taken as exactly dt, so a constant-step run
+    reuses its factorizations.
+    """
+    breaks = outputs
+    if layer is not None and len(layer) > 1:
+        inner = layer[1:]
+        breaks = np.union1d(outputs, inner)
+    is_output = np.isin(breaks, outputs)
+    t = 0.0
+    for t_next, out in zip(breaks[1:], is_output[1:]):
+        span = t_next - t
+        if span <= 0.0:
+            continue
+        count = max(1, int(math.ceil(span / dt * (1 - 1e-10))))
+        h = span / count
+        if abs(h - dt) <= 1e-10 * dt:
+            h = dt
+        for k in range(1, count):
+            yield t + k * h, h, False
+        last = t_next - (t + (count - 1) * h)
+        yield float(t_next), (h if abs(last - h) <= 1e-10 * h else float(last)), bool(out)
+        t = float(t_next)

@@ -1,0 +1,266 @@
+"""Model assembly: bodies, links, lever arms and elements of a pendulum chain (MODEL.md §1-3).
+
+Physics only. Every element instance (an element of the config placed on one link) has an
+elongation ``x = h (phi_j - phi_i)`` (pendulum-pendulum) or ``x = h phi_i`` (pendulum-wall) and
+its axial force ``P`` returns the moments ``Q = B^T P`` (MODEL.md §3), where the rows of the
+sparse *incidence* matrix ``B`` hold ``+h`` at j and ``-h`` at i (``+h`` at i for a wall link).
+Elements of one kind are gathered into one :class:`ElementSet` so that their forces are array
+operations.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from .config import (
+    Config,
+    CreepElement,
+    DamperElement,
+    HereditaryElement,
+    SpringElement,
+)
+
+WALL = 0
+
+
+@dataclass(frozen=True)
+class ElementSet:
+    """Element instances of one kind: incidence ``B`` (K x n) and per-instance parameters."""
+
+    incidence: sp.csr_matrix
+    links: list[tuple[int, int]]
+    arms: np.ndarray
+    params: dict[str, np.ndarray] = field(default_factory=dict)
+    config_index: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+
+    @property
+    def count(self) -> int:
+        return self.incidence.shape[0]
+
+    def elongation(self, angles: np.ndarray) -> np.ndarray:
+        """x = B q (MODEL.md §3, small-angle lever geometry)."""
+        return self.incidence @ angles
+
+    def moments(self, forces: np.ndarray) -> np.ndarray:
+        """Q = B^T P."""
+        return self.incidence.T @ forces
+
+    def stiffness_matrix(self, per_instance: np.ndarray) -> sp.csr_matrix:
+        """B^T diag(c) B: the moment matrix of a linear law P = -c x."""
+        return (self.incidence.T @ sp.diags(per_instance) @ self.incidence).tocsr()
+
+
+@dataclass(frozen=True)
+class CreepGroup:
+    """Creep instances sharing one order alpha and one derivative definition (MODEL.md §2)."""
+
+    alpha: float
+    derivative: str
+    elements: ElementSet  # params: c0, c_alpha
+
+
+@dataclass(frozen=True)
+class Model:
+    """A linearizable pendulum chain: ``M phi'' + G(phi) = Q(t)`` (MODEL.md §3).
+
+    ``inertia`` holds ``m_k l_k^2``, ``gravity_moment`` ``m_k g l_k``; springs carry
+    ``stiffness`` and ``cubic``; dampers ``coefficient``; hereditary elements the long-time
+    stiffness ``stiffness_long`` and Prony arms ``term_stiffness``, ``term_relaxation_time``
+    (K x terms, zero-padded); creep groups ``c0`` and ``c_alpha``.
+    """
+
+    n: int
+    masses: np.ndarray
+    lengths: np.ndarray
+    gravity: float
+    gravity_model: str
+    springs: ElementSet
+    dampers: ElementSet
+    hereditary: ElementSet
+    creep: list[CreepGroup]
+    initial_angle: np.ndarray
+    initial_velocity: np.ndarray
+
+    @property
+    def inertia(self) -> np.ndarray:
+        return self.masses * self.lengths**2
+
+    @property
+    def gravity_moment(self) -> np.ndarray:
+        return self.masses * self.gravity * self.lengths
+
+    @property
+    def is_linear(self) -> bool:
+        """No sin gravity (or no gravity) and no cubic springs."""
+        linear_gravity = self.gravity_model == "linear" or self.gravity == 0.0
+        return linear_gravity and not np.any(self.springs.params["cubic"] != 0.0)
+
+    @property
+    def has_memory(self) -> bool:
+        return self.hereditary.count > 0 or bool(self.creep)
+
+    def all_links(self) -> list[tuple[int, int]]:
+        links: list[tuple[int, int]] = []
+        for group in [self.springs, self.dampers, self.hereditary, *[c.elements for c in self.creep]]:
+            for link in group.links:
+                if link not in links:
+                    links.append(link)
+        return sorted(links)
+
+    def bandwidth(self) -> int:
+        """Largest |i - j| among pendulum-pendulum links (1 for a chain, 0 without links)."""
+        return max((abs(i - j) for i, j in self.all_links() if i != WALL and j != WALL), default=0)
+
+    # ---- linear parts (MODEL.md §3) --------------------------------------------------------
+    def gravity_stiffness(self) -> np.ndarray:
+        """Diagonal of the linearized gravity moment, m g l."""
+        return self.gravity_moment
+
+    def momentary_stiffness_matrix(self) -> sp.csr_matrix:
+        """Elastic moment matrix at t = 0+: springs c, creep c0, hereditary momentary c, plus
+        linearized gravity. Its generalized eigenproblem with the inertia gives the elastic
+        modes (MODEL.md §3-4)."""
+        total = self.springs.stiffness_matrix(self.springs.params["stiffness"])
+        total = total + self.hereditary.stiffness_matrix(self.hereditary_momentary())
+        for group in self.creep:
+            total = total + group.elements.stiffness_matrix(group.elements.params["c0"])
+        return (total + sp.diags(self.gravity_stiffness())).tocsr()
+
+    def damping_matrix(self) -> sp.csr_matrix:
+        return self.dampers.stiffness_matrix(self.dampers.params["coefficient"])
+
+    def hereditary_momentary(self) -> np.ndarray:
+        h = self.hereditary.params
+        return h["stiffness_long"] + h["term_stiffness"].sum(axis=1)
+
+    # ---- nonlinear conservative moments (MODEL.md §1-3) -------------------------------------
+    def conservative_moments(self, angles: np.ndarray) -> np.ndarray:
+        """Gravity and spring moments: ``-m g l sin(phi)`` (or ``phi``) plus ``B^T P`` with
+        ``P = -c (x + cubic x^3)``."""
+        if self.gravity_model == "exact":
+            gravity = -self.gravity_moment * np.sin(angles)
+        else:
+            gravity = -self.gravity_moment * angles
+        x = self.springs.elongation(angles)
+        p = self.springs.params
+        force = -p["stiffness"] * (x + p["cubic"] * x**3)
+        return gravity + self.springs.moments(force)
+
+    def conservative_tangent(self, angles: np.ndarray) -> sp.csr_matrix:
+        """d(conservative moments)/d(angles), negated: the tangent stiffness (sparse, banded)."""
+        if self.gravity_model == "exact":
+            gravity = self.gravity_moment * np.cos(angles)
+        else:
+            gravity = self.gravity_moment
+        x = self.springs.elongation(angles)
+        p = self.springs.params
+        tangent = p["stiffness"] * (1.0 + 3.0 * p["cubic"] * x**2)
+        return (self.springs.stiffness_matrix(tangent) + sp.diags(gravity)).tocsr()
+
+    def potential_energy(self, angles: np.ndarray) -> float:
+        """Gravity and elastic spring energy (conservative part; memory elements excluded)."""
+        if self.gravity_model == "exact":
+            gravity = np.sum(self.gravity_moment * (1.0 - np.cos(angles)))
+        else:
+            gravity = np.sum(0.5 * self.gravity_moment * angles**2)
+        x = self.springs.elongation(angles)
+        p = self.springs.params
+        elastic = np.sum(p["stiffness"] * (0.5 * x**2 + 0.25 * p["cubic"] * x**4))
+        return float(gravity + elastic)
+
+    def kinetic_energy(self, velocities: np.ndarray) -> float:
+        return float(0.5 * np.sum(self.inertia * velocities**2))
+
+
+# ---- assembly ------------------------------------------------------------------------------
+
+
+def default_links(n: int, ends: str) -> list[tuple[int, int]]:
+    """Chain links k-(k+1) plus the wall links named by ``ends`` (MODEL.md §3).
+
+    "fixed" links pendulum 1 and pendulum n to the wall (for n = 1 the one pendulum twice),
+    "fixed-free" only pendulum 1, "free-fixed" only pendulum n.
+    """
+    links = [(k, k + 1) for k in range(1, n)]
+    if ends in ("fixed", "fixed-free"):
+        links.insert(0, (WALL, 1))
+    if ends in ("fixed", "free-fixed"):
+        links.append((n, WALL))
+    return links
+
+
+def _incidence(n: int, links: list[tuple[int, int]], arms: np.ndarray) -> sp.csr_matrix:
+    rows, cols, vals = [], [], []
+    for row, ((i, j), h) in enumerate(zip(links, arms)):
+        if i == WALL or j == WALL:
+            k = j if i == WALL else i
+            rows.append(row), cols.append(k - 1), vals.append(h)
+        else:
+            rows += [row, row]
+            cols += [i - 1, j - 1]
+            vals += [-h, h]
+    return sp.csr_matrix((vals, (rows, cols)), shape=(len(links), n))
+
+
+def _element_set(n: int, placed: list[tuple[int, tuple[int, int], float, dict[str, float]]], names: list[str]) -> ElementSet:
+    links = [link for _, link, _, _ in placed]
+    arms = np.array([arm for _, _, arm, _ in placed], dtype=float)
+    params = {name: np.array([p[name] for _, _, _, p in placed], dtype=float) for name in names}
+    index = np.array([i for i, _, _, _ in placed], dtype=int)
+    return ElementSet(_incidence(n, links, arms), links, arms, params, index)
+
+
+def build_model(config: Config) -> Model:
+    """Assemble the model of a validated config (MODEL.md §1-3)."""
+    system = config.system
+    n = system.pendula
+    chain_links = default_links(n, system.ends)
+    placed: dict[str, list] = {"spring": [], "damper": [], "hereditary": []}
+    creep: dict[tuple[float, str], list] = {}
+    max_terms = max(
+        (len(e.prony_terms()) for e in config.element if isinstance(e, HereditaryElement)), default=0
+    )
+    for index, element in enumerate(config.element):
+        links = [tuple(link) for link in element.links] if element.links is not None else chain_links
+        for link in links:
+            if isinstance(element, SpringElement):
+                params = {"stiffness": element.stiffness, "cubic": element.cubic}
+                placed["spring"].append((index, link, element.arm, params))
+            elif isinstance(element, DamperElement):
+                placed["damper"].append((index, link, element.arm, {"coefficient": element.coefficient}))
+            elif isinstance(element, HereditaryElement):
+                placed["hereditary"].append((index, link, element.arm, {"stiffness_long": element.stiffness_long, "terms": element.prony_terms()}))
+            elif isinstance(element, CreepElement):
+                key = (element.alpha, element.derivative)
+                creep.setdefault(key, []).append((index, link, element.arm, {"c0": element.c0, "c_alpha": element.c_alpha}))
+    springs = _element_set(n, placed["spring"], ["stiffness", "cubic"])
+    dampers = _element_set(n, placed["damper"], ["coefficient"])
+    hereditary = _element_set(n, placed["hereditary"], ["stiffness_long"])
+    term_stiffness = np.zeros((hereditary.count, max_terms))
+    term_time = np.ones((hereditary.count, max_terms))
+    for row, (_, _, _, p) in enumerate(placed["hereditary"]):
+        for col, (stiffness, relaxation_time) in enumerate(p["terms"]):
+            term_stiffness[row, col] = stiffness
+            term_time[row, col] = relaxation_time
+    hereditary.params["term_stiffness"] = term_stiffness
+    hereditary.params["term_relaxation_time"] = term_time
+    groups = [
+        CreepGroup(alpha, derivative, _element_set(n, items, ["c0", "c_alpha"]))
+        for (alpha, derivative), items in sorted(creep.items())
+    ]
+    return Model(
+        n=n,
+        masses=system.masses(),
+        lengths=system.lengths(),
+        gravity=system.gravity,
+        gravity_model=system.gravity_model,
+        springs=springs,
+        dampers=dampers,
+        hereditary=hereditary,
+        creep=groups,
+        initial_angle=config.initial.angles(n),
+        initial_velocity=config.initial.velocities(n),
+    )
