@@ -1,0 +1,161 @@
+"""The `fpend` command line: a thin layer over :mod:`fpend.api` (INTERFACE.md, "Commands")."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from .errors import EXIT_INTERNAL, EXIT_INTERRUPTED, FpendError
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="Dynamics of pendulum chains with elastic, viscous, hereditary and fractional creep links.",
+)
+
+ConfigArg = Annotated[Path, typer.Argument(help="TOML config file.", show_default=False)]
+OutputOpt = Annotated[Optional[Path], typer.Option("-o", "--output", help="Output HDF5 file (default: CONFIG.h5).")]
+SetOpt = Annotated[
+    Optional[list[str]],
+    typer.Option("--set", help="Override a config key: --set solve.dt=1e-4 (value parsed as TOML).", metavar="KEY=VALUE"),
+]
+QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar, no notes.")]
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print a machine-readable summary on stdout, nothing else.")]
+
+
+def _say(message: str, quiet: bool) -> None:
+    if not quiet:
+        print(message, file=sys.stderr)
+
+
+@contextmanager
+def _reported(json_output: bool = False) -> Iterator[None]:
+    """Turn fpend's errors into one line on stderr and the exit codes of INTERFACE.md."""
+    try:
+        yield
+    except FpendError as err:
+        _fail(str(err), err.exit_code, json_output)
+    except KeyboardInterrupt:
+        _fail("interrupted; no output file was written", EXIT_INTERRUPTED, json_output)
+    except (typer.Exit, typer.Abort):
+        raise
+    except Exception as err:  # a bug: say so briefly; FPEND_DEBUG=1 shows the traceback
+        if os.environ.get("FPEND_DEBUG"):
+            raise
+        _fail(f"internal error ({type(err).__name__}: {err}); rerun with FPEND_DEBUG=1 for a traceback",
+              EXIT_INTERNAL, json_output)
+
+
+def _fail(message: str, code: int, json_output: bool) -> None:
+    print(f"fpend: error: {message}", file=sys.stderr)
+    if json_output:
+        print(json.dumps({"error": message, "exit_status": code}))
+    raise typer.Exit(code)
+
+
+@contextmanager
+def _progress(t_end: float, quiet: bool) -> Iterator[Callable[[float], None] | None]:
+    """A Rich progress bar over simulated time, on a terminal only."""
+    if quiet or not sys.stderr.isatty():
+        yield None
+        return
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    columns = (
+        TextColumn("simulating"),
+        BarColumn(),
+        TextColumn("t = {task.completed:.4g} / {task.total:.4g} s"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+    )
+    with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
+        task = bar.add_task("run", total=t_end)
+        yield lambda t: bar.update(task, completed=t)
+
+
+def _finish(summary, json_output: bool, quiet: bool, text: str) -> None:
+    if json_output:
+        print(json.dumps(summary.as_dict()))
+    else:
+        _say(text, quiet)
+
+
+@app.command()
+def simulate(config: ConfigArg, output: OutputOpt = None, set_: SetOpt = None, quiet: QuietOpt = False,
+             json_output: JsonOpt = False) -> None:
+    """Solve the motion; writes group /trajectory."""
+    from . import api
+
+    with _reported(json_output):
+        run = api.load(config, set_ or ())
+        with _progress(run.config.solve.t_end, quiet or json_output) as progress:
+            summary = api.simulate(run, output, progress)
+        steps = int(summary.counters.get("steps", 0))
+        _finish(summary, json_output, quiet,
+                f"simulate: {run.model.n} pendula to t = {run.config.solve.t_end:g} s with {summary.backend}"
+                f" ({summary.note}); {steps} steps, solve {summary.solve_seconds:.3g} s; wrote {summary.output}")
+
+
+@app.command()
+def modes(config: ConfigArg, output: OutputOpt = None, set_: SetOpt = None, quiet: QuietOpt = False,
+          json_output: JsonOpt = False) -> None:
+    """Modal analysis; writes group /modes."""
+    from . import api
+
+    with _reported(json_output):
+        run = api.load(config, set_ or ())
+        summary = api.modes(run, output)
+        _finish(summary, json_output, quiet,
+                f"modes: {run.model.n} modes of the elastic part; wrote {summary.output}")
+
+
+@app.command()
+def plot(
+    file: Annotated[Path, typer.Argument(help="An fpend HDF5 output file.", show_default=False)],
+    output: Annotated[Optional[Path], typer.Option("-o", "--output", help="Figure file: .png, .pdf or .svg (default: FILE.png).")] = None,
+    quiet: QuietOpt = False,
+    json_output: JsonOpt = False,
+) -> None:
+    """Draw what an output file holds (time histories, phase portraits, mode shapes)."""
+    from .plot import plot_file
+
+    with _reported(json_output):
+        target = output if output is not None else file.with_suffix(".png")
+        written = plot_file(file, target)
+        if json_output:
+            print(json.dumps({"command": "plot", "input": str(file), "output": str(written)}))
+        else:
+            _say(f"plot: wrote {written}", quiet)
+
+
+@app.command()
+def validate(config: ConfigArg, set_: SetOpt = None, quiet: QuietOpt = False, json_output: JsonOpt = False) -> None:
+    """Check a config and print the derived model."""
+    from . import api
+    from .describe import describe
+
+    with _reported(json_output):
+        run = api.load(config, set_ or ())
+        lines = describe(run.config, run.model)
+        if json_output:
+            print(json.dumps({"command": "validate", "config": str(config), "valid": 1, "description": lines}))
+        else:
+            print(f"{config}: valid")
+            print("\n".join(lines))
+
+
+def main() -> None:
+    app(prog_name="fpend")
+
+
+if __name__ == "__main__":
+    main()

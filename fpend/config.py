@@ -1,0 +1,767 @@
+"""The config file: TOML text -> validated pydantic ``Config``, with line numbers and ``--set`` overrides.
+
+Every failure is a :class:`fpend.errors.ConfigError` printed as one line
+``FILE:LINE: key.path: message`` (``FILE: --set key.path: message`` for a value given by ``--set``).
+"""
+
+from __future__ import annotations
+
+import bisect
+import copy
+import os
+import re
+import tomllib
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Annotated, Any, Literal, NoReturn, Union
+
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Strict,
+    Tag,
+    ValidationError,
+    model_validator,
+)
+from pydantic_core import PydanticCustomError
+
+from fpend.errors import ConfigError
+
+if TYPE_CHECKING:
+    import numpy as np
+
+__all__ = [
+    "Config",
+    "CreepElement",
+    "DamperElement",
+    "Element",
+    "ELEMENT_KINDS",
+    "HereditaryElement",
+    "InitialConfig",
+    "LoadedConfig",
+    "OutputConfig",
+    "PronyTerm",
+    "SolveConfig",
+    "SpringElement",
+    "SystemConfig",
+    "load_config",
+    "parse_config_text",
+]
+
+Path = tuple[str | int, ...]
+
+# ---------------------------------------------------------------------------------------------
+# Schema
+# ---------------------------------------------------------------------------------------------
+
+Number = Annotated[float, Strict(), Field(allow_inf_nan=False)]
+Positive = Annotated[Number, Field(gt=0)]
+NonNegative = Annotated[Number, Field(ge=0)]
+Int = Annotated[int, Strict()]
+Text = Annotated[str, Strict()]
+LinkEnd = Annotated[Int, Field(ge=0)]
+
+
+def _number_or_list(value: Any) -> str:
+    return "list" if isinstance(value, (list, tuple)) else "number"
+
+
+PositiveOrList = Annotated[
+    Union[Annotated[Positive, Tag("number")], Annotated[list[Positive], Tag("list")]],
+    Discriminator(_number_or_list),
+]
+
+
+def _fail(at: str, message: str) -> NoReturn:
+    """Raise a validation error for the sub-key ``at`` (dotted, relative to the model validated)."""
+    raise PydanticCustomError("fpend", "{text}", {"text": message, "at": at})
+
+
+class _Table(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+def _length_message(n: int, got: int) -> str:
+    return f"expected a list of {n} numbers (system.pendula = {n}), got {got}"
+
+
+class SystemConfig(_Table):
+    """``[system]``: the chain of ``pendula`` rigid pendula."""
+
+    pendula: Annotated[Int, Field(ge=1)]
+    mass: PositiveOrList = 1.0
+    length: PositiveOrList = 1.0
+    gravity: NonNegative = 9.81
+    gravity_model: Literal["exact", "linear"] = "exact"
+    ends: Literal["free", "fixed", "fixed-free", "free-fixed"] = "free"
+
+    @model_validator(mode="after")
+    def _check_lengths(self) -> SystemConfig:
+        for name in ("mass", "length"):
+            value = getattr(self, name)
+            if isinstance(value, list) and len(value) != self.pendula:
+                _fail(name, _length_message(self.pendula, len(value)))
+        return self
+
+    def _array(self, value: float | list[float]) -> np.ndarray:
+        import numpy as np
+
+        if isinstance(value, list):
+            return np.asarray(value, dtype=float)
+        return np.full(self.pendula, float(value))
+
+    def masses(self) -> np.ndarray:
+        """Masses (kg), one per pendulum."""
+        return self._array(self.mass)
+
+    def lengths(self) -> np.ndarray:
+        """Rod lengths (m), one per pendulum."""
+        return self._array(self.length)
+
+
+class _ElementBase(_Table):
+    arm: Positive
+    links: list[tuple[LinkEnd, LinkEnd]] | None = None
+
+    @model_validator(mode="after")
+    def _check_links(self) -> _ElementBase:
+        seen: set[frozenset[int]] = set()
+        for k, (i, j) in enumerate(self.links or ()):
+            if i == j:
+                what = "the wall" if i == 0 else f"pendulum {i}"
+                _fail(f"links.{k}", f"links {what} to itself")
+            pair = frozenset((i, j))
+            if pair in seen:
+                _fail(f"links.{k}", f"duplicate link [{i}, {j}]")
+            seen.add(pair)
+        return self
+
+
+class SpringElement(_ElementBase):
+    """``kind = "spring"``: P = -c (x + cubic x^3)."""
+
+    kind: Literal["spring"] = "spring"
+    stiffness: NonNegative
+    cubic: Number = 0.0
+
+
+class DamperElement(_ElementBase):
+    """``kind = "damper"``: P = -b x'."""
+
+    kind: Literal["damper"] = "damper"
+    coefficient: NonNegative
+
+
+class CreepElement(_ElementBase):
+    """``kind = "creep"``: fractional (Riemann-Liouville or Caputo) creep of order alpha."""
+
+    kind: Literal["creep"] = "creep"
+    c0: NonNegative = 0.0
+    c_alpha: NonNegative
+    alpha: Annotated[Number, Field(gt=0, lt=1)]
+    derivative: Literal["riemann-liouville", "caputo"] = "riemann-liouville"
+
+
+class PronyTerm(_Table):
+    """One relaxing term of a generalized (Prony) standard linear solid."""
+
+    stiffness: NonNegative
+    relaxation_time: Positive
+
+
+class HereditaryElement(_ElementBase):
+    """``kind = "hereditary"``: standard linear solid, one-term or generalized (Prony ``terms``)."""
+
+    kind: Literal["hereditary"] = "hereditary"
+    stiffness: Positive | None = None
+    stiffness_long: NonNegative
+    relaxation_time: Positive | None = None
+    terms: Annotated[list[PronyTerm], Field(min_length=1)] | None = None
+
+    @model_validator(mode="after")
+    def _check_form(self) -> HereditaryElement:
+        if self.terms is not None:
+            for name in ("stiffness", "relaxation_time"):
+                if getattr(self, name) is not None:
+                    _fail(name, "not allowed together with terms (give one form)")
+            return self
+        for name in ("stiffness", "relaxation_time"):
+            if getattr(self, name) is None:
+                _fail(name, "missing required key (or give terms = [...])")
+        if self.stiffness_long > self.stiffness:
+            _fail("stiffness_long", f"must be <= stiffness ({self.stiffness:g})")
+        return self
+
+    def prony_terms(self) -> list[tuple[float, float]]:
+        """The relaxing terms as [(stiffness_k, relaxation_time_k), ...]."""
+        if self.terms is not None:
+            return [(t.stiffness, t.relaxation_time) for t in self.terms]
+        return [(self.stiffness - self.stiffness_long, self.relaxation_time)]
+
+    @property
+    def momentary_stiffness(self) -> float:
+        """Instantaneous rigidity: stiffness_long plus every term's stiffness."""
+        return self.stiffness_long + sum(c for c, _ in self.prony_terms())
+
+
+Element = Annotated[
+    Union[SpringElement, DamperElement, HereditaryElement, CreepElement],
+    Field(discriminator="kind"),
+]
+ELEMENT_KINDS: dict[str, type[_ElementBase]] = {
+    "spring": SpringElement,
+    "damper": DamperElement,
+    "hereditary": HereditaryElement,
+    "creep": CreepElement,
+}
+
+
+class InitialConfig(_Table):
+    """``[initial]``: angles (rad) and angular velocities (rad/s) at t = 0."""
+
+    angle: list[Number] | None = None
+    velocity: list[Number] | None = None
+
+    @staticmethod
+    def _array(value: list[float] | None, n: int) -> np.ndarray:
+        import numpy as np
+
+        return np.zeros(n) if value is None else np.asarray(value, dtype=float)
+
+    def angles(self, n: int) -> np.ndarray:
+        """Initial angles, zeros when not given."""
+        return self._array(self.angle, n)
+
+    def velocities(self, n: int) -> np.ndarray:
+        """Initial angular velocities, zeros when not given."""
+        return self._array(self.velocity, n)
+
+
+class SolveConfig(_Table):
+    """``[solve]``: back end, span and accuracy."""
+
+    backend: Literal["auto", "timestep", "modal", "series"] = "auto"
+    t_end: Positive
+    dt: Positive = 1e-3
+    output_dt: Positive | None = None
+    tolerance: Annotated[Number, Field(gt=0, lt=1)] = 1e-8
+    history: Literal["soe", "full"] = "soe"
+
+    @model_validator(mode="after")
+    def _check_output_dt(self) -> SolveConfig:
+        if self.output_dt is not None and self.output_dt < self.dt:
+            _fail("output_dt", f"must be >= dt ({self.dt:g})")
+        return self
+
+    @property
+    def output_step(self) -> float:
+        """Spacing of stored samples: output_dt, else max(dt, 1e-2)."""
+        return self.output_dt if self.output_dt is not None else max(self.dt, 1e-2)
+
+
+class OutputConfig(_Table):
+    """``[output]``: where the result goes (``-o`` wins)."""
+
+    file: Annotated[Text, Field(min_length=1)] | None = None
+
+
+class Config(_Table):
+    """The whole validated config."""
+
+    title: Text | None = None
+    system: SystemConfig
+    element: list[Element] = Field(default_factory=list)
+    initial: InitialConfig = Field(default_factory=InitialConfig)
+    solve: SolveConfig
+    output: OutputConfig = Field(default_factory=OutputConfig)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _refuse_unimplemented(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        elements = data.get("element")
+        for k, item in enumerate(elements if isinstance(elements, list) else ()):
+            if isinstance(item, dict) and item.get("kind") == "thermo":
+                _fail(f"element.{k}.kind", "element kind 'thermo' is not implemented yet")
+        if "temperature" in data:
+            tables = data["temperature"]
+            at = f"temperature.{next(iter(tables))}" if isinstance(tables, dict) and tables else "temperature"
+            _fail(at, 'temperature histories are not implemented yet (they serve kind = "thermo")')
+        return data
+
+    @model_validator(mode="after")
+    def _check_against_pendula(self) -> Config:
+        n = self.system.pendula
+        for name in ("angle", "velocity"):
+            value = getattr(self.initial, name)
+            if value is not None and len(value) != n:
+                _fail(f"initial.{name}", _length_message(n, len(value)))
+        for k, element in enumerate(self.element):
+            for m, pair in enumerate(element.links or ()):
+                for end in pair:
+                    if end > n:
+                        _fail(f"element.{k}.links.{m}", f"links to pendulum {end} but system.pendula = {n}")
+        return self
+
+
+# ---------------------------------------------------------------------------------------------
+# Line numbers
+# ---------------------------------------------------------------------------------------------
+
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
+
+
+class _Locator:
+    """Line of every key, table header and array item of a valid TOML text."""
+
+    def __init__(self, text: str) -> None:
+        self.text = text
+        self.lines: dict[tuple[str, ...], int] = {}
+        self._starts = [0] + [m.end() for m in re.finditer("\n", text)]
+        self._aot: dict[tuple[str, ...], int] = {}
+        self.pos = 0
+        try:
+            self._document()
+        except (IndexError, ValueError, tomllib.TOMLDecodeError):
+            pass  # keep what was found: lines are a help, not a must
+
+    def line(self, path: Sequence[str | int]) -> int | None:
+        """Line of ``path``, else of its nearest located ancestor, else None."""
+        parts = tuple(str(p) for p in path)
+        for k in range(len(parts), 0, -1):
+            if parts[:k] in self.lines:
+                return self.lines[parts[:k]]
+        return None
+
+    # -- scanning helpers
+    def _line_at(self, pos: int) -> int:
+        return bisect.bisect_right(self._starts, pos)
+
+    def _record(self, path: tuple[str, ...], pos: int, exact: bool = True) -> None:
+        line = self._line_at(pos)
+        for k in range(1, len(path)):
+            self.lines.setdefault(path[:k], line)
+        if exact:
+            self.lines[path] = line
+        else:
+            self.lines.setdefault(path, line)
+
+    def _peek(self, s: str) -> bool:
+        return self.text.startswith(s, self.pos)
+
+    def _skip(self, newlines: bool) -> None:
+        """Skip blanks and comments (and newlines when asked)."""
+        text = self.text
+        while self.pos < len(text):
+            c = text[self.pos]
+            if c in " \t" or (newlines and c in "\r\n"):
+                self.pos += 1
+            elif c == "#":
+                end = text.find("\n", self.pos)
+                self.pos = len(text) if end < 0 else end
+            else:
+                break
+
+    def _key(self) -> tuple[str, ...]:
+        parts = []
+        while True:
+            self._skip(False)
+            start = self.pos
+            if self._peek('"') or self._peek("'"):
+                self._string()
+                parts.append(tomllib.loads("k = " + self.text[start : self.pos])["k"])
+            else:
+                m = _BARE_KEY.match(self.text, self.pos)
+                if not m:
+                    raise ValueError("no key")
+                parts.append(m.group())
+                self.pos = m.end()
+            self._skip(False)
+            if not self._peek("."):
+                return tuple(parts)
+            self.pos += 1
+
+    def _string(self) -> None:
+        text = self.text
+        for quote in ('"""', "'''", '"', "'"):
+            if text.startswith(quote, self.pos):
+                break
+        self.pos += len(quote)
+        while True:
+            if quote[0] == '"' and text[self.pos] == "\\":
+                self.pos += 2
+            elif text.startswith(quote, self.pos):
+                run = len(quote)
+                if len(quote) == 3:  # up to two quotes may end the content
+                    while run < 5 and self.pos + run < len(text) and text[self.pos + run] == quote[0]:
+                        run += 1
+                self.pos += run
+                return
+            else:
+                self.pos += 1
+
+    # -- grammar
+    def _resolve(self, parts: tuple[str, ...], array: bool) -> tuple[str, ...]:
+        path: tuple[str, ...] = ()
+        for k, part in enumerate(parts):
+            path += (part,)
+            if array and k == len(parts) - 1:
+                index = self._aot.get(path, 0)
+                self._aot[path] = index + 1
+                path += (str(index),)
+            elif path in self._aot:
+                path += (str(self._aot[path] - 1),)
+        return path
+
+    def _document(self) -> None:
+        table: tuple[str, ...] = ()
+        while True:
+            self._skip(True)
+            if self.pos >= len(self.text):
+                return
+            start = self.pos
+            if self._peek("["):
+                array = self._peek("[[")
+                self.pos += 2 if array else 1
+                parts = self._key()
+                self.pos += 2 if array else 1
+                table = self._resolve(parts, array)
+                if len(table) > 1:
+                    self._record(table[:-1], start, exact=False)
+                self._record(table, start)
+            else:
+                path = table + self._key()
+                self._record(path, start)
+                self.pos += 1  # '='
+                self._value(path)
+
+    def _value(self, path: tuple[str, ...]) -> None:
+        self._skip(False)
+        text = self.text
+        c = text[self.pos]
+        if c in "\"'":
+            self._string()
+        elif c in "[{":
+            closing = "]" if c == "[" else "}"
+            self.pos += 1
+            index = 0
+            while True:
+                self._skip(True)
+                if text[self.pos] == closing:
+                    self.pos += 1
+                    return
+                if text[self.pos] == ",":
+                    self.pos += 1
+                    index += 1
+                    continue
+                if c == "[":
+                    item = path + (str(index),)
+                    self._record(item, self.pos)
+                else:
+                    start = self.pos
+                    item = path + self._key()
+                    self._record(item, start)
+                    self.pos += 1  # '='
+                self._value(item)
+        else:
+            while self.pos < len(text) and text[self.pos] not in ",]}#\r\n":
+                self.pos += 1
+
+
+# ---------------------------------------------------------------------------------------------
+# Overrides
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Override:
+    path: tuple[str, ...]
+    value: Any
+
+
+def _parse_value(text: str) -> Any:
+    try:
+        parsed = tomllib.loads("v = " + text)
+    except tomllib.TOMLDecodeError:
+        return text
+    return parsed["v"] if list(parsed) == ["v"] else text
+
+
+def _parse_override(item: str, source: str) -> _Override:
+    key, sep, value = item.partition("=")
+    key = key.strip()
+    if not sep:
+        raise ConfigError(f"expected KEY=VALUE, got {item!r}", file=source, key="--set")
+    parts = tuple(p.strip() for p in key.split("."))
+    if not key or not all(parts):
+        raise ConfigError(f"bad key {key!r} in {item!r} (expected a dotted path like solve.dt)",
+                          file=source, key="--set")
+    return _Override(parts, _parse_value(value.strip()))
+
+
+def _apply_override(data: dict[str, Any], override: _Override, source: str) -> None:
+    where = "--set " + ".".join(override.path)
+    node: Any = data
+    for depth, part in enumerate(override.path):
+        name = ".".join(override.path[:depth]) or "the config"
+        last = depth == len(override.path) - 1
+        if isinstance(node, dict):
+            if last:
+                node[part] = override.value
+            else:
+                node = node.setdefault(part, {})
+        elif isinstance(node, list):
+            if not part.isdigit():
+                raise ConfigError(f"{name} is a list: {part!r} is not an index", file=source, key=where)
+            index = int(part)
+            if index >= len(node):
+                raise ConfigError(
+                    f"index {index} is past the end of {name} ({len(node)} entries)", file=source, key=where
+                )
+            if last:
+                node[index] = override.value
+            else:
+                node = node[index]
+        else:
+            raise ConfigError(f"{name} is {_describe(node)}, not a table or list", file=source, key=where)
+
+
+# ---------------------------------------------------------------------------------------------
+# Error messages
+# ---------------------------------------------------------------------------------------------
+
+
+def _describe(value: Any) -> str:
+    if isinstance(value, bool):
+        return f"boolean {str(value).lower()}"
+    if isinstance(value, str):
+        return f"string {value!r}" if len(value) <= 40 else f"string {value[:37]!r}..."
+    if isinstance(value, (int, float)):
+        return f"number {value!r}"
+    if isinstance(value, list):
+        return "a list"
+    if isinstance(value, dict):
+        return "a table"
+    return f"{type(value).__name__} {value}"
+
+
+def _table_fields(model: type[BaseModel]) -> list[str]:
+    names = [n for n in model.model_fields if n != "kind"]
+    if "links" in names:  # the optional common key reads best last
+        names.remove("links")
+        names.append("links")
+    return names
+
+
+def _model_at(path: Path) -> type[BaseModel] | None:
+    """The schema class that the table at ``path`` (tags stripped) is validated by, if known."""
+    top = {"system": SystemConfig, "initial": InitialConfig, "solve": SolveConfig, "output": OutputConfig}
+    if not path:
+        return Config
+    if len(path) == 1:
+        return top.get(str(path[0]))
+    return None
+
+
+def _strip_tags(loc: Sequence[str | int], data: Any, missing: bool) -> list[str | int]:
+    """Drop union tags from a pydantic location by walking the input data."""
+    path: list[str | int] = []
+    node = data
+    for k, part in enumerate(loc):
+        last = k == len(loc) - 1
+        if isinstance(node, dict) and part in node:
+            node = node[part]
+        elif isinstance(node, list) and isinstance(part, int) and 0 <= part < len(node):
+            node = node[part]
+        elif last and missing and isinstance(node, dict):
+            node = None
+        else:
+            continue  # a union tag, not a key
+        path.append(part)
+    return path
+
+
+def _expected(ctx: dict[str, Any]) -> str:
+    return ", ".join(re.findall(r"'([^']*)'", str(ctx.get("expected", ""))))
+
+
+def _message(err: dict[str, Any], path: list[str | int], data: Any) -> tuple[list[str | int], str]:
+    """A short human message for one pydantic error (and the path it is about)."""
+    kind, ctx, value = err["type"], err.get("ctx") or {}, err.get("input")
+    got = _describe(value)
+    if kind == "fpend":
+        at = [int(p) if p.isdigit() else p for p in str(ctx["at"]).split(".")]
+        return path + at, str(ctx["text"])
+    if kind == "union_tag_invalid":
+        tag = value.get("kind") if isinstance(value, dict) else ctx.get("tag")
+        kinds = ", ".join(ELEMENT_KINDS)
+        text = f"unknown kind {tag!r}" if isinstance(tag, str) else f"kind must be a string, got {_describe(tag)}"
+        return path + ["kind"], f"{text} (expected {kinds})"
+    if kind == "union_tag_not_found":
+        return path + ["kind"], f"missing required key (kind = one of {', '.join(ELEMENT_KINDS)})"
+    if kind == "extra_forbidden":
+        parent = path[:-1]
+        model = _model_at(parent)
+        if model is None and len(parent) >= 2 and parent[0] == "element":
+            element = _lookup(data, parent)
+            if isinstance(element, dict):
+                model = ELEMENT_KINDS.get(element.get("kind"))
+            if len(parent) == 4 and parent[2] == "terms":
+                model = PronyTerm
+        text = f"unknown key {path[-1]!r}"
+        if model is not None:
+            text += f" (expected one of: {', '.join(_table_fields(model))})"
+        return path, text
+    simple = {
+        "missing": "missing required key",
+        "finite_number": "must be finite",
+        "float_type": f"must be a number, got {got}",
+        "float_parsing": f"must be a number, got {got}",
+        "int_type": f"must be an integer, got {got}",
+        "int_parsing": f"must be an integer, got {got}",
+        "int_from_float": f"must be an integer, got {got}",
+        "string_type": f"must be a string, got {got}",
+        "list_type": f"must be a list, got {got}",
+        "tuple_type": f"must be a pair [i, j], got {got}",
+        "model_type": f"must be a table, got {got}",
+        "model_attributes_type": f"must be a table, got {got}",
+        "dict_type": f"must be a table, got {got}",
+        "greater_than": f"must be > {ctx.get('gt', 0):g}",
+        "greater_than_equal": f"must be >= {ctx.get('ge', 0):g}",
+        "less_than": f"must be < {ctx.get('lt', 0):g}",
+        "less_than_equal": f"must be <= {ctx.get('le', 0):g}",
+    }
+    if kind in simple:
+        return path, simple[kind]
+    if kind == "literal_error":
+        options = _expected(ctx)
+        if isinstance(value, str):
+            return path, f"unknown value {value!r} (expected one of: {options})"
+        return path, f"must be one of: {options}, got {got}"
+    if kind in ("too_short", "too_long"):
+        if ctx.get("field_type") == "Tuple":
+            return path, f"must be a pair [i, j], got {ctx.get('actual_length')} entries"
+        if kind == "too_short" and ctx.get("min_length") == 1:
+            return path, "must not be empty"
+        bound = "at least" if kind == "too_short" else "at most"
+        limit = ctx.get("min_length", ctx.get("max_length"))
+        return path, f"must have {bound} {limit} entries, got {ctx.get('actual_length')}"
+    return path, str(err.get("msg", "invalid value")).removeprefix("Value error, ")
+
+
+def _lookup(data: Any, path: Sequence[str | int]) -> Any:
+    for part in path:
+        try:
+            data = data[part]
+        except (KeyError, IndexError, TypeError):
+            return None
+    return data
+
+
+def _rank(err: dict[str, Any]) -> int:
+    """Unknown keys first (often the cause of a 'missing' one), missing keys last."""
+    return {"extra_forbidden": 0, "missing": 2}.get(err["type"], 1)
+
+
+# ---------------------------------------------------------------------------------------------
+# Loading
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LoadedConfig:
+    """A validated config together with the TOML text as run and where it came from."""
+
+    config: Config
+    text: str
+    source: str
+    _file_text: str = field(default="", repr=False, compare=False)
+    _overrides: tuple[tuple[str, ...], ...] = field(default=(), repr=False, compare=False)
+
+    @property
+    def path(self) -> str:
+        """The file path as given (alias of ``source``)."""
+        return self.source
+
+    def error(self, key: str, message: str) -> ConfigError:
+        """A ConfigError located at dotted ``key`` (for checks done after loading)."""
+        text = self._file_text or self.text
+        return _located_error(key.split("."), message, self.source, text, self._overrides)
+
+
+def _located_error(
+    path: Sequence[str | int],
+    message: str,
+    source: str,
+    text: str,
+    overrides: Sequence[tuple[str, ...]],
+) -> ConfigError:
+    parts = tuple(str(p) for p in path)
+    key = ".".join(parts)
+    if any(parts[: len(o)] == o for o in overrides):
+        return ConfigError(message, file=source, key="--set " + key)
+    return ConfigError(message, file=source, line=_Locator(text).line(parts), key=key or None)
+
+
+def _toml_error(exc: tomllib.TOMLDecodeError, text: str, source: str) -> ConfigError:
+    message = str(exc)
+    m = re.search(r"\s*\(at line (\d+), column (\d+)\)$", message)
+    line = None
+    if m:
+        line = int(m.group(1))
+        message = message[: m.start()] + f" (column {m.group(2)})"
+    elif message.endswith("(at end of document)"):
+        line = max(1, len(text.splitlines()))
+        message = message.removesuffix(" (at end of document)") + " (at end of file)"
+    message = message[:1].lower() + message[1:]
+    return ConfigError(f"not valid TOML: {message}", file=source, line=line)
+
+
+def parse_config_text(text: str, source: str = "<string>", overrides: Sequence[str] = ()) -> LoadedConfig:
+    """Parse and validate config TOML ``text``; ``overrides`` are ``KEY=VALUE`` strings (``--set``)."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise _toml_error(exc, text, source) from None
+    parsed = [_parse_override(item, source) for item in overrides]
+    if parsed:
+        data = copy.deepcopy(data)
+        for override in parsed:
+            _apply_override(data, override, source)
+    paths = tuple(o.path for o in parsed)
+    try:
+        config = Config.model_validate(data)
+    except ValidationError as exc:
+        err = sorted(exc.errors(), key=_rank)[0]
+        path = _strip_tags(err["loc"], data, err["type"] == "missing")
+        path, message = _message(err, path, data)
+        raise _located_error(path, message, source, text, paths) from None
+    if parsed:
+        import tomli_w
+
+        run_text = tomli_w.dumps(data)
+    else:
+        run_text = text
+    return LoadedConfig(config, run_text, source, _file_text=text, _overrides=paths)
+
+
+def load_config(path: str | os.PathLike[str], overrides: Sequence[str] = ()) -> LoadedConfig:
+    """Read, parse and validate the config file at ``path`` (see :func:`parse_config_text`)."""
+    source = os.fspath(path)
+    try:
+        with open(source, "rb") as f:
+            raw = f.read()
+    except FileNotFoundError:
+        raise ConfigError("no such file", file=source) from None
+    except IsADirectoryError:
+        raise ConfigError("is a directory, not a config file", file=source) from None
+    except OSError as exc:
+        raise ConfigError(f"cannot read: {exc.strerror or exc}", file=source) from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"not UTF-8 text (byte {exc.start})", file=source) from None
+    return parse_config_text(text, source, overrides)

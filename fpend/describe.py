@@ -1,0 +1,121 @@
+"""What `fpend validate` prints: the derived model in the papers' normalized terms (MODEL.md §2-4)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .backends import AUTO_ORDER, NOT_YET
+from .backends.modal import elastic_eigenproblem
+from .config import CreepElement, DamperElement, HereditaryElement, SpringElement
+from .model import WALL, Model, default_links
+
+
+def hereditary_kernels(stiffness_long: float, terms: list[tuple[float, float]]) -> dict[str, object]:
+    """Relaxation and retardation kernels of a Prony element (MODEL.md §2).
+
+    Relaxation modulus ``E(t) = ct + sum c_k e^{-t/n_k}``, momentary ``c = E(0)``, prolonged ct.
+    Relaxation form ``P = -c [x - int R x]`` with ``R(s) = sum_k c_k/(n_k c) e^{-s/n_k}``.
+    Retardation form ``x = -(1/c) [P + int K P]`` with ``L{K} = c/E(p) - 1`` where
+    ``E(p) = ct + sum c_k n_k p/(n_k p + 1)``: K is a sum of exponentials whose rates are the
+    (real, negative) roots of E(p), found here from the numerator polynomial. For one term this
+    is ``K(s) = (c - ct)/(n c) e^{-ct s/(n c)}``.
+    """
+    terms = [(c, n) for c, n in terms if c > 0]
+    momentary = stiffness_long + sum(c for c, _ in terms)
+    relaxation = [(c / (n * momentary), 1.0 / n) for c, n in terms]
+    # numerator of E(p) * prod(n_k p + 1); its roots are the poles of 1/E(p)
+    numerator = np.poly1d([stiffness_long])
+    denominator = np.poly1d([1.0])
+    for c, n in terms:
+        numerator = numerator * np.poly1d([n, 1.0])
+        denominator = denominator * np.poly1d([n, 1.0])
+    for k, (c, n) in enumerate(terms):
+        others = np.poly1d([1.0])
+        for m, (_, n2) in enumerate(terms):
+            if m != k:
+                others = others * np.poly1d([n2, 1.0])
+        numerator = numerator + np.poly1d([c * n, 0.0]) * others
+    retardation: list[tuple[float, float]] = []
+    if terms and stiffness_long > 0:
+        for root in np.roots(numerator.coeffs):
+            root = float(np.real(root))
+            # residue of c/E(p) = c D(p)/N(p) at the root
+            residue = momentary * denominator(root) / numerator.deriv()(root)
+            retardation.append((residue, -root))
+    return {
+        "momentary_stiffness": momentary,
+        "prolonged_stiffness": stiffness_long,
+        "relaxation_kernel": relaxation,  # (amplitude, rate): R(s) = sum a e^{-rate s}
+        "retardation_kernel": retardation,
+    }
+
+
+def _kernel_text(pairs: list[tuple[float, float]]) -> str:
+    if not pairs:
+        return "0"
+    return " + ".join(f"{a:.6g} exp(-{r:.6g} s)" for a, r in pairs)
+
+
+def _link_text(link: tuple[int, int]) -> str:
+    i, j = link
+    if WALL in link:
+        return f"wall-{j or i}"
+    return f"{i}-{j}"
+
+
+def describe(config, model: Model) -> list[str]:
+    """Lines describing the derived model (links, elements, normalized frequencies, back ends)."""
+    n = model.n
+    lines = [f"title: {config.title}"] if config.title else []
+    system = config.system
+    lines.append(
+        f"system: {n} pendula, ends = {system.ends}, gravity {system.gravity:g} m/s^2 "
+        f"({system.gravity_model}), {'linear' if model.is_linear else 'nonlinear'}"
+        f"{', with memory' if model.has_memory else ''}"
+    )
+    inertia = model.inertia
+    homogeneous = np.ptp(model.masses) == 0 and np.ptp(model.lengths) == 0
+    w0t2 = model.gravity_moment / inertia
+    lines.append(
+        "  w0t^2 = g/l = " + (f"{w0t2[0]:.6g}" if homogeneous else np.array2string(w0t2, precision=6)) + " 1/s^2"
+    )
+    lines.append("links:")
+    for link in model.all_links():
+        lines.append(f"  {_link_text(link)}")
+    lines.append("elements (normalized by m l^2 of the first pendulum of the link, MODEL.md §3):")
+    chain = default_links(n, system.ends)
+    for index, element in enumerate(config.element):
+        links = [tuple(x) for x in element.links] if element.links is not None else chain
+        first = links[0][0] or links[0][1] if links else 1
+        scale = element.arm**2 / inertia[first - 1]
+        where = "every chain link" if element.links is None else ", ".join(_link_text(x) for x in links)
+        if isinstance(element, SpringElement):
+            text = f"spring c = {element.stiffness:g}: w0^2 = {element.stiffness * scale:.6g}"
+            if element.cubic:
+                text += f", cubic eps = {element.cubic:g} 1/m^2"
+        elif isinstance(element, DamperElement):
+            text = f"damper b = {element.coefficient:g}: 2 delta = {element.coefficient * scale:.6g}"
+        elif isinstance(element, CreepElement):
+            text = (
+                f"creep ({element.derivative}, alpha = {element.alpha:g}): w00^2 = {element.c0 * scale:.6g},"
+                f" w0a^2 = {element.c_alpha * scale:.6g}"
+            )
+        else:
+            assert isinstance(element, HereditaryElement)
+            kernels = hereditary_kernels(element.stiffness_long, element.prony_terms())
+            text = (
+                f"hereditary: momentary c = {kernels['momentary_stiffness']:.6g}, prolonged ct = "
+                f"{kernels['prolonged_stiffness']:.6g}, w0h^2 = {kernels['momentary_stiffness'] * scale:.6g}"
+                f"\n      relaxation kernel R(s) = {_kernel_text(kernels['relaxation_kernel'])}"
+                f"\n      retardation kernel K(s) = {_kernel_text(kernels['retardation_kernel'])}"
+            )
+        lines.append(f"  [{index}] {text}  (arm {element.arm:g}; {where})")
+    values, _ = elastic_eigenproblem(model)
+    freqs = np.sqrt(np.clip(values, 0, None))
+    shown = ", ".join(f"{w:.6g}" for w in freqs[:10]) + (" ..." if n > 10 else "")
+    lines.append(f"elastic eigenfrequencies (momentary stiffness): {shown} rad/s")
+    backends = ["timestep (any model)", "modes: elastic modes"]
+    backends += [f"{name}: {why}" for name, why in NOT_YET.items()]
+    lines.append("back ends: " + "; ".join(backends))
+    lines.append(f"auto takes: {AUTO_ORDER[0] if AUTO_ORDER else 'timestep'}")
+    return lines

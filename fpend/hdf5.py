@@ -1,0 +1,488 @@
+"""The one place the HDF5 output layout is written and read (INTERFACE.md, "Output (HDF5)").
+
+Layout rules kept here: every coordinate dataset is named after its dimension and made an HDF5
+dimension scale, every axis of every data variable has a scale attached, every dataset has a
+``units`` attribute, attributes hold no booleans (stored as 0/1) and nothing complex is stored.
+Files are written to a temporary file in the target folder and renamed into place on success.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import h5py
+import numpy as np
+
+import fpend
+from fpend.errors import UsageError
+from fpend.result import ModeQuantity, Modes, Trajectory, normalize_shapes
+
+__all__ = [
+    "FileContents",
+    "OutputFile",
+    "TrajectoryWriter",
+    "read_file",
+]
+
+TRAJECTORY = "trajectory"
+MODES = "modes"
+_CHUNK_BYTES = 1 << 20  # upper bound on the bytes of one chunk of a 2-D trajectory dataset
+
+
+# --------------------------------------------------------------------------- value checks
+
+
+def _attr_value(key: str, value: Any) -> Any:
+    """An attribute value HDF5/netCDF readers agree on: bools -> 0/1, complex refused."""
+    if isinstance(value, (bool, np.bool_)):
+        return int(value)
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, (str, bytes, int, float, np.integer, np.floating)):
+        return value
+    if isinstance(value, (complex, np.complexfloating)):
+        raise TypeError(f"attribute {key!r}: complex values are not stored (split into _real/_imag)")
+    if value is None or isinstance(value, Mapping):
+        raise TypeError(f"attribute {key!r}: cannot store a value of type {type(value).__name__}")
+    arr = np.asarray(value)
+    if arr.dtype.kind == "b":
+        return arr.astype(np.int8)
+    if arr.dtype.kind == "c":
+        raise TypeError(f"attribute {key!r}: complex values are not stored (split into _real/_imag)")
+    if arr.dtype.kind in "US":
+        return np.array([str(v) for v in arr.ravel()], dtype=h5py.string_dtype()).reshape(arr.shape)
+    if arr.dtype.kind not in "iuf":
+        raise TypeError(f"attribute {key!r}: cannot store an array of dtype {arr.dtype}")
+    return arr
+
+
+def _set_attrs(obj: h5py.HLObject, attrs: Mapping[str, Any]) -> None:
+    for key, value in attrs.items():
+        obj.attrs[key] = _attr_value(key, value)
+
+
+def _data_array(name: str, values: Any) -> np.ndarray:
+    """A dataset payload: bools -> int8, strings -> HDF5 strings, complex refused."""
+    arr = np.asarray(values)
+    if arr.dtype.kind == "c":
+        raise TypeError(f"dataset {name!r}: complex values are not stored (split into _real/_imag)")
+    if arr.dtype.kind == "b":
+        return arr.astype(np.int8)
+    if arr.dtype.kind in "US":
+        return np.array([str(v) for v in arr.ravel()], dtype=h5py.string_dtype()).reshape(arr.shape)
+    if arr.dtype.kind not in "iuf":
+        raise TypeError(f"dataset {name!r}: cannot store an array of dtype {arr.dtype}")
+    return arr
+
+
+# --------------------------------------------------------------------------- writing
+
+
+class TrajectoryWriter:
+    """Appends rows to ``/trajectory`` (datasets resizable and chunked along time)."""
+
+    def __init__(self, group: h5py.Group, n_pendula: int, chunk_rows: int = 4096) -> None:
+        if n_pendula < 1:
+            raise ValueError(f"n_pendula must be >= 1, got {n_pendula}")
+        self.n_pendula = int(n_pendula)
+        rows = max(1, int(chunk_rows))
+        rows2d = max(1, min(rows, _CHUNK_BYTES // (8 * self.n_pendula)))
+        n = self.n_pendula
+        self._time = group.create_dataset(
+            "time", shape=(0,), maxshape=(None,), chunks=(rows,), dtype="f8"
+        )
+        self._time.attrs["units"] = "s"
+        self._time.attrs["long_name"] = "time"
+        self._time.make_scale("time")
+        pendulum = group.create_dataset("pendulum", data=np.arange(1, n + 1, dtype=np.int64))
+        pendulum.attrs["units"] = "1"
+        pendulum.attrs["long_name"] = "pendulum index (1 = first of the chain)"
+        pendulum.make_scale("pendulum")
+        self._vars: list[h5py.Dataset] = []
+        for name, units, long_name in (
+            ("angle", "rad", "angle from the vertical"),
+            ("angular_velocity", "rad/s", "angular velocity"),
+        ):
+            ds = group.create_dataset(
+                name, shape=(0, n), maxshape=(None, n), chunks=(rows2d, n), dtype="f8"
+            )
+            ds.attrs["units"] = units
+            ds.attrs["long_name"] = long_name
+            ds.dims[0].attach_scale(self._time)
+            ds.dims[1].attach_scale(pendulum)
+            self._vars.append(ds)
+
+    @property
+    def rows(self) -> int:
+        """Number of rows written so far."""
+        return int(self._time.shape[0])
+
+    def append(self, time: np.ndarray, angle: np.ndarray, angular_velocity: np.ndarray) -> None:
+        """Append k rows: ``time`` (k,), ``angle`` and ``angular_velocity`` (k, n)."""
+        t = np.asarray(time, dtype=float).reshape(-1)
+        k = t.shape[0]
+        blocks = []
+        for name, values in (("angle", angle), ("angular_velocity", angular_velocity)):
+            arr = np.asarray(values)
+            if arr.dtype.kind == "c":
+                raise TypeError(f"{name}: complex values are not stored")
+            arr = arr.astype(float, copy=False)
+            if arr.ndim == 1 and self.n_pendula == 1 and arr.shape[0] == k:
+                arr = arr[:, None]
+            if arr.shape != (k, self.n_pendula):
+                raise ValueError(
+                    f"{name}: expected shape ({k}, {self.n_pendula}), got {arr.shape}"
+                )
+            blocks.append(arr)
+        if k == 0:
+            return
+        start = self.rows
+        self._time.resize((start + k,))
+        self._time[start:] = t
+        for ds, arr in zip(self._vars, blocks):
+            ds.resize((start + k, self.n_pendula))
+            ds[start:, :] = arr
+
+
+class OutputFile:
+    """Context manager for one fpend output file, written atomically.
+
+    Writes into ``.NAME.tmp-XXXX`` in the folder of ``path``; a clean exit renames it onto
+    ``path``, any exception (KeyboardInterrupt included) deletes it and leaves ``path`` alone.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], config_text: str) -> None:
+        self.path = Path(path)
+        self.config_text = str(config_text)
+        self.tmp_path: Path | None = None
+        self._file: h5py.File | None = None
+
+    # -- context management
+
+    def __enter__(self) -> OutputFile:
+        folder = self.path.parent if str(self.path.parent) else Path(".")
+        if self.path.is_dir():
+            raise UsageError(f"{self.path}: is a folder, not an output file name")
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.tmp-", dir=folder)
+        except OSError as err:
+            raise UsageError(f"cannot write in {folder}: {err.strerror or err}") from None
+        os.close(fd)
+        self.tmp_path = Path(tmp)
+        try:
+            self._file = h5py.File(tmp, "w", libver=("v108", "latest"), track_order=True)
+            _set_attrs(
+                self._file,
+                {
+                    "fpend_version": fpend.__version__,
+                    "config": self.config_text,
+                    "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+                },
+            )
+        except BaseException:
+            self._discard()
+            raise
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> bool:
+        if exc_type is not None:
+            self._discard()
+            return False
+        try:
+            assert self._file is not None and self.tmp_path is not None
+            self._file.close()
+            self._file = None
+            _apply_default_mode(self.tmp_path)
+            os.replace(self.tmp_path, self.path)
+            self.tmp_path = None
+        except BaseException:
+            self._discard()
+            raise
+        return False
+
+    def _discard(self) -> None:
+        """Close and delete the temporary file (never touches ``path``)."""
+        if self._file is not None:
+            try:
+                self._file.close()
+            except Exception:  # noqa: BLE001 - best effort while unwinding
+                pass
+            self._file = None
+        if self.tmp_path is not None:
+            try:
+                self.tmp_path.unlink(missing_ok=True)
+            except OSError:
+                pass
+            self.tmp_path = None
+
+    @property
+    def h5(self) -> h5py.File:
+        """The open h5py file (only inside the ``with`` block)."""
+        if self._file is None:
+            raise RuntimeError("OutputFile is not open; use it as a context manager")
+        return self._file
+
+    # -- content
+
+    def set_attrs(self, **attrs: Any) -> None:
+        """Set root attributes (``backend``, ``solve_seconds``, ...); bools become 0/1."""
+        _set_attrs(self.h5, attrs)
+
+    def trajectory_writer(self, n_pendula: int, chunk_rows: int = 4096) -> TrajectoryWriter:
+        """Create ``/trajectory`` and return a writer that appends rows to it."""
+        if TRAJECTORY in self.h5:
+            raise ValueError("the file already holds /trajectory")
+        group = self.h5.create_group(TRAJECTORY, track_order=True)
+        return TrajectoryWriter(group, n_pendula, chunk_rows)
+
+    def write_trajectory(self, traj: Trajectory) -> None:
+        """Write a whole in-memory trajectory."""
+        angle = np.asarray(traj.angle)
+        nt = int(np.shape(traj.time)[0])
+        n = angle.shape[1] if angle.ndim == 2 else 1
+        writer = self.trajectory_writer(n, chunk_rows=min(4096, max(nt, 1)))
+        writer.append(traj.time, traj.angle, traj.angular_velocity)
+
+    def write_modes(self, modes: Modes) -> None:
+        """Write ``/modes``: mode, pendulum, frequency, shape and every extra (dims: mode)."""
+        shape = np.asarray(modes.shape)
+        if shape.dtype.kind == "c" or np.asarray(modes.frequency).dtype.kind == "c":
+            raise TypeError("modes: complex values are not stored (split into _real/_imag)")
+        shape = normalize_shapes(shape)
+        n_modes, n_pendula = shape.shape
+        freq = np.asarray(modes.frequency, dtype=float)
+        if freq.shape != (n_modes,):
+            raise ValueError(f"modes.frequency: expected shape ({n_modes},), got {freq.shape}")
+        data_vars: dict[str, tuple] = {
+            "frequency": (("mode",), freq, "rad/s", {"long_name": "undamped eigenfrequency"}),
+            "shape": (("mode", "pendulum"), shape, "1", {"long_name": "mode shape (unit norm)"}),
+        }
+        for name, q in modes.extra.items():
+            if name in data_vars or name in ("mode", "pendulum"):
+                raise ValueError(f"modes.extra: name {name!r} is reserved")
+            values = np.asarray(q.values)
+            if values.shape != (n_modes,):
+                raise ValueError(
+                    f"modes.extra[{name!r}]: expected shape ({n_modes},), got {values.shape}"
+                )
+            data_vars[name] = (("mode",), values, q.units, {"long_name": q.description or name})
+        self.write_group(
+            MODES,
+            coords={
+                "mode": (np.arange(1, n_modes + 1, dtype=np.int64), "1"),
+                "pendulum": (np.arange(1, n_pendula + 1, dtype=np.int64), "1"),
+            },
+            data_vars=data_vars,
+        )
+
+    def write_group(
+        self,
+        name: str,
+        coords: Mapping[str, tuple],
+        data_vars: Mapping[str, tuple],
+        attrs: Mapping[str, Any] | None = None,
+    ) -> None:
+        """Write an xarray-style group.
+
+        ``coords``: name -> ``(values, units)`` (1-D, the name is its dimension);
+        ``data_vars``: name -> ``(dims, values, units)``; either may carry a 4th item, a dict of
+        extra attributes (e.g. ``long_name``). Every dim of a data var must be a coord.
+        Complex values are refused: store ``NAME_real`` and ``NAME_imag``.
+        """
+        if name in self.h5:
+            raise ValueError(f"the file already holds /{name}")
+        group = self.h5.create_group(name, track_order=True)
+        scales: dict[str, h5py.Dataset] = {}
+        for cname, spec in coords.items():
+            values, units, extra = _unpack(cname, spec, 2)
+            arr = _data_array(cname, values)
+            if arr.ndim != 1:
+                raise ValueError(f"coord {name}/{cname}: must be 1-D, got shape {arr.shape}")
+            ds = group.create_dataset(cname, data=arr)
+            _set_attrs(ds, {"units": str(units), **extra})
+            ds.make_scale(cname)
+            scales[cname] = ds
+        for vname, spec in data_vars.items():
+            if vname in scales:
+                raise ValueError(f"{name}/{vname}: name used by a coord")
+            dims, values, units, extra = _unpack(vname, spec, 3)
+            dims = (dims,) if isinstance(dims, str) else tuple(dims)
+            arr = _data_array(vname, values)
+            if arr.ndim != len(dims):
+                raise ValueError(f"{name}/{vname}: {arr.ndim}-D values for dims {dims}")
+            for axis, dim in enumerate(dims):
+                if dim not in scales:
+                    raise ValueError(f"{name}/{vname}: dim {dim!r} has no coord")
+                if arr.shape[axis] != scales[dim].shape[0]:
+                    raise ValueError(
+                        f"{name}/{vname}: axis {axis} has {arr.shape[axis]} entries, "
+                        f"coord {dim!r} has {scales[dim].shape[0]}"
+                    )
+            ds = group.create_dataset(vname, data=arr)
+            _set_attrs(ds, {"units": str(units), **extra})
+            for axis, dim in enumerate(dims):
+                ds.dims[axis].attach_scale(scales[dim])
+        if attrs:
+            _set_attrs(group, attrs)
+
+
+def _unpack(name: str, spec: tuple, n: int) -> tuple:
+    """Split a coord/data-var spec of ``n`` items plus an optional attrs dict."""
+    spec = tuple(spec)
+    if len(spec) == n:
+        return (*spec, {})
+    if len(spec) == n + 1 and isinstance(spec[-1], Mapping):
+        return spec
+    raise ValueError(f"{name}: expected a tuple of {n} items (plus optional attrs dict)")
+
+
+def _apply_default_mode(path: Path) -> None:
+    """Give the file the permissions a plain ``open`` would (mkstemp makes it 0600)."""
+    try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(path, 0o666 & ~umask)
+    except OSError:
+        pass
+
+
+# --------------------------------------------------------------------------- reading
+
+
+@dataclass
+class FileContents:
+    """What an fpend file holds, as plain numpy arrays.
+
+    ``groups`` maps every other group (path without leading '/') to its datasets, coords
+    included; ``group_dims`` and ``group_units`` give each such dataset's dims and units.
+    """
+
+    path: Path
+    attrs: dict[str, Any] = field(default_factory=dict)
+    trajectory: Trajectory | None = None
+    modes: Modes | None = None
+    groups: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    group_dims: dict[str, dict[str, tuple[str, ...]]] = field(default_factory=dict)
+    group_units: dict[str, dict[str, str]] = field(default_factory=dict)
+
+
+def _decode(value: Any) -> Any:
+    if isinstance(value, bytes):
+        return value.decode("utf-8", "replace")
+    if isinstance(value, np.generic):
+        return _decode(value.item())
+    if isinstance(value, np.ndarray) and value.dtype.kind in "OS":
+        return [_decode(v) for v in value.tolist()]
+    return value
+
+
+def _dims_of(ds: h5py.Dataset) -> tuple[str, ...]:
+    if ds.is_scale:
+        return (ds.name.rsplit("/", 1)[-1],)
+    names = []
+    for i, dim in enumerate(ds.dims):
+        if len(dim) > 0:
+            names.append(dim[0].name.rsplit("/", 1)[-1])
+        else:
+            names.append(dim.label or f"dim_{i}")
+    return tuple(names)
+
+
+def _require(group: h5py.Group, name: str, path: Path) -> h5py.Dataset:
+    obj = group.get(name)
+    if not isinstance(obj, h5py.Dataset):
+        raise UsageError(f"{path}: not a valid fpend file: {group.name} lacks dataset {name!r}")
+    return obj
+
+
+def _read_array(ds: h5py.Dataset) -> np.ndarray:
+    arr = ds[()]
+    if isinstance(arr, np.ndarray) and arr.dtype.kind in "OS":
+        arr = np.array(_decode(arr), dtype=str) if arr.size else arr.astype(str)
+    return np.asarray(arr)
+
+
+def _read_trajectory(group: h5py.Group, path: Path, max_time_samples: int | None) -> Trajectory:
+    time_ds = _require(group, "time", path)
+    nt = time_ds.shape[0]
+    step = 1
+    if max_time_samples is not None and nt > max_time_samples > 0:
+        step = -(-nt // max_time_samples)
+    sel = slice(None, None, step)
+    arrays = [np.asarray(time_ds[sel], dtype=float)]
+    for name in ("angle", "angular_velocity"):
+        arrays.append(np.asarray(_require(group, name, path)[sel], dtype=float))
+    return Trajectory(*arrays)
+
+
+def _read_modes(group: h5py.Group, path: Path) -> Modes:
+    freq = np.asarray(_require(group, "frequency", path)[()], dtype=float)
+    shape = np.asarray(_require(group, "shape", path)[()], dtype=float)
+    extra: dict[str, ModeQuantity] = {}
+    for name, ds in group.items():
+        if name in ("mode", "pendulum", "frequency", "shape") or not isinstance(ds, h5py.Dataset):
+            continue
+        extra[name] = ModeQuantity(
+            values=_read_array(ds),
+            units=str(_decode(ds.attrs.get("units", ""))),
+            description=str(_decode(ds.attrs.get("long_name", ""))),
+        )
+    return Modes(frequency=freq, shape=shape, extra=extra)
+
+
+def read_file(path: str | os.PathLike[str], *, max_time_samples: int | None = None) -> FileContents:
+    """Read an fpend output file; raises UsageError for a missing or foreign file.
+
+    ``max_time_samples`` reads at most that many (evenly strided) trajectory rows, for plotting.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise UsageError(f"{p}: no such file")
+    if not p.is_file():
+        raise UsageError(f"{p}: not a file")
+    try:
+        is_hdf5 = h5py.is_hdf5(p)
+    except OSError:
+        is_hdf5 = False
+    if not is_hdf5:
+        raise UsageError(f"{p}: not an HDF5 file")
+    try:
+        f = h5py.File(p, "r")
+    except OSError as err:
+        raise UsageError(f"{p}: cannot open as HDF5: {err}") from None
+    with f:
+        if "fpend_version" not in f.attrs:
+            raise UsageError(f"{p}: not an fpend output file (no 'fpend_version' attribute)")
+        out = FileContents(path=p, attrs={k: _decode(v) for k, v in f.attrs.items()})
+        if isinstance(f.get(TRAJECTORY), h5py.Group):
+            out.trajectory = _read_trajectory(f[TRAJECTORY], p, max_time_samples)
+        if isinstance(f.get(MODES), h5py.Group):
+            out.modes = _read_modes(f[MODES], p)
+
+        def visit(name: str, obj: h5py.HLObject) -> None:
+            top = name.split("/", 1)[0]
+            if top in (TRAJECTORY, MODES) or not isinstance(obj, h5py.Group):
+                return
+            datasets = {k: v for k, v in obj.items() if isinstance(v, h5py.Dataset)}
+            if not datasets:
+                return
+            out.groups[name] = {k: _read_array(v) for k, v in datasets.items()}
+            out.group_dims[name] = {k: _dims_of(v) for k, v in datasets.items()}
+            out.group_units[name] = {
+                k: str(_decode(v.attrs.get("units", ""))) for k, v in datasets.items()
+            }
+
+        f.visititems(visit)
+    return out
