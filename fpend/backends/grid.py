@@ -32,6 +32,28 @@ def graded_layer(layer_end: float, dt: float, grading: float) -> np.ndarray:
     return layer_end * (np.arange(count + 1) / count) ** grading
 
 
+def _breakpoints(outputs: np.ndarray, layer: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Output times merged with the points of the graded layer, and which are outputs."""
+    breaks = outputs
+    if layer is not None and len(layer) > 1:
+        breaks = np.union1d(outputs, layer[1:])
+    return breaks, np.isin(breaks, outputs)
+
+
+def _split(span: float, dt: float) -> tuple[int, float, float]:
+    """``count`` equal steps of at most dt over span: (count, h, size of the last step).
+
+    A step within 1e-10 relative of dt is taken as exactly dt (and the last as h), so a
+    constant-step run reuses its factorizations.
+    """
+    count = max(1, int(math.ceil(span / dt * (1 - 1e-10))))
+    h = span / count
+    if abs(h - dt) <= 1e-10 * dt:
+        h = dt
+    last = span - (count - 1) * h
+    return count, h, (h if abs(last - h) <= 1e-10 * h else last)
+
+
 def step_points(
     t_end: float, dt: float, outputs: np.ndarray, layer: np.ndarray | None = None
 ) -> Iterator[tuple[float, float, bool]]:
@@ -41,22 +63,38 @@ def step_points(
     most dt; a step within 1e-10 relative of dt is taken as exactly dt, so a constant-step run
     reuses its factorizations.
     """
-    breaks = outputs
-    if layer is not None and len(layer) > 1:
-        inner = layer[1:]
-        breaks = np.union1d(outputs, inner)
-    is_output = np.isin(breaks, outputs)
+    breaks, is_output = _breakpoints(outputs, layer)
     t = 0.0
     for t_next, out in zip(breaks[1:], is_output[1:]):
         span = t_next - t
         if span <= 0.0:
             continue
-        count = max(1, int(math.ceil(span / dt * (1 - 1e-10))))
-        h = span / count
-        if abs(h - dt) <= 1e-10 * dt:
-            h = dt
+        count, h, last = _split(span, dt)
         for k in range(1, count):
             yield t + k * h, h, False
-        last = t_next - (t + (count - 1) * h)
-        yield float(t_next), (h if abs(last - h) <= 1e-10 * h else float(last)), bool(out)
+        yield float(t_next), last, bool(out)
+        t = float(t_next)
+
+
+def step_segments(
+    t_end: float, dt: float, outputs: np.ndarray, layer: np.ndarray | None = None
+) -> Iterator[tuple[float, float, int, bool]]:
+    """The steps of :func:`step_points` run-length encoded: ``(t_segment_end, h, count, is_output)``.
+
+    Each segment is ``count`` equal steps of size h, the last landing exactly on
+    ``t_segment_end``; a compiled kernel walks them without a Python call per step.
+    """
+    breaks, is_output = _breakpoints(outputs, layer)
+    t = 0.0
+    for t_next, out in zip(breaks[1:], is_output[1:]):
+        span = t_next - t
+        if span <= 0.0:
+            continue
+        count, h, last = _split(span, dt)
+        if last == h:
+            yield float(t_next), h, count, bool(out)
+        else:
+            if count > 1:
+                yield t + (count - 1) * h, h, count - 1, False
+            yield float(t_next), last, 1, bool(out)
         t = float(t_next)

@@ -182,11 +182,17 @@ def integrate(
     sink: Sink,
     progress: Progress | None = None,
     chunk_rows: int = 4096,
+    compiled: bool = True,
 ) -> dict[str, float]:
     """Step from 0 to t_end; hand the output samples to ``sink`` in chunks of rows.
 
-    Returns counters (steps taken, smallest step) for the run summary.
+    Returns counters (steps taken, smallest step) for the run summary. Linear models run through
+    the compiled loop of :mod:`.kernel`; the rest (nonlinear Newton, full history) step here.
     """
+    if compiled and compiled_applies(model, options):
+        counters = integrate_compiled(model, options, sink, progress, chunk_rows)
+        if counters is not None:
+            return counters
     outputs, layer, min_step = plan_steps(model, options)
     stepper = TimeStepper(model, options, min_step=min_step)
     n = model.n
@@ -220,6 +226,144 @@ def integrate(
         if progress is not None and steps % report_every == 0:
             progress(t_new)
     flush()
+    if progress is not None:
+        progress(options.t_end)
+    return {"steps": float(steps), "min_step": float(min_step)}
+
+
+# ---- compiled path for linear models --------------------------------------------------------
+
+
+def _ghost_indices(n: int, links: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
+    """(i, j) 0-based with the wall as ghost index n, so that x = arm (q[j] - q[i])."""
+    i_idx, j_idx = [], []
+    for i, j in links:
+        if i == 0 or j == 0:
+            i_idx.append(n)
+            j_idx.append((j or i) - 1)
+        else:
+            i_idx.append(i - 1)
+            j_idx.append(j - 1)
+    return np.array(i_idx, dtype=np.int64), np.array(j_idx, dtype=np.int64)
+
+
+def compiled_applies(model: Model, options: StepperOptions) -> bool:
+    """The compiled loop serves linear models with SOE (or no) memory and a narrow band."""
+    from .linsolve import BANDED_LIMIT
+
+    return model.is_linear and options.history == "soe" and model.bandwidth() <= BANDED_LIMIT
+
+
+def integrate_compiled(
+    model: Model,
+    options: StepperOptions,
+    sink: Sink,
+    progress: Progress | None = None,
+    chunk_rows: int = 4096,
+    steps_per_call: int = 50_000,
+) -> dict[str, float] | None:
+    """:func:`integrate` for linear models through the numba kernel; None if it cannot apply
+    (the step matrix is not positive definite), in which case nothing was handed to ``sink``."""
+    from scipy.special import gamma as gamma_fn
+
+    from . import kernel
+    from .grid import step_segments
+    from .linsolve import to_symmetric_banded
+
+    outputs, layer, min_step = plan_steps(model, options)
+    stepper = TimeStepper(model, options, min_step=min_step)  # builds the SOE kernels
+    n = model.n
+    w = max(model.bandwidth(), 0)
+    k_band = to_symmetric_banded(model.conservative_tangent(stepper.q), w)
+    c_band = to_symmetric_banded(stepper.damping, w)
+    creep = stepper.creep
+    nodes = max((len(t.integral.kernel.rates) for t in creep), default=1)
+    g_rates = np.zeros((max(len(creep), 1), nodes))
+    g_weights = np.zeros_like(g_rates)
+    c_i, c_j, c_arm, c_group, c_c0, c_ca, c_off = ([] for _ in range(7))
+    for g, term in enumerate(creep):
+        kern = term.integral.kernel
+        g_rates[g, : len(kern.rates)] = kern.rates
+        g_weights[g, : len(kern.weights)] = kern.weights
+        elements = term.group.elements
+        i_idx, j_idx = _ghost_indices(n, elements.links)
+        c_i.append(i_idx), c_j.append(j_idx), c_arm.append(elements.arms)
+        c_group.append(np.full(elements.count, g, dtype=np.int64))
+        c_c0.append(term.c0), c_ca.append(term.c_alpha), c_off.append(term.offset)
+
+    def cat(parts: list, dtype=float) -> np.ndarray:
+        return np.concatenate(parts).astype(dtype) if parts else np.zeros(0, dtype=dtype)
+
+    c_i, c_j, c_group = cat(c_i, np.int64), cat(c_j, np.int64), cat(c_group, np.int64)
+    c_arm, c_c0, c_ca, c_off = cat(c_arm), cat(c_c0), cat(c_ca), cat(c_off)
+    g_alpha = np.array([t.group.alpha for t in creep], dtype=float)
+    g_inv_gamma3 = np.array([1.0 / gamma_fn(3.0 - a) for a in g_alpha], dtype=float)
+    c_state = np.zeros((len(c_i), nodes))
+    c_value = np.zeros(len(c_i))
+    c_pend_old, c_pend_new = np.zeros(len(c_i)), np.zeros(len(c_i))
+    g_pwold, g_pwnew = np.zeros_like(g_rates), np.zeros_like(g_rates)
+    hset = model.hereditary
+    h_i, h_j = _ghost_indices(n, hset.links)
+    terms = max(hset.params["term_stiffness"].shape[1], 1) if hset.count else 1
+    h_term_c = np.zeros((hset.count, terms))
+    h_term_rate = np.zeros((hset.count, terms))
+    if hset.count and hset.params["term_stiffness"].shape[1]:
+        h_term_c[:] = hset.params["term_stiffness"]
+        h_term_rate[:] = 1.0 / hset.params["term_relaxation_time"]
+    h_state = np.zeros((hset.count, terms))
+    h_arm = np.asarray(hset.arms, dtype=float)
+    h_long = np.asarray(hset.params["stiffness_long"], dtype=float)
+    q = stepper.q.copy()
+    v = stepper.v.copy()
+    out_q = np.empty((chunk_rows, n))
+    out_v = np.empty((chunk_rows, n))
+
+    pending: list[tuple[float, float, int, bool]] = []
+    handed: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    steps = 0
+
+    def run(batch: list[tuple[float, float, int, bool]]) -> bool:
+        nonlocal steps
+        seg_t = np.array([b[0] for b in batch])
+        seg_h = np.array([b[1] for b in batch])
+        seg_count = np.array([b[2] for b in batch], dtype=np.int64)
+        seg_output = np.array([b[3] for b in batch], dtype=np.bool_)
+        code, where, rows = kernel.run_schedule(
+            seg_h, seg_count, seg_output, q, v, model.inertia, k_band, c_band, w,
+            c_i, c_j, c_arm, c_group, c_c0, c_ca, c_off, g_alpha, g_inv_gamma3, g_rates, g_weights,
+            c_state, c_value, c_pend_old, c_pend_new, g_pwold, g_pwnew, h_i, h_j, h_arm, h_long, h_term_c, h_term_rate, h_state, out_q, out_v,
+        )
+        if code == kernel.ERR_NOT_FINITE:
+            raise NumericalError(f"the solution diverged (non-finite angles) at t = {seg_t[where]:.6g} s")
+        if code == kernel.ERR_NOT_POSITIVE:
+            return False
+        steps += int(seg_count.sum())
+        times = seg_t[seg_output]
+        handed.append((times, out_q[:rows].copy(), out_v[:rows].copy()))
+        return True
+
+    first = (np.array([0.0]), q[None, :].copy(), v[None, :].copy())
+    handed.append(first)
+    batch_steps = batch_outputs = 0
+    t_done = 0.0
+    for segment in step_segments(options.t_end, options.dt, outputs, layer):
+        pending.append(segment)
+        batch_steps += segment[2]
+        batch_outputs += segment[3]
+        if batch_steps >= steps_per_call or batch_outputs >= chunk_rows:
+            if not run(pending):
+                return None
+            t_done = pending[-1][0]
+            pending, batch_steps, batch_outputs = [], 0, 0
+            for chunk in handed:
+                sink(*chunk)
+            handed.clear()
+            if progress is not None:
+                progress(t_done)
+    if pending and not run(pending):
+        return None
+    for chunk in handed:
+        sink(*chunk)
     if progress is not None:
         progress(options.t_end)
     return {"steps": float(steps), "min_step": float(min_step)}

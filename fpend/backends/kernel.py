@@ -1,0 +1,258 @@
+"""Compiled (numba) step loop for linear models with memory: the scheme of :mod:`.timestep`.
+
+The same arithmetic as :class:`fpend.backends.timestep.TimeStepper` for a linear model, fused into
+one loop over the steps of a run-length encoded schedule: O(n M) work per step for the creep
+histories, O(n T) for the hereditary arms, an O(n w^2) banded Cholesky only when the step size
+changes and an O(n w) banded solve otherwise. Elongations use a ghost entry q[n] = 0 for the wall,
+so ``x = arm (q[j] - q[i])`` covers both link kinds. Threading is left to numba's default of none:
+the loop is serial, so no BLAS call runs inside it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+ERR_OK = 0
+ERR_NOT_FINITE = 1
+ERR_NOT_POSITIVE = 2
+
+
+@njit(cache=True)
+def _band_get(ab, w, i, j):
+    if i > j:
+        i, j = j, i
+    if j - i > w:
+        return 0.0
+    return ab[w + i - j, j]
+
+
+@njit(cache=True)
+def _cholesky_banded(ab, w, out):
+    """Upper banded Cholesky (LAPACK 'U' storage) of ab into out; False if not positive definite."""
+    n = ab.shape[1]
+    for j in range(n):
+        for i in range(max(0, j - w), j + 1):
+            s = ab[w + i - j, j]
+            for k in range(max(0, j - w), i):
+                s -= out[w + k - i, i] * out[w + k - j, j]
+            if i < j:
+                out[w + i - j, j] = s / out[w, i]
+            else:
+                if s <= 0.0:
+                    return False
+                out[w, j] = math.sqrt(s)
+    return True
+
+
+@njit(cache=True)
+def _cho_solve_banded(u, w, b, x):
+    n = b.shape[0]
+    for i in range(n):
+        s = b[i]
+        for k in range(max(0, i - w), i):
+            s -= u[w + k - i, i] * x[k]
+        x[i] = s / u[w, i]
+    for i in range(n - 1, -1, -1):
+        s = x[i]
+        for k in range(i + 1, min(n, i + w + 1)):
+            s -= u[w + i - k, k] * x[k]
+        x[i] = s / u[w, i]
+
+
+@njit(cache=True)
+def _sym_band_matvec(ab, w, x, y):
+    n = x.shape[0]
+    for i in range(n):
+        s = 0.0
+        for j in range(max(0, i - w), min(n, i + w + 1)):
+            s += _band_get(ab, w, i, j) * x[j]
+        y[i] = s
+
+
+@njit(cache=True)
+def _exp_weights(rate, h):
+    """(decay, w_old, w_new) of memory.exponential_step_weights for one rate."""
+    z = rate * h
+    decay = math.exp(-z)
+    if z < 1e-3:
+        e1 = 1 - z / 2 + z * z / 6 - z * z * z / 24
+        e2 = 0.5 - z / 6 + z * z / 24 - z * z * z / 120
+    else:
+        em1 = math.expm1(-z)
+        e1 = -em1 / z
+        e2 = (z + em1) / (z * z)
+    w_new = h * e2
+    return decay, h * e1 - w_new, w_new
+
+
+# reassociation lets LLVM vectorize the history sums; no-NaN/no-Inf flags are left out so the
+# divergence check stays meaningful
+FAST = {"reassoc", "contract", "arcp", "nsz"}
+
+
+@njit(cache=True, fastmath=FAST)
+def run_schedule(
+    seg_h, seg_count, seg_output,
+    q, v, inertia, k_band, c_band, w,
+    c_i, c_j, c_arm, c_group, c_c0, c_ca, c_off, g_alpha, g_inv_gamma3, g_rates, g_weights, c_state, c_value,
+    c_pend_old, c_pend_new, g_pwold, g_pwnew,
+    h_i, h_j, h_arm, h_long, h_term_c, h_term_rate, h_state,
+    out_q, out_v,
+):
+    """Advance (q, v) and the histories over the segments; store q, v after each output segment.
+
+    The creep histories are kept one commit behind: ``c_state`` holds the decayed part and
+    ``c_pend_*`` the elongations of the last step, whose weights are ``g_pw*``, so each step
+    reads and writes the n x M history once. Returns (error code, failing segment, rows written).
+    """
+    n = q.shape[0]
+    n_creep = c_i.shape[0]
+    n_hered = h_i.shape[0]
+    n_groups = g_alpha.shape[0]
+    n_nodes = g_rates.shape[1]
+    n_terms = h_term_c.shape[1]
+    qe = np.zeros(n + 1)
+    q1 = np.zeros(n + 1)
+    rhs = np.zeros(n)
+    tmp = np.zeros(n)
+    a_band = np.zeros((w + 1, n))
+    u_band = np.zeros((w + 1, n))
+    g_decay = np.zeros((n_groups, n_nodes))
+    g_wold = np.zeros((n_groups, n_nodes))
+    g_wnew = np.zeros((n_groups, n_nodes))
+    g_aold = np.zeros(n_groups)
+    g_anew = np.zeros(n_groups)
+    t_decay = np.zeros((n_hered, n_terms))
+    t_wold = np.zeros((n_hered, n_terms))
+    t_wnew = np.zeros((n_hered, n_terms))
+    c_coef = np.zeros(n_creep)
+    h_coef = np.zeros(n_hered)
+    c_xold = np.zeros(n_creep)
+    c_basej = np.zeros(n_creep)
+    h_xold = np.zeros(n_hered)
+    h_base = np.zeros((n_hered, n_terms))
+    rows = 0
+    h_prev = -1.0
+    fresh = False
+    for s in range(seg_h.shape[0]):
+        h = seg_h[s]
+        if h != h_prev:
+            # weights for this step size, then the step matrix and its factorization
+            for g in range(n_groups):
+                base = h ** (1.0 - g_alpha[g]) * g_inv_gamma3[g]
+                g_aold[g] = (1.0 - g_alpha[g]) * base
+                g_anew[g] = base
+                for m in range(n_nodes):
+                    g_decay[g, m], g_wold[g, m], g_wnew[g, m] = _exp_weights(g_rates[g, m], h)
+            for e in range(n_hered):
+                coef = 0.5 * h * h_long[e]
+                for t in range(n_terms):
+                    t_decay[e, t], t_wold[e, t], t_wnew[e, t] = _exp_weights(h_term_rate[e, t], h)
+                    coef += h_term_c[e, t] * t_wnew[e, t]
+                h_coef[e] = coef
+            for e in range(n_creep):
+                c_coef[e] = 0.5 * h * c_c0[e] + c_ca[e] * g_anew[c_group[e]]
+            for r in range(w + 1):
+                for col in range(n):
+                    a_band[r, col] = 0.5 * h * k_band[r, col] + c_band[r, col]
+            for col in range(n):
+                a_band[w, col] += 2.0 * inertia[col] / h
+            for e in range(n_creep):
+                _add_link(a_band, w, n, c_i[e], c_j[e], c_arm[e] * c_arm[e] * c_coef[e])
+            for e in range(n_hered):
+                _add_link(a_band, w, n, h_i[e], h_j[e], h_arm[e] * h_arm[e] * h_coef[e])
+            if not _cholesky_banded(a_band, w, u_band):
+                return ERR_NOT_POSITIVE, s, rows
+            h_prev = h
+            fresh = True
+        for step in range(seg_count[s]):
+            for i in range(n):
+                qe[i] = q[i]
+            # rhs = M(2q/h + 2v) - h/2 K q + C q - B^T base
+            _sym_band_matvec(k_band, w, q, rhs)
+            _sym_band_matvec(c_band, w, q, tmp)
+            for i in range(n):
+                rhs[i] = inertia[i] * (2.0 * q[i] / h + 2.0 * v[i]) - 0.5 * h * rhs[i] + tmp[i]
+            for e in range(n_creep):
+                g = c_group[e]
+                x_old = c_arm[e] * (qe[c_j[e]] - qe[c_i[e]])
+                xt = x_old - c_off[e]
+                c_xold[e] = xt
+                acc = 0.0
+                po = c_pend_old[e]
+                pn = c_pend_new[e]
+                for m in range(n_nodes):
+                    d = g_decay[g, m] * (c_state[e, m] + g_pwold[g, m] * po + g_pwnew[g, m] * pn)
+                    c_state[e, m] = d
+                    acc += g_weights[g, m] * d
+                basej = acc + g_aold[g] * xt
+                c_basej[e] = basej
+                memory = basej - g_anew[g] * c_off[e] - c_value[e]
+                force = 0.5 * h * c_c0[e] * x_old + c_ca[e] * memory
+                _scatter(rhs, n, c_i[e], c_j[e], -c_arm[e] * force)
+            for e in range(n_hered):
+                x_old = h_arm[e] * (qe[h_j[e]] - qe[h_i[e]])
+                h_xold[e] = x_old
+                force = 0.5 * h * h_long[e] * x_old
+                for t in range(n_terms):
+                    b = t_decay[e, t] * h_state[e, t] + t_wold[e, t] * x_old
+                    h_base[e, t] = b
+                    force += h_term_c[e, t] * (b - h_state[e, t])
+                _scatter(rhs, n, h_i[e], h_j[e], -h_arm[e] * force)
+            _cho_solve_banded(u_band, w, rhs, q1)
+            q1[n] = 0.0
+            finite = True
+            for i in range(n):
+                if not math.isfinite(q1[i]):
+                    finite = False
+            if not finite:
+                return ERR_NOT_FINITE, s, rows
+            for e in range(n_creep):
+                g = c_group[e]
+                xt = c_arm[e] * (q1[c_j[e]] - q1[c_i[e]]) - c_off[e]
+                c_pend_old[e] = c_xold[e]
+                c_pend_new[e] = xt
+                c_value[e] = c_basej[e] + g_anew[g] * xt
+            if fresh:
+                for g in range(n_groups):
+                    for m in range(n_nodes):
+                        g_pwold[g, m] = g_wold[g, m]
+                        g_pwnew[g, m] = g_wnew[g, m]
+                fresh = False
+            for e in range(n_hered):
+                x_new = h_arm[e] * (q1[h_j[e]] - q1[h_i[e]])
+                for t in range(n_terms):
+                    h_state[e, t] = h_base[e, t] + t_wnew[e, t] * x_new
+            for i in range(n):
+                v[i] = 2.0 * (q1[i] - q[i]) / h - v[i]
+                q[i] = q1[i]
+        if seg_output[s]:
+            for i in range(n):
+                out_q[rows, i] = q[i]
+                out_v[rows, i] = v[i]
+            rows += 1
+    return ERR_OK, seg_h.shape[0], rows
+
+
+@njit(cache=True)
+def _add_link(a_band, w, n, i, j, value):
+    """A += value * b b^T for the link row b (+1 at j, -1 at i; the ghost index n is the wall)."""
+    if i < n:
+        a_band[w, i] += value
+    if j < n:
+        a_band[w, j] += value
+    if i < n and j < n:
+        lo, hi = (i, j) if i < j else (j, i)
+        a_band[w + lo - hi, hi] -= value
+
+
+@njit(cache=True)
+def _scatter(rhs, n, i, j, value):
+    """rhs += value * b for the link row b (+1 at j, -1 at i)."""
+    if j < n:
+        rhs[j] += value
+    if i < n:
+        rhs[i] -= value
