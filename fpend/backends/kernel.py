@@ -18,6 +18,7 @@ from numba import njit
 ERR_OK = 0
 ERR_NOT_FINITE = 1
 ERR_NOT_POSITIVE = 2
+ERR_NEWTON = 3
 
 
 @njit(cache=True)
@@ -96,13 +97,16 @@ FAST = {"reassoc", "contract", "arcp", "nsz"}
 @njit(cache=True, fastmath=FAST)
 def run_schedule(
     seg_h, seg_count, seg_output,
-    q, v, inertia, k_band, c_band, w,
+    q, v, inertia, g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, c_band, w, newton_tol, newton_max,
     c_i, c_j, c_arm, c_group, c_c0, c_ca, c_off, g_alpha, g_inv_gamma3, g_rates, g_weights, c_state, c_value,
     c_pend_old, c_pend_new, g_pwold, g_pwnew,
     h_i, h_j, h_arm, h_long, h_term_c, h_term_rate, h_state,
     out_q, out_v,
 ):
-    """Advance (q, v) and the histories over the segments; store q, v after each output segment.
+    """Advance (q, v) and the histories; springs (s_*) and gravity give the conservative moments f(q)
+    (Newton on them when the model is nonlinear, one solve with a fixed factorization when not).
+
+    Advance (q, v) and the histories over the segments; store q, v after each output segment.
 
     The creep histories are kept one commit behind: ``c_state`` holds the decayed part and
     ``c_pend_*`` the elongations of the last step, whose weights are ``g_pw*``, so each step
@@ -119,6 +123,19 @@ def run_schedule(
     rhs = np.zeros(n)
     tmp = np.zeros(n)
     a_band = np.zeros((w + 1, n))
+    base_band = np.zeros((w + 1, n))
+    j_band = np.zeros((w + 1, n))
+    f_old = np.zeros(n)
+    f_new = np.zeros(n)
+    const = np.zeros(n)
+    resid = np.zeros(n)
+    corr = np.zeros(n + 1)
+    n_springs = s_i.shape[0]
+    linear = not exact_gravity
+    for e in range(n_springs):
+        if s_eps[e] != 0.0:
+            linear = False
+    _conservative(q, g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, qe, f_old)
     u_band = np.zeros((w + 1, n))
     g_decay = np.zeros((n_groups, n_nodes))
     g_wold = np.zeros((n_groups, n_nodes))
@@ -157,25 +174,26 @@ def run_schedule(
                 c_coef[e] = 0.5 * h * c_c0[e] + c_ca[e] * g_anew[c_group[e]]
             for r in range(w + 1):
                 for col in range(n):
-                    a_band[r, col] = 0.5 * h * k_band[r, col] + c_band[r, col]
+                    base_band[r, col] = c_band[r, col]
             for col in range(n):
-                a_band[w, col] += 2.0 * inertia[col] / h
+                base_band[w, col] += 2.0 * inertia[col] / h
             for e in range(n_creep):
-                _add_link(a_band, w, n, c_i[e], c_j[e], c_arm[e] * c_arm[e] * c_coef[e])
+                _add_link(base_band, w, n, c_i[e], c_j[e], c_arm[e] * c_arm[e] * c_coef[e])
             for e in range(n_hered):
-                _add_link(a_band, w, n, h_i[e], h_j[e], h_arm[e] * h_arm[e] * h_coef[e])
-            if not _cholesky_banded(a_band, w, u_band):
-                return ERR_NOT_POSITIVE, s, rows
+                _add_link(base_band, w, n, h_i[e], h_j[e], h_arm[e] * h_arm[e] * h_coef[e])
+            if linear:
+                _tangent(q, 0.5 * h, base_band, w, g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, qe, a_band)
+                if not _cholesky_banded(a_band, w, u_band):
+                    return ERR_NOT_POSITIVE, s, rows
             h_prev = h
             fresh = True
         for step in range(seg_count[s]):
             for i in range(n):
                 qe[i] = q[i]
-            # rhs = M(2q/h + 2v) - h/2 K q + C q - B^T base
-            _sym_band_matvec(k_band, w, q, rhs)
+            # const = M(2q/h + 2v) + h/2 f(q) + C q - B^T base
             _sym_band_matvec(c_band, w, q, tmp)
             for i in range(n):
-                rhs[i] = inertia[i] * (2.0 * q[i] / h + 2.0 * v[i]) - 0.5 * h * rhs[i] + tmp[i]
+                rhs[i] = inertia[i] * (2.0 * q[i] / h + 2.0 * v[i]) + 0.5 * h * f_old[i] + tmp[i]
             for e in range(n_creep):
                 g = c_group[e]
                 x_old = c_arm[e] * (qe[c_j[e]] - qe[c_i[e]])
@@ -202,7 +220,15 @@ def run_schedule(
                     h_base[e, t] = b
                     force += h_term_c[e, t] * (b - h_state[e, t])
                 _scatter(rhs, n, h_i[e], h_j[e], -h_arm[e] * force)
-            _cho_solve_banded(u_band, w, rhs, q1)
+            if linear:
+                # f(q1) = -K q1: (base + h/2 K) q1 = const, factorized once per step size
+                _cho_solve_banded(u_band, w, rhs, q1)
+            else:
+                for i in range(n):
+                    q1[i] = q[i] + h * v[i]
+                if not _newton(q1, rhs, h, base_band, j_band, u_band, w, g_moment, exact_gravity, s_i, s_j,
+                               s_arm, s_c, s_eps, qe, f_new, resid, corr, newton_tol, newton_max):
+                    return ERR_NEWTON, s, rows
             q1[n] = 0.0
             finite = True
             for i in range(n):
@@ -229,6 +255,7 @@ def run_schedule(
             for i in range(n):
                 v[i] = 2.0 * (q1[i] - q[i]) / h - v[i]
                 q[i] = q1[i]
+            _conservative(q, g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, qe, f_old)
         if seg_output[s]:
             for i in range(n):
                 out_q[rows, i] = q[i]
@@ -256,3 +283,61 @@ def _scatter(rhs, n, i, j, value):
         rhs[j] += value
     if i < n:
         rhs[i] -= value
+
+
+@njit(cache=True)
+def _conservative(q, g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, qe, out):
+    """f(q): gravity -m g l sin(phi) (or phi) plus spring moments B^T P, P = -c (x + eps x^3)."""
+    n = q.shape[0]
+    for i in range(n):
+        qe[i] = q[i]
+        out[i] = -g_moment[i] * (math.sin(q[i]) if exact_gravity else q[i])
+    qe[n] = 0.0
+    for e in range(s_i.shape[0]):
+        x = s_arm[e] * (qe[s_j[e]] - qe[s_i[e]])
+        _scatter(out, n, s_i[e], s_j[e], -s_arm[e] * s_c[e] * (x + s_eps[e] * x * x * x))
+
+
+@njit(cache=True)
+def _tangent(q, scale, base_band, w, g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, qe, out):
+    """out = base + scale * (-df/dq): the step Jacobian at q."""
+    n = q.shape[0]
+    for r in range(w + 1):
+        for col in range(n):
+            out[r, col] = base_band[r, col]
+    for i in range(n):
+        qe[i] = q[i]
+        out[w, i] += scale * g_moment[i] * (math.cos(q[i]) if exact_gravity else 1.0)
+    qe[n] = 0.0
+    for e in range(s_i.shape[0]):
+        x = s_arm[e] * (qe[s_j[e]] - qe[s_i[e]])
+        k = s_c[e] * (1.0 + 3.0 * s_eps[e] * x * x)
+        _add_link(out, w, n, s_i[e], s_j[e], scale * s_arm[e] * s_arm[e] * k)
+
+
+@njit(cache=True)
+def _newton(q1, const, h, base_band, j_band, u_band, w, g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps,
+            qe, f_new, resid, corr, tol, max_iter):
+    """Solve base q1 - h/2 f(q1) = const for q1 (in place) by Newton's method."""
+    n = const.shape[0]
+    scale = 1.0
+    for i in range(n):
+        scale = max(scale, 1.0 + abs(q1[i]))
+    for _ in range(max_iter):
+        _conservative(q1[:n], g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, qe, f_new)
+        _sym_band_matvec(base_band, w, q1[:n], resid)
+        for i in range(n):
+            resid[i] = resid[i] - 0.5 * h * f_new[i] - const[i]
+        _tangent(q1[:n], 0.5 * h, base_band, w, g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, qe, j_band)
+        if not _cholesky_banded(j_band, w, u_band):
+            return False
+        _cho_solve_banded(u_band, w, resid, corr)
+        biggest = 0.0
+        for i in range(n):
+            q1[i] -= corr[i]
+            biggest = max(biggest, abs(corr[i]))
+        if not math.isfinite(biggest):
+            return False
+        if biggest <= tol * scale:
+            return True
+    return False

@@ -248,10 +248,10 @@ def _ghost_indices(n: int, links: list[tuple[int, int]]) -> tuple[np.ndarray, np
 
 
 def compiled_applies(model: Model, options: StepperOptions) -> bool:
-    """The compiled loop serves linear models with SOE (or no) memory and a narrow band."""
+    """The compiled loop serves models with SOE (or no) memory and a narrow band."""
     from .linsolve import BANDED_LIMIT
 
-    return model.is_linear and options.history == "soe" and model.bandwidth() <= BANDED_LIMIT
+    return options.history == "soe" and model.bandwidth() <= BANDED_LIMIT
 
 
 def integrate_compiled(
@@ -274,7 +274,12 @@ def integrate_compiled(
     stepper = TimeStepper(model, options, min_step=min_step)  # builds the SOE kernels
     n = model.n
     w = max(model.bandwidth(), 0)
-    k_band = to_symmetric_banded(model.conservative_tangent(stepper.q), w)
+    springs = model.springs
+    s_i, s_j = _ghost_indices(n, springs.links)
+    s_arm = np.asarray(springs.arms, dtype=float)
+    s_c = np.asarray(springs.params["stiffness"], dtype=float)
+    s_eps = np.asarray(springs.params["cubic"], dtype=float)
+    exact_gravity = model.gravity_model == "exact" and model.gravity != 0.0
     c_band = to_symmetric_banded(stepper.damping, w)
     creep = stepper.creep
     nodes = max((len(t.integral.kernel.rates) for t in creep), default=1)
@@ -329,12 +334,17 @@ def integrate_compiled(
         seg_count = np.array([b[2] for b in batch], dtype=np.int64)
         seg_output = np.array([b[3] for b in batch], dtype=np.bool_)
         code, where, rows = kernel.run_schedule(
-            seg_h, seg_count, seg_output, q, v, model.inertia, k_band, c_band, w,
+            seg_h, seg_count, seg_output, q, v, model.inertia, model.gravity_moment, exact_gravity,
+            s_i, s_j, s_arm, s_c, s_eps, c_band, w, NEWTON_TOLERANCE, NEWTON_MAX_ITERATIONS,
             c_i, c_j, c_arm, c_group, c_c0, c_ca, c_off, g_alpha, g_inv_gamma3, g_rates, g_weights,
             c_state, c_value, c_pend_old, c_pend_new, g_pwold, g_pwnew, h_i, h_j, h_arm, h_long, h_term_c, h_term_rate, h_state, out_q, out_v,
         )
         if code == kernel.ERR_NOT_FINITE:
             raise NumericalError(f"the solution diverged (non-finite angles) at t = {seg_t[where]:.6g} s")
+        if code == kernel.ERR_NEWTON:
+            raise NumericalError(
+                f"Newton's method did not converge at t = {seg_t[where]:.6g} s (try a smaller solve.dt)"
+            )
         if code == kernel.ERR_NOT_POSITIVE:
             return False
         steps += int(seg_count.sum())
