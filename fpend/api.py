@@ -82,6 +82,7 @@ def stepper_options(run: Run) -> StepperOptions:
         output_dt=solve.output_step,
         tolerance=solve.tolerance,
         history=solve.history,
+        extrapolate=solve.extrapolate,
     )
 
 
@@ -110,7 +111,8 @@ def simulate(
         start = time.perf_counter()
         counters = backend.simulate(sink, progress)
         solve_seconds = time.perf_counter() - start - io_seconds
-        out.set_attrs(backend=backend.name, solve_seconds=solve_seconds)
+        extra = {"estimated_error": counters["estimated_error"]} if "estimated_error" in counters else {}
+        out.set_attrs(backend=backend.name, solve_seconds=solve_seconds, steps=int(counters.get("steps", 0)), **extra)
     return Summary("simulate", str(path), backend.name, solve_seconds, note, counters)
 
 

@@ -100,9 +100,11 @@ def simulate(config: ConfigArg, output: OutputOpt = None, set_: SetOpt = None, q
         with _progress(run.config.solve.t_end, quiet or json_output) as progress:
             summary = api.simulate(run, output, progress)
         steps = int(summary.counters.get("steps", 0))
+        estimate = summary.counters.get("estimated_error")
+        accuracy = f", estimated max angle error {estimate:.2g} rad (Richardson)" if estimate is not None else ""
         _finish(summary, json_output, quiet,
                 f"simulate: {run.model.n} pendula to t = {run.config.solve.t_end:g} s with {summary.backend}"
-                f" ({summary.note}); {steps} steps, solve {summary.solve_seconds:.3g} s; wrote {summary.output}")
+                f" ({summary.note}); {steps} steps, solve {summary.solve_seconds:.3g} s{accuracy}; wrote {summary.output}")
 
 
 @app.command()

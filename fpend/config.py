@@ -248,6 +248,7 @@ class SolveConfig(_Table):
     output_dt: Positive | None = None
     tolerance: Annotated[Number, Field(gt=0, lt=1)] = 1e-8
     history: Literal["soe", "full"] = "soe"
+    extrapolate: Literal["none", "richardson"] = "none"
 
     @model_validator(mode="after")
     def _check_output_dt(self) -> SolveConfig:

@@ -27,7 +27,7 @@ def output_times(t_end: float, output_dt: float) -> np.ndarray:
 
 
 def graded_layer(layer_end: float, dt: float, grading: float) -> np.ndarray:
-    """Points ``T0 (i/K)^r``, i = 0..K, with the last step close to (at most) dt."""
+    """Points ``T0 (i/K)^r``, i = 0..K, ``K = ceil(r T0/dt)``: the last step close to (at most) dt."""
     count = max(1, int(math.ceil(grading * layer_end / dt)))
     return layer_end * (np.arange(count + 1) / count) ** grading
 
@@ -40,22 +40,22 @@ def _breakpoints(outputs: np.ndarray, layer: np.ndarray | None) -> tuple[np.ndar
     return breaks, np.isin(breaks, outputs)
 
 
-def _split(span: float, dt: float) -> tuple[int, float, float]:
-    """``count`` equal steps of at most dt over span: (count, h, size of the last step).
+def _split(span: float, dt: float, refine: int = 1) -> tuple[int, float, float]:
+    """``refine * ceil(span/dt)`` equal steps over span: (count, h, size of the last step).
 
-    A step within 1e-10 relative of dt is taken as exactly dt (and the last as h), so a
-    constant-step run reuses its factorizations.
+    A step within 1e-10 relative of dt/refine is taken as exactly that (and the last as h), so a
+    constant-step run reuses its factorizations; refine = 2 nests the grid of dt in that of dt/2.
     """
-    count = max(1, int(math.ceil(span / dt * (1 - 1e-10))))
+    count = refine * max(1, int(math.ceil(span / dt * (1 - 1e-10))))
     h = span / count
-    if abs(h - dt) <= 1e-10 * dt:
-        h = dt
+    if abs(h - dt / refine) <= 1e-10 * dt / refine:
+        h = dt / refine
     last = span - (count - 1) * h
     return count, h, (h if abs(last - h) <= 1e-10 * h else last)
 
 
 def step_points(
-    t_end: float, dt: float, outputs: np.ndarray, layer: np.ndarray | None = None
+    t_end: float, dt: float, outputs: np.ndarray, layer: np.ndarray | None = None, refine: int = 1
 ) -> Iterator[tuple[float, float, bool]]:
     """Yield ``(t_new, h, is_output)`` for every step from 0 to t_end.
 
@@ -69,7 +69,7 @@ def step_points(
         span = t_next - t
         if span <= 0.0:
             continue
-        count, h, last = _split(span, dt)
+        count, h, last = _split(span, dt, refine)
         for k in range(1, count):
             yield t + k * h, h, False
         yield float(t_next), last, bool(out)
@@ -77,7 +77,7 @@ def step_points(
 
 
 def step_segments(
-    t_end: float, dt: float, outputs: np.ndarray, layer: np.ndarray | None = None
+    t_end: float, dt: float, outputs: np.ndarray, layer: np.ndarray | None = None, refine: int = 1
 ) -> Iterator[tuple[float, float, int, bool]]:
     """The steps of :func:`step_points` run-length encoded: ``(t_segment_end, h, count, is_output)``.
 
@@ -90,7 +90,7 @@ def step_segments(
         span = t_next - t
         if span <= 0.0:
             continue
-        count, h, last = _split(span, dt)
+        count, h, last = _split(span, dt, refine)
         if last == h:
             yield float(t_next), h, count, bool(out)
         else:

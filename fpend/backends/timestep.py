@@ -16,8 +16,8 @@ take one solve with a factorization reused while the step size repeats.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -46,6 +46,8 @@ class StepperOptions:
     history: str = "soe"
     layer_end: float | None = None  # length T0 of the graded start; None: chosen from the model
     grading: float | None = None  # exponent r of the graded start; None: 2/(2 - alpha) * 1.25
+    extrapolate: str = "none"  # "richardson": combine runs at dt and dt/2 on nested grids
+    refine: int = 1  # internal: every step of the dt grid split into this many
 
 
 def default_grading(model: Model) -> float:
@@ -164,16 +166,124 @@ class TimeStepper:
         )
 
 
+Chunk = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
 def plan_steps(model: Model, options: StepperOptions):
-    """The output times and the step sequence (with the graded layer when creep is present)."""
+    """The output times, the graded layer (creep models only) and the smallest step."""
     outputs = output_times(options.t_end, options.output_dt)
     layer_end = options.layer_end if options.layer_end is not None else default_layer_end(model, options.t_end)
     grading = options.grading if options.grading is not None else default_grading(model)
-    layer = graded_layer(layer_end, options.dt, grading) if (model.creep and layer_end > 0) else None
-    min_step = options.dt
+    layer = None
+    if model.creep and layer_end > 0:
+        # the layer of dt; refinement bisects every step of it (nested grids for Richardson)
+        layer = graded_layer(layer_end, options.dt, grading)
+    min_step = options.dt / options.refine
     if layer is not None:
-        min_step = min(min_step, float(layer[1] - layer[0]))
+        min_step = min(min_step, float(layer[1] - layer[0]) / options.refine)
     return outputs, layer, min_step
+
+
+def python_chunks(
+    model: Model, options: StepperOptions, counters: dict, progress: Progress | None, chunk_rows: int
+) -> Iterator[Chunk]:
+    """Output rows of the Python stepper (any model; the reference for the compiled loop)."""
+    outputs, layer, min_step = plan_steps(model, options)
+    stepper = TimeStepper(model, options, min_step=min_step)
+    rows: list[tuple[float, np.ndarray, np.ndarray]] = [(0.0, stepper.q.copy(), stepper.v.copy())]
+    steps = 0
+    report_every = max(1, int(2e-2 * options.t_end / options.dt))
+    for t_new, h, is_output in step_points(options.t_end, options.dt, outputs, layer, options.refine):
+        stepper.step(h)
+        stepper.t = t_new  # exact breakpoints, no drift
+        steps += 1
+        if is_output:
+            rows.append((t_new, stepper.q.copy(), stepper.v.copy()))
+            if len(rows) == chunk_rows:
+                yield _stack(rows)
+                rows = []
+        if progress is not None and steps % report_every == 0:
+            progress(t_new)
+    if rows:
+        yield _stack(rows)
+    counters.update(steps=float(steps), min_step=float(min_step))
+
+
+def _stack(rows: list[tuple[float, np.ndarray, np.ndarray]]) -> Chunk:
+    return np.array([r[0] for r in rows]), np.array([r[1] for r in rows]), np.array([r[2] for r in rows])
+
+
+def run_chunks(
+    model: Model, options: StepperOptions, counters: dict, progress: Progress | None = None,
+    chunk_rows: int = 4096, compiled: bool = True,
+) -> Iterator[Chunk]:
+    """Output rows of one run at options.dt: the compiled loop where it applies, else Python."""
+    if compiled and compiled_applies(model, options):
+        from .compiled import compiled_chunks
+
+        return compiled_chunks(model, options, counters, progress, chunk_rows)
+    return python_chunks(model, options, counters, progress, chunk_rows)
+
+
+def richardson_chunks(
+    model: Model, options: StepperOptions, counters: dict, progress: Progress | None = None,
+    chunk_rows: int = 4096, compiled: bool = True,
+) -> Iterator[tuple[Chunk, np.ndarray]]:
+    """Richardson extrapolation of runs at dt and dt/2 on nested grids: ``(4 q_fine - q_coarse)/3``.
+
+    The trapezoidal scheme is symmetric, so its error expands in even powers of h for smooth
+    solutions and one extrapolation removes the h^2 term. Yields each combined chunk with the
+    error estimate ``max |q_fine - q_coarse| / 3`` per row (the fine run's own error).
+    """
+    coarse_counters: dict = {}
+    fine_counters: dict = {}
+    coarse = run_chunks(model, replace(options, refine=options.refine), coarse_counters, None, chunk_rows, compiled)
+    fine = run_chunks(model, replace(options, refine=2 * options.refine), fine_counters, progress, chunk_rows, compiled)
+    buffers: list[list[Chunk]] = [[], []]
+    sources = [coarse, fine]
+    done = [False, False]
+
+    def rows(which: int) -> int:
+        return sum(len(c[0]) for c in buffers[which])
+
+    while True:
+        for which in (0, 1):
+            while not done[which] and rows(which) < max(1, rows(1 - which)):
+                try:
+                    buffers[which].append(next(sources[which]))
+                except StopIteration:
+                    done[which] = True
+        count = min(rows(0), rows(1))
+        if count == 0:
+            if all(done) or (done[0] and rows(0) == 0) or (done[1] and rows(1) == 0):
+                break
+            continue
+        (tc, qc, vc), (tf, qf, vf) = (_take(buffers[k], count) for k in (0, 1))
+        if np.any(np.abs(tc - tf) > 1e-9 * max(1.0, options.t_end)):
+            raise RuntimeError("Richardson runs are not on common output times")
+        q = (4.0 * qf - qc) / 3.0
+        v = (4.0 * vf - vc) / 3.0
+        yield (tf, q, v), np.max(np.abs(qf - qc), axis=1) / 3.0
+    counters.update(
+        steps=coarse_counters.get("steps", 0.0) + fine_counters.get("steps", 0.0),
+        min_step=fine_counters.get("min_step", 0.0),
+    )
+
+
+def _take(buffer: list[Chunk], count: int) -> Chunk:
+    """Pop the first ``count`` rows from a list of chunks."""
+    parts: list[Chunk] = []
+    need = count
+    while need:
+        t, q, v = buffer[0]
+        if len(t) <= need:
+            parts.append(buffer.pop(0))
+            need -= len(t)
+        else:
+            parts.append((t[:need], q[:need], v[:need]))
+            buffer[0] = (t[need:], q[need:], v[need:])
+            need = 0
+    return tuple(np.concatenate([p[i] for p in parts]) for i in range(3))  # type: ignore[return-value]
 
 
 def integrate(
@@ -186,194 +296,27 @@ def integrate(
 ) -> dict[str, float]:
     """Step from 0 to t_end; hand the output samples to ``sink`` in chunks of rows.
 
-    Returns counters (steps taken, smallest step) for the run summary. Linear models run through
-    the compiled loop of :mod:`.kernel`; the rest (nonlinear Newton, full history) step here.
+    Returns counters (steps taken, smallest step; with Richardson extrapolation also the largest
+    error estimate ``estimated_error``) for the run summary. Models with SOE (or no) memory and a
+    narrow band run through the compiled loop of :mod:`.compiled`; the rest steps in Python.
     """
-    if compiled and compiled_applies(model, options):
-        counters = integrate_compiled(model, options, sink, progress, chunk_rows)
-        if counters is not None:
-            return counters
-    outputs, layer, min_step = plan_steps(model, options)
-    stepper = TimeStepper(model, options, min_step=min_step)
-    n = model.n
-    times = np.empty(chunk_rows)
-    angles = np.empty((chunk_rows, n))
-    velocities = np.empty((chunk_rows, n))
-    rows = 0
-
-    def store(t: float) -> None:
-        nonlocal rows
-        times[rows], angles[rows], velocities[rows] = t, stepper.q, stepper.v
-        rows += 1
-        if rows == chunk_rows:
-            flush()
-
-    def flush() -> None:
-        nonlocal rows
-        if rows:
-            sink(times[:rows].copy(), angles[:rows].copy(), velocities[:rows].copy())
-            rows = 0
-
-    store(0.0)
-    steps = 0
-    report_every = max(1, int(2e-2 * options.t_end / options.dt))
-    for t_new, h, is_output in step_points(options.t_end, options.dt, outputs, layer):
-        stepper.step(h)
-        stepper.t = t_new  # exact breakpoints, no drift
-        steps += 1
-        if is_output:
-            store(t_new)
-        if progress is not None and steps % report_every == 0:
-            progress(t_new)
-    flush()
+    counters: dict[str, float] = {}
+    if options.extrapolate == "richardson":
+        worst = 0.0
+        for chunk, estimate in richardson_chunks(model, options, counters, progress, chunk_rows, compiled):
+            worst = max(worst, float(np.max(estimate)))
+            sink(*chunk)
+        counters["estimated_error"] = worst
+    else:
+        for chunk in run_chunks(model, options, counters, progress, chunk_rows, compiled):
+            sink(*chunk)
     if progress is not None:
         progress(options.t_end)
-    return {"steps": float(steps), "min_step": float(min_step)}
-
-
-# ---- compiled path for linear models --------------------------------------------------------
-
-
-def _ghost_indices(n: int, links: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
-    """(i, j) 0-based with the wall as ghost index n, so that x = arm (q[j] - q[i])."""
-    i_idx, j_idx = [], []
-    for i, j in links:
-        if i == 0 or j == 0:
-            i_idx.append(n)
-            j_idx.append((j or i) - 1)
-        else:
-            i_idx.append(i - 1)
-            j_idx.append(j - 1)
-    return np.array(i_idx, dtype=np.int64), np.array(j_idx, dtype=np.int64)
+    return counters
 
 
 def compiled_applies(model: Model, options: StepperOptions) -> bool:
-    """The compiled loop serves models with SOE (or no) memory and a narrow band."""
+    """The compiled loop serves models with SOE (or no) memory and a band of at most 64."""
     from .linsolve import BANDED_LIMIT
 
     return options.history == "soe" and model.bandwidth() <= BANDED_LIMIT
-
-
-def integrate_compiled(
-    model: Model,
-    options: StepperOptions,
-    sink: Sink,
-    progress: Progress | None = None,
-    chunk_rows: int = 4096,
-    steps_per_call: int = 50_000,
-) -> dict[str, float] | None:
-    """:func:`integrate` for linear models through the numba kernel; None if it cannot apply
-    (the step matrix is not positive definite), in which case nothing was handed to ``sink``."""
-    from scipy.special import gamma as gamma_fn
-
-    from . import kernel
-    from .grid import step_segments
-    from .linsolve import to_symmetric_banded
-
-    outputs, layer, min_step = plan_steps(model, options)
-    stepper = TimeStepper(model, options, min_step=min_step)  # builds the SOE kernels
-    n = model.n
-    w = max(model.bandwidth(), 0)
-    springs = model.springs
-    s_i, s_j = _ghost_indices(n, springs.links)
-    s_arm = np.asarray(springs.arms, dtype=float)
-    s_c = np.asarray(springs.params["stiffness"], dtype=float)
-    s_eps = np.asarray(springs.params["cubic"], dtype=float)
-    exact_gravity = model.gravity_model == "exact" and model.gravity != 0.0
-    c_band = to_symmetric_banded(stepper.damping, w)
-    creep = stepper.creep
-    nodes = max((len(t.integral.kernel.rates) for t in creep), default=1)
-    g_rates = np.zeros((max(len(creep), 1), nodes))
-    g_weights = np.zeros_like(g_rates)
-    c_i, c_j, c_arm, c_group, c_c0, c_ca, c_off = ([] for _ in range(7))
-    for g, term in enumerate(creep):
-        kern = term.integral.kernel
-        g_rates[g, : len(kern.rates)] = kern.rates
-        g_weights[g, : len(kern.weights)] = kern.weights
-        elements = term.group.elements
-        i_idx, j_idx = _ghost_indices(n, elements.links)
-        c_i.append(i_idx), c_j.append(j_idx), c_arm.append(elements.arms)
-        c_group.append(np.full(elements.count, g, dtype=np.int64))
-        c_c0.append(term.c0), c_ca.append(term.c_alpha), c_off.append(term.offset)
-
-    def cat(parts: list, dtype=float) -> np.ndarray:
-        return np.concatenate(parts).astype(dtype) if parts else np.zeros(0, dtype=dtype)
-
-    c_i, c_j, c_group = cat(c_i, np.int64), cat(c_j, np.int64), cat(c_group, np.int64)
-    c_arm, c_c0, c_ca, c_off = cat(c_arm), cat(c_c0), cat(c_ca), cat(c_off)
-    g_alpha = np.array([t.group.alpha for t in creep], dtype=float)
-    g_inv_gamma3 = np.array([1.0 / gamma_fn(3.0 - a) for a in g_alpha], dtype=float)
-    c_state = np.zeros((len(c_i), nodes))
-    c_value = np.zeros(len(c_i))
-    c_pend_old, c_pend_new = np.zeros(len(c_i)), np.zeros(len(c_i))
-    g_pwold, g_pwnew = np.zeros_like(g_rates), np.zeros_like(g_rates)
-    hset = model.hereditary
-    h_i, h_j = _ghost_indices(n, hset.links)
-    terms = max(hset.params["term_stiffness"].shape[1], 1) if hset.count else 1
-    h_term_c = np.zeros((hset.count, terms))
-    h_term_rate = np.zeros((hset.count, terms))
-    if hset.count and hset.params["term_stiffness"].shape[1]:
-        h_term_c[:] = hset.params["term_stiffness"]
-        h_term_rate[:] = 1.0 / hset.params["term_relaxation_time"]
-    h_state = np.zeros((hset.count, terms))
-    h_arm = np.asarray(hset.arms, dtype=float)
-    h_long = np.asarray(hset.params["stiffness_long"], dtype=float)
-    q = stepper.q.copy()
-    v = stepper.v.copy()
-    out_q = np.empty((chunk_rows, n))
-    out_v = np.empty((chunk_rows, n))
-
-    pending: list[tuple[float, float, int, bool]] = []
-    handed: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    steps = 0
-
-    def run(batch: list[tuple[float, float, int, bool]]) -> bool:
-        nonlocal steps
-        seg_t = np.array([b[0] for b in batch])
-        seg_h = np.array([b[1] for b in batch])
-        seg_count = np.array([b[2] for b in batch], dtype=np.int64)
-        seg_output = np.array([b[3] for b in batch], dtype=np.bool_)
-        code, where, rows = kernel.run_schedule(
-            seg_h, seg_count, seg_output, q, v, model.inertia, model.gravity_moment, exact_gravity,
-            s_i, s_j, s_arm, s_c, s_eps, c_band, w, NEWTON_TOLERANCE, NEWTON_MAX_ITERATIONS,
-            c_i, c_j, c_arm, c_group, c_c0, c_ca, c_off, g_alpha, g_inv_gamma3, g_rates, g_weights,
-            c_state, c_value, c_pend_old, c_pend_new, g_pwold, g_pwnew, h_i, h_j, h_arm, h_long, h_term_c, h_term_rate, h_state, out_q, out_v,
-        )
-        if code == kernel.ERR_NOT_FINITE:
-            raise NumericalError(f"the solution diverged (non-finite angles) at t = {seg_t[where]:.6g} s")
-        if code == kernel.ERR_NEWTON:
-            raise NumericalError(
-                f"Newton's method did not converge at t = {seg_t[where]:.6g} s (try a smaller solve.dt)"
-            )
-        if code == kernel.ERR_NOT_POSITIVE:
-            return False
-        steps += int(seg_count.sum())
-        times = seg_t[seg_output]
-        handed.append((times, out_q[:rows].copy(), out_v[:rows].copy()))
-        return True
-
-    first = (np.array([0.0]), q[None, :].copy(), v[None, :].copy())
-    handed.append(first)
-    batch_steps = batch_outputs = 0
-    t_done = 0.0
-    for segment in step_segments(options.t_end, options.dt, outputs, layer):
-        pending.append(segment)
-        batch_steps += segment[2]
-        batch_outputs += segment[3]
-        if batch_steps >= steps_per_call or batch_outputs >= chunk_rows:
-            if not run(pending):
-                return None
-            t_done = pending[-1][0]
-            pending, batch_steps, batch_outputs = [], 0, 0
-            for chunk in handed:
-                sink(*chunk)
-            handed.clear()
-            if progress is not None:
-                progress(t_done)
-    if pending and not run(pending):
-        return None
-    for chunk in handed:
-        sink(*chunk)
-    if progress is not None:
-        progress(options.t_end)
-    return {"steps": float(steps), "min_step": float(min_step)}

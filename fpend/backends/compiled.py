@@ -1,0 +1,169 @@
+"""Driver of the compiled step loop (:mod:`.kernel`): the model and memory as flat arrays.
+
+The same scheme as :class:`fpend.backends.timestep.TimeStepper`, for models with SOE (or no)
+memory and a band of at most 64. Element sets become index arrays with the wall as a ghost
+entry ``q[n] = 0``, so that ``x = arm (q[j] - q[i])`` for both kinds of link.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+
+import numpy as np
+from scipy.special import gamma as gamma_fn
+
+from ..errors import NumericalError
+from ..model import Model
+from . import kernel
+from .grid import step_segments
+from .linsolve import to_symmetric_banded
+from .timestep import NEWTON_MAX_ITERATIONS, NEWTON_TOLERANCE, Chunk, Progress, StepperOptions, TimeStepper, plan_steps
+
+
+def ghost_indices(n: int, links: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
+    """(i, j) 0-based with the wall as ghost index n, so that x = arm (q[j] - q[i])."""
+    i_idx, j_idx = [], []
+    for i, j in links:
+        if i == 0 or j == 0:
+            i_idx.append(n)
+            j_idx.append((j or i) - 1)
+        else:
+            i_idx.append(i - 1)
+            j_idx.append(j - 1)
+    return np.array(i_idx, dtype=np.int64), np.array(j_idx, dtype=np.int64)
+
+
+def _concat(parts: list[np.ndarray], dtype: type = float) -> np.ndarray:
+    return np.concatenate(parts).astype(dtype) if parts else np.zeros(0, dtype=dtype)
+
+
+class KernelState:
+    """Every array the kernel reads or advances, built once from the model and options."""
+
+    def __init__(self, model: Model, options: StepperOptions, min_step: float) -> None:
+        stepper = TimeStepper(model, options, min_step=min_step)  # builds the SOE kernels
+        n = model.n
+        self.n = n
+        self.w = max(model.bandwidth(), 0)
+        self.q = stepper.q.copy()
+        self.v = stepper.v.copy()
+        self.inertia = model.inertia
+        self.g_moment = model.gravity_moment
+        self.exact_gravity = model.gravity_model == "exact" and model.gravity != 0.0
+        springs = model.springs
+        self.s_i, self.s_j = ghost_indices(n, springs.links)
+        self.s_arm = np.asarray(springs.arms, dtype=float)
+        self.s_c = np.asarray(springs.params["stiffness"], dtype=float)
+        self.s_eps = np.asarray(springs.params["cubic"], dtype=float)
+        self.c_band = to_symmetric_banded(stepper.damping, self.w)
+        self._creep(stepper)
+        self._hereditary(model)
+
+    def _creep(self, stepper: TimeStepper) -> None:
+        creep = stepper.creep
+        nodes = max((len(t.integral.kernel.rates) for t in creep), default=1)
+        self.g_rates = np.zeros((max(len(creep), 1), nodes))
+        self.g_weights = np.zeros_like(self.g_rates)
+        parts: dict[str, list[np.ndarray]] = {k: [] for k in ("i", "j", "arm", "group", "c0", "ca", "off")}
+        for g, term in enumerate(creep):
+            soe = term.integral.kernel
+            self.g_rates[g, : len(soe.rates)] = soe.rates
+            self.g_weights[g, : len(soe.weights)] = soe.weights
+            elements = term.group.elements
+            i_idx, j_idx = ghost_indices(self.n, elements.links)
+            parts["i"].append(i_idx), parts["j"].append(j_idx), parts["arm"].append(elements.arms)
+            parts["group"].append(np.full(elements.count, g, dtype=np.int64))
+            parts["c0"].append(term.c0), parts["ca"].append(term.c_alpha), parts["off"].append(term.offset)
+        self.c_i, self.c_j = _concat(parts["i"], np.int64), _concat(parts["j"], np.int64)
+        self.c_group = _concat(parts["group"], np.int64)
+        self.c_arm, self.c_c0 = _concat(parts["arm"]), _concat(parts["c0"])
+        self.c_ca, self.c_off = _concat(parts["ca"]), _concat(parts["off"])
+        self.g_alpha = np.array([t.group.alpha for t in creep], dtype=float)
+        self.g_inv_gamma3 = np.array([1.0 / gamma_fn(3.0 - a) for a in self.g_alpha], dtype=float)
+        count = len(self.c_i)
+        self.c_state = np.zeros((count, nodes))
+        self.c_value = np.zeros(count)
+        self.c_pend_old, self.c_pend_new = np.zeros(count), np.zeros(count)
+        self.g_pwold, self.g_pwnew = np.zeros_like(self.g_rates), np.zeros_like(self.g_rates)
+
+    def _hereditary(self, model: Model) -> None:
+        hset = model.hereditary
+        self.h_i, self.h_j = ghost_indices(self.n, hset.links)
+        stiffness = hset.params["term_stiffness"]
+        terms = max(stiffness.shape[1], 1) if hset.count else 1
+        self.h_term_c = np.zeros((hset.count, terms))
+        self.h_term_rate = np.zeros((hset.count, terms))
+        if hset.count and stiffness.shape[1]:
+            self.h_term_c[:] = stiffness
+            self.h_term_rate[:] = 1.0 / hset.params["term_relaxation_time"]
+        self.h_state = np.zeros((hset.count, terms))
+        self.h_arm = np.asarray(hset.arms, dtype=float)
+        self.h_long = np.asarray(hset.params["stiffness_long"], dtype=float)
+
+    def run(self, seg_h, seg_count, seg_output, out_q, out_v) -> tuple[int, int, int]:
+        return kernel.run_schedule(
+            seg_h, seg_count, seg_output, self.q, self.v, self.inertia, self.g_moment, self.exact_gravity,
+            self.s_i, self.s_j, self.s_arm, self.s_c, self.s_eps, self.c_band, self.w,
+            NEWTON_TOLERANCE, NEWTON_MAX_ITERATIONS,
+            self.c_i, self.c_j, self.c_arm, self.c_group, self.c_c0, self.c_ca, self.c_off,
+            self.g_alpha, self.g_inv_gamma3, self.g_rates, self.g_weights, self.c_state, self.c_value,
+            self.c_pend_old, self.c_pend_new, self.g_pwold, self.g_pwnew,
+            self.h_i, self.h_j, self.h_arm, self.h_long, self.h_term_c, self.h_term_rate, self.h_state,
+            out_q, out_v,
+        )
+
+
+def compiled_chunks(
+    model: Model,
+    options: StepperOptions,
+    counters: dict,
+    progress: Progress | None = None,
+    chunk_rows: int = 4096,
+    steps_per_call: int = 50_000,
+) -> Iterator[Chunk]:
+    """Output rows of the compiled loop, in chunks; at most ``steps_per_call`` steps per kernel
+    call so that progress and Ctrl-C are seen within a fraction of a second."""
+    outputs, layer, min_step = plan_steps(model, options)
+    state = KernelState(model, options, min_step)
+    out_q = np.empty((chunk_rows, model.n))
+    out_v = np.empty((chunk_rows, model.n))
+    yield np.array([0.0]), state.q[None, :].copy(), state.v[None, :].copy()
+    steps = 0
+    pending: list[tuple[float, float, int, bool]] = []
+    batch_steps = batch_outputs = 0
+
+    def run(batch: list[tuple[float, float, int, bool]]) -> Chunk:
+        nonlocal steps
+        seg_t = np.array([b[0] for b in batch])
+        seg_h = np.array([b[1] for b in batch])
+        seg_count = np.array([b[2] for b in batch], dtype=np.int64)
+        seg_output = np.array([b[3] for b in batch], dtype=np.bool_)
+        code, where, rows = state.run(seg_h, seg_count, seg_output, out_q, out_v)
+        if code == kernel.ERR_NOT_FINITE:
+            raise NumericalError(f"the solution diverged (non-finite angles) at t = {seg_t[where]:.6g} s")
+        if code == kernel.ERR_NEWTON:
+            raise NumericalError(f"Newton's method did not converge at t = {seg_t[where]:.6g} s (try a smaller solve.dt)")
+        if code == kernel.ERR_NOT_POSITIVE:
+            raise NumericalError(
+                f"the step matrix is not positive definite at t = {seg_t[where]:.6g} s "
+                "(an unstable configuration with a large step: try a smaller solve.dt)"
+            )
+        steps += int(seg_count.sum())
+        return seg_t[seg_output], out_q[:rows].copy(), out_v[:rows].copy()
+
+    for segment in step_segments(options.t_end, options.dt, outputs, layer, options.refine):
+        pending.append(segment)
+        batch_steps += segment[2]
+        batch_outputs += segment[3]
+        if batch_steps >= steps_per_call or batch_outputs >= chunk_rows:
+            chunk = run(pending)
+            if len(chunk[0]):
+                yield chunk
+            if progress is not None:
+                progress(pending[-1][0])
+            pending, batch_steps, batch_outputs = [], 0, 0
+    if pending:
+        chunk = run(pending)
+        if len(chunk[0]):
+            yield chunk
+    counters.update(steps=float(steps), min_step=float(min_step))
