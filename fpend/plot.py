@@ -276,7 +276,6 @@ def _group_panels(contents: FileContents) -> list[_Panel]:
     panels: list[_Panel] = []
     for group, data in contents.groups.items():
         dims_of = contents.group_dims[group]
-        units = contents.group_units[group]
         for var, dims in dims_of.items():
             values = data[var]
             if dims == (var,) or values.dtype.kind not in "iuf" or values.size == 0:

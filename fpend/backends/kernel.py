@@ -120,14 +120,13 @@ def run_schedule(
     n_terms = h_term_c.shape[1]
     qe = np.zeros(n + 1)
     q1 = np.zeros(n + 1)
+    dq = np.zeros(n + 1)
     rhs = np.zeros(n)
-    tmp = np.zeros(n)
     a_band = np.zeros((w + 1, n))
     base_band = np.zeros((w + 1, n))
     j_band = np.zeros((w + 1, n))
     f_old = np.zeros(n)
     f_new = np.zeros(n)
-    const = np.zeros(n)
     resid = np.zeros(n)
     corr = np.zeros(n + 1)
     n_springs = s_i.shape[0]
@@ -190,10 +189,11 @@ def run_schedule(
         for step in range(seg_count[s]):
             for i in range(n):
                 qe[i] = q[i]
-            # const = M(2q/h + 2v) + h/2 f(q) + C q - B^T base
-            _sym_band_matvec(c_band, w, q, tmp)
+            # increment form (no cancellation of q1 - q0): rhs = 2 M v + s h f(q) - B^T (base + coef x_old),
+            # s = 1 for a linear model (f(q1) = f(q) - K dq), 1/2 with Newton on f(q + dq)
+            share = h if linear else 0.5 * h
             for i in range(n):
-                rhs[i] = inertia[i] * (2.0 * q[i] / h + 2.0 * v[i]) + 0.5 * h * f_old[i] + tmp[i]
+                rhs[i] = 2.0 * inertia[i] * v[i] + share * f_old[i]
             for e in range(n_creep):
                 g = c_group[e]
                 x_old = c_arm[e] * (qe[c_j[e]] - qe[c_i[e]])
@@ -209,26 +209,28 @@ def run_schedule(
                 basej = acc + g_aold[g] * xt
                 c_basej[e] = basej
                 memory = basej - g_anew[g] * c_off[e] - c_value[e]
-                force = 0.5 * h * c_c0[e] * x_old + c_ca[e] * memory
+                force = 0.5 * h * c_c0[e] * x_old + c_ca[e] * memory + c_coef[e] * x_old
                 _scatter(rhs, n, c_i[e], c_j[e], -c_arm[e] * force)
             for e in range(n_hered):
                 x_old = h_arm[e] * (qe[h_j[e]] - qe[h_i[e]])
                 h_xold[e] = x_old
-                force = 0.5 * h * h_long[e] * x_old
+                force = (0.5 * h * h_long[e] + h_coef[e]) * x_old
                 for t in range(n_terms):
                     b = t_decay[e, t] * h_state[e, t] + t_wold[e, t] * x_old
                     h_base[e, t] = b
                     force += h_term_c[e, t] * (b - h_state[e, t])
                 _scatter(rhs, n, h_i[e], h_j[e], -h_arm[e] * force)
             if linear:
-                # f(q1) = -K q1: (base + h/2 K) q1 = const, factorized once per step size
-                _cho_solve_banded(u_band, w, rhs, q1)
+                # (base + h/2 K) dq = rhs, factorized once per step size
+                _cho_solve_banded(u_band, w, rhs, dq)
             else:
                 for i in range(n):
-                    q1[i] = q[i] + h * v[i]
-                if not _newton(q1, rhs, h, base_band, j_band, u_band, w, g_moment, exact_gravity, s_i, s_j,
+                    dq[i] = h * v[i]
+                if not _newton(q, dq, q1, rhs, h, base_band, j_band, u_band, w, g_moment, exact_gravity, s_i, s_j,
                                s_arm, s_c, s_eps, qe, f_new, resid, corr, newton_tol, newton_max):
                     return ERR_NEWTON, s, rows
+            for i in range(n):
+                q1[i] = q[i] + dq[i]
             q1[n] = 0.0
             finite = True
             for i in range(n):
@@ -253,7 +255,7 @@ def run_schedule(
                 for t in range(n_terms):
                     h_state[e, t] = h_base[e, t] + t_wnew[e, t] * x_new
             for i in range(n):
-                v[i] = 2.0 * (q1[i] - q[i]) / h - v[i]
+                v[i] = 2.0 * dq[i] / h - v[i]
                 q[i] = q1[i]
             _conservative(q, g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, qe, f_old)
         if seg_output[s]:
@@ -316,25 +318,27 @@ def _tangent(q, scale, base_band, w, g_moment, exact_gravity, s_i, s_j, s_arm, s
 
 
 @njit(cache=True)
-def _newton(q1, const, h, base_band, j_band, u_band, w, g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps,
-            qe, f_new, resid, corr, tol, max_iter):
-    """Solve base q1 - h/2 f(q1) = const for q1 (in place) by Newton's method."""
+def _newton(q, dq, trial, const, h, base_band, j_band, u_band, w, g_moment, exact_gravity, s_i, s_j, s_arm, s_c,
+            s_eps, qe, f_new, resid, corr, tol, max_iter):
+    """Solve base dq - h/2 f(q + dq) = const for the increment dq (in place) by Newton's method."""
     n = const.shape[0]
     scale = 1.0
     for i in range(n):
-        scale = max(scale, 1.0 + abs(q1[i]))
+        scale = max(scale, 1.0 + abs(q[i]))
     for _ in range(max_iter):
-        _conservative(q1[:n], g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, qe, f_new)
-        _sym_band_matvec(base_band, w, q1[:n], resid)
+        for i in range(n):
+            trial[i] = q[i] + dq[i]
+        _conservative(trial[:n], g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, qe, f_new)
+        _sym_band_matvec(base_band, w, dq[:n], resid)
         for i in range(n):
             resid[i] = resid[i] - 0.5 * h * f_new[i] - const[i]
-        _tangent(q1[:n], 0.5 * h, base_band, w, g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, qe, j_band)
+        _tangent(trial[:n], 0.5 * h, base_band, w, g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, qe, j_band)
         if not _cholesky_banded(j_band, w, u_band):
             return False
         _cho_solve_banded(u_band, w, resid, corr)
         biggest = 0.0
         for i in range(n):
-            q1[i] -= corr[i]
+            dq[i] -= corr[i]
             biggest = max(biggest, abs(corr[i]))
         if not math.isfinite(biggest):
             return False

@@ -15,7 +15,6 @@ take one solve with a factorization reused while the step size repeats.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 
@@ -112,21 +111,21 @@ class TimeStepper:
         return (sp.diags(2.0 * self.inertia / h) + self.damping + self._memory_matrix(coefs)).tocsr()
 
     def step(self, h: float) -> None:
-        """Advance (t, q, v) and every memory by one step of size h."""
+        """Advance (t, q, v) and every memory by one step of size h.
+
+        Solved for the increment dq = q1 - q0 (forming q1 - q0 from q1 would lose eps |q| / h of
+        the velocity per step): with the memory impulses ``B^T (base + coef B q1)``,
+        ``(2M/h + C + sum B^T coef B) dq - h/2 [f(q0 + dq) - f(q0)] = 2 M v0 + h f(q0) - B^T (base + coef x0)``.
+        """
         model = self.model
         q0, v0 = self.q, self.v
-        predictions = [term.predict(elements.elongation(q0), h) for term, elements in self._terms]
         memory_force = np.zeros(model.n)
-        for (_, elements), (base, _) in zip(self._terms, predictions):
-            memory_force += elements.moments(base)
-        coefs = [coef for _, coef in predictions]
-        # residual R(q1) = M(2(q1-q0)/h - 2 v0) - h/2 (f0 + f(q1)) + C (q1 - q0) + B^T(base + coef B q1)
-        constant = (
-            self.inertia * (2.0 * q0 / h + 2.0 * v0)
-            + 0.5 * h * self._f_old
-            + self.damping @ q0
-            - memory_force
-        )
+        coefs = []
+        for term, elements in self._terms:
+            x0 = elements.elongation(q0)
+            base, coef = term.predict(x0, h)
+            memory_force += elements.moments(base + coef * x0)
+            coefs.append(coef)
         if self.linear:
             factor = self._factor_cache.get(h)
             if factor is None:
@@ -135,32 +134,36 @@ class TimeStepper:
                 if len(self._factor_cache) > 8:
                     self._factor_cache.clear()
                 self._factor_cache[h] = factor
-            # f(q1) = -K q1 exactly, so the residual is linear: one solve
-            q1 = factor.solve(constant)
+            # f(q0 + dq) = f(q0) - K dq exactly: one solve
+            dq = factor.solve(2.0 * self.inertia * v0 + h * self._f_old - memory_force)
         else:
-            q1 = self._newton(q0 + h * v0, h, constant, self._base_matrix(h, coefs))
-        if not np.all(np.isfinite(q1)):
+            constant = 2.0 * self.inertia * v0 + 0.5 * h * self._f_old - memory_force
+            dq = self._newton(h * v0, h, constant, self._base_matrix(h, coefs))
+        if not np.all(np.isfinite(dq)):
             raise NumericalError(f"the solution diverged (non-finite angles) at t = {self.t + h:.6g} s")
+        q1 = q0 + dq
         for (term, elements) in self._terms:
             term.commit(elements.elongation(q1), h)
-        self.v = 2.0 * (q1 - q0) / h - v0
+        self.v = 2.0 * dq / h - v0
         self.q = q1
         self._f_old = model.conservative_moments(q1)
         self.t += h
 
     def _newton(self, guess: np.ndarray, h: float, constant: np.ndarray, base_matrix: sp.csr_matrix) -> np.ndarray:
+        """Newton's method on the increment: base dq - h/2 f(q0 + dq) = constant."""
         model = self.model
-        q1 = guess
-        scale = 1.0 + np.max(np.abs(guess))
+        dq = guess
+        scale = 1.0 + np.max(np.abs(self.q))
         for _ in range(NEWTON_MAX_ITERATIONS):
-            residual = base_matrix @ q1 - 0.5 * h * model.conservative_moments(q1) - constant
-            jacobian = base_matrix + 0.5 * h * model.conservative_tangent(q1)
+            trial = self.q + dq
+            residual = base_matrix @ dq - 0.5 * h * model.conservative_moments(trial) - constant
+            jacobian = base_matrix + 0.5 * h * model.conservative_tangent(trial)
             correction = Factorization(jacobian, self.bandwidth).solve(residual)
-            q1 = q1 - correction
-            if not np.all(np.isfinite(q1)):
+            dq = dq - correction
+            if not np.all(np.isfinite(dq)):
                 break
             if np.max(np.abs(correction)) <= NEWTON_TOLERANCE * scale:
-                return q1
+                return dq
         raise NumericalError(
             f"Newton's method did not converge at t = {self.t + h:.6g} s (try a smaller solve.dt)"
         )
