@@ -111,6 +111,8 @@ def simulate(
         start = time.perf_counter()
         counters = backend.simulate(sink, progress)
         solve_seconds = time.perf_counter() - start - io_seconds
+        for name, (coords, data_vars, attrs) in backend.groups.items():
+            out.write_group(name, coords, data_vars, attrs)
         extra = {"estimated_error": counters["estimated_error"]} if "estimated_error" in counters else {}
         out.set_attrs(backend=backend.name, solve_seconds=solve_seconds, steps=int(counters.get("steps", 0)), **extra)
     return Summary("simulate", str(path), backend.name, solve_seconds, note, counters)
@@ -143,3 +145,52 @@ def modes(run: Run, output: str | os.PathLike | None = None) -> Summary:
         out.write_modes(result)
         out.set_attrs(backend="modal", solve_seconds=solve_seconds)
     return Summary("modes", str(path), "modal", solve_seconds, counters={"modes": float(len(result.frequency))})
+
+
+def surface(run: Run, output: str | os.PathLike | None = None) -> Summary:
+    """Creep-mode surfaces T1(t, alpha), T1~(t, alpha) of one decoupled mode (MODEL.md §4,
+    the papers' Figs. 4-5), written to `/surface` with dims (alpha, time).
+
+    The mode's coefficients a (creep) and b (elastic) come from the model, decoupled as the series
+    back end does; alpha runs over `[surface]` (both ends allowed: alpha = 0 and 1 are the classical
+    oscillators). The times are those of [solve].
+    """
+    from .backends import series
+    from .backends.grid import output_times
+
+    settings = run.config.surface
+    if settings is None:
+        raise run.loaded.error("surface", "the config has no [surface] table (alpha_count = ..., mode = ...)")
+    try:
+        plan = series.decompose(run.model)
+    except series.SeriesRefusal as err:
+        raise run.loaded.error("surface", f"the model does not decouple into creep modes: {err}") from None
+    creeping = [s for s in range(plan.n) if plan.a[s] > 0]
+    if not creeping:
+        raise run.loaded.error("surface", "no mode of this model has a creep term (no creep element stretches)")
+    index = (settings.mode - 1) if settings.mode is not None else creeping[0]
+    if index >= plan.n or plan.a[index] <= 0:
+        raise run.loaded.error("surface.mode", f"mode {index + 1} has no creep term (creeping modes: "
+                                                + ", ".join(str(s + 1) for s in creeping) + ")")
+    a, b = float(plan.a[index]), float(plan.b[index])
+    alphas = settings.alpha_values()
+    times = output_times(run.config.solve.t_end, run.config.solve.output_step)
+    start = time.perf_counter()
+    t1, t1tilde = series.creep_mode_surface(
+        alphas, a / b, times, b, run.config.solve.tolerance, derivative=plan.derivative
+    )
+    solve_seconds = time.perf_counter() - start
+    path = default_output(run, output)
+    with OutputFile(path, run.loaded.text) as out:
+        out.write_group(
+            "surface",
+            {"alpha": (alphas, "1"), "time": (times, "s")},
+            {
+                "T1": (("alpha", "time"), t1, "1", {"long_name": "creeping mode T1(t, alpha): xi(0) = 1, xi'(0) = 0"}),
+                "T1tilde": (("alpha", "time"), t1tilde, "s", {"long_name": "creeping mode T1~(t, alpha): xi(0) = 0, xi'(0) = 1"}),
+            },
+            {"kinetic_ratio": a / b, "a": a, "b": b, "mode": index + 1, "derivative": plan.derivative},
+        )
+        out.set_attrs(backend="series", solve_seconds=solve_seconds)
+    note = f"mode {index + 1}: a = {a:.6g}, b = {b:.6g}, a/b = {a / b:.6g}"
+    return Summary("surface", str(path), "series", solve_seconds, note, {"alphas": float(len(alphas))})

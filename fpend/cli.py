@@ -100,11 +100,12 @@ def simulate(config: ConfigArg, output: OutputOpt = None, set_: SetOpt = None, q
         with _progress(run.config.solve.t_end, quiet or json_output) as progress:
             summary = api.simulate(run, output, progress)
         steps = int(summary.counters.get("steps", 0))
+        work = f"{steps} steps, " if steps else ""
         estimate = summary.counters.get("estimated_error")
         accuracy = f", estimated max angle error {estimate:.2g} rad (Richardson)" if estimate is not None else ""
         _finish(summary, json_output, quiet,
                 f"simulate: {run.model.n} pendula to t = {run.config.solve.t_end:g} s with {summary.backend}"
-                f" ({summary.note}); {steps} steps, solve {summary.solve_seconds:.3g} s{accuracy}; wrote {summary.output}")
+                f" ({summary.note}); {work}solve {summary.solve_seconds:.3g} s{accuracy}; wrote {summary.output}")
 
 
 @app.command()
@@ -118,6 +119,20 @@ def modes(config: ConfigArg, output: OutputOpt = None, set_: SetOpt = None, quie
         summary = api.modes(run, output)
         _finish(summary, json_output, quiet,
                 f"modes: {run.model.n} modes of the elastic part; wrote {summary.output}")
+
+
+@app.command()
+def surface(config: ConfigArg, output: OutputOpt = None, set_: SetOpt = None, quiet: QuietOpt = False,
+            json_output: JsonOpt = False) -> None:
+    """Creep-mode surfaces T1(t, alpha), T1~(t, alpha) over [surface] alphas; writes group /surface."""
+    from . import api
+
+    with _reported(json_output):
+        run = api.load(config, set_ or ())
+        summary = api.surface(run, output)
+        _finish(summary, json_output, quiet,
+                f"surface: {int(summary.counters['alphas'])} alphas x {run.config.solve.t_end:g} s ({summary.note}),"
+                f" solve {summary.solve_seconds:.3g} s; wrote {summary.output}")
 
 
 @app.command()

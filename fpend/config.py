@@ -268,6 +268,23 @@ class OutputConfig(_Table):
     file: Annotated[Text, Field(min_length=1)] | None = None
 
 
+class SurfaceConfig(_Table):
+    """``[surface]``: creep-mode surfaces T1(t, alpha), T1~(t, alpha) of one decoupled mode
+    (MODEL.md §4, the papers' Figs. 4-5) for `fpend surface`; the times are those of [solve]."""
+
+    alpha_count: Annotated[Int, Field(ge=2)] = 21
+    alphas: list[Annotated[Number, Field(ge=0, le=1)]] | None = None
+    mode: Annotated[Int, Field(ge=1)] | None = None
+
+    def alpha_values(self) -> np.ndarray:
+        """The alphas: the list if given, else alpha_count values evenly over [0, 1], ends included."""
+        import numpy as np
+
+        if self.alphas is not None:
+            return np.asarray(self.alphas, dtype=float)
+        return np.linspace(0.0, 1.0, self.alpha_count)
+
+
 class Config(_Table):
     """The whole validated config."""
 
@@ -277,6 +294,7 @@ class Config(_Table):
     initial: InitialConfig = Field(default_factory=InitialConfig)
     solve: SolveConfig
     output: OutputConfig = Field(default_factory=OutputConfig)
+    surface: SurfaceConfig | None = None
 
     @model_validator(mode="before")
     @classmethod

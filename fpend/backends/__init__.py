@@ -8,9 +8,16 @@ and the time stepper otherwise.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from typing import Any
+
+import numpy as np
 
 from ..model import Model
+from .grid import output_times
 from .timestep import Progress, Sink, StepperOptions, integrate
+
+# an extra output group: (coords, data_vars, attrs) in the form of hdf5.OutputFile.write_group
+Group = tuple[dict[str, tuple], dict[str, tuple], dict[str, Any]]
 
 
 class Backend(ABC):
@@ -21,6 +28,7 @@ class Backend(ABC):
     def __init__(self, model: Model, options: StepperOptions) -> None:
         self.model = model
         self.options = options
+        self.groups: dict[str, Group] = {}  # extra output groups filled by simulate()
 
     @classmethod
     @abstractmethod
@@ -45,10 +53,44 @@ class TimestepBackend(Backend):
         return integrate(self.model, self.options, sink, progress)
 
 
-REGISTRY: dict[str, type[Backend]] = {"timestep": TimestepBackend}
+class SeriesBackend(Backend):
+    """The papers' series per decoupled mode of a homogeneous creep chain, in arbitrary precision
+    (MODEL.md §4); also writes the creeping modes T1, T1~ of every mode to ``/series``."""
+
+    name = "series"
+
+    @classmethod
+    def refusal(cls, model: Model) -> str | None:
+        from . import series
+
+        return series.refusal(model)
+
+    def simulate(self, sink: Sink, progress: Progress | None = None) -> dict[str, float]:
+        from . import series
+
+        times = output_times(self.options.t_end, self.options.output_dt)
+        plan = series.decompose(self.model)
+        counters: dict[str, float] = {}
+        q, v, t1, t1tilde = series.solve(self.model, times, self.options.tolerance, counters=counters)
+        sink(times, q, v)
+        modes = np.arange(1, plan.n + 1)
+        self.groups["series"] = (
+            {"mode": (modes, "1"), "time": (times, "s"), "pendulum": (np.arange(1, plan.n + 1), "1")},
+            {
+                "T1": (("mode", "time"), t1, "1", {"long_name": "creeping mode T1(t): response to xi(0) = 1, xi'(0) = 0"}),
+                "T1tilde": (("mode", "time"), t1tilde, "s", {"long_name": "creeping mode T1~(t): response to xi(0) = 0, xi'(0) = 1"}),
+                "a": (("mode",), plan.a, "s^-2", {"long_name": "a_s: creep coefficient of the mode (xi'' + b xi + a D^alpha xi = 0)"}),
+                "b": (("mode",), plan.b, "s^-2", {"long_name": "b_s: elastic coefficient of the mode"}),
+                "shape": (("mode", "pendulum"), plan.shapes.T, "1", {"long_name": "mode shapes (eigenvectors of L), q = shape^T xi"}),
+            },
+            {"alpha": float(plan.alpha) if plan.alpha is not None else -1.0, "derivative": plan.derivative},
+        )
+        return {"modes": float(plan.n), **{k: float(v) for k, v in counters.items() if isinstance(v, (int, float))}}
+
+
+REGISTRY: dict[str, type[Backend]] = {"timestep": TimestepBackend, "series": SeriesBackend}
 NOT_YET = {
     "modal": "the exact modal/Laplace back end for simulate is not implemented yet; use backend = \"timestep\"",
-    "series": "the series back end is not implemented yet; use backend = \"timestep\"",
 }
 AUTO_ORDER: list[str] = []  # exact routes tried before the stepper, best first
 
