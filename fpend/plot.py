@@ -269,12 +269,31 @@ def plot_group_var(
     ax.set_title(f"/{group}/{var}")
 
 
+def plot_creeping_modes(fig: Figure | SubFigure, data: dict[str, np.ndarray]) -> None:
+    """`/series`: T1(t) and T1~(t) of each mode (MODEL.md §4), lines labelled with a_s and b_s."""
+    time = np.asarray(data["time"], dtype=float)
+    axes = fig.subplots(1, 2, sharex=True)
+    modes = range(min(np.shape(data["T1"])[0], MAX_LINES))
+    for name, ax, units in ((("T1", axes[0], "1")), ("T1tilde", axes[1], "s")):
+        for s in modes:
+            label = f"mode {s + 1}: a = {data['a'][s]:.3g}, b = {data['b'][s]:.3g}" if "a" in data else f"mode {s + 1}"
+            ax.plot(time, data[name][s], lw=1.0, label=label)
+        ax.set_xlabel(_label("time", "s"))
+        ax.set_ylabel(_label("T1~" if name == "T1tilde" else "T1", units))
+        ax.set_title("creeping mode " + ("T1~ (xi'(0) = 1)" if name == "T1tilde" else "T1 (xi(0) = 1)"))
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize="small")
+
+
 # --------------------------------------------------------------------------- dispatch
 
 
 def _group_panels(contents: FileContents) -> list[_Panel]:
     panels: list[_Panel] = []
     for group, data in contents.groups.items():
+        if group == "series" and {"T1", "T1tilde", "time"} <= set(data):
+            panels.append(_Panel(4.0, lambda sf, d=data: plot_creeping_modes(sf, d)))
+            continue
         dims_of = contents.group_dims[group]
         for var, dims in dims_of.items():
             values = data[var]

@@ -87,6 +87,9 @@ def test_simulate_series_backend_writes_creeping_modes(tmp_path):
         # mode 1 (in phase) never stretches the link: a = 0, a harmonic at w0t
         assert f["series/a"][0] == 0.0
         assert np.max(np.abs(f["series/T1"][0] - np.cos(np.sqrt(p["w2"]) * data["t"]))) < 1e-10
+    drawn = fpend("plot", str(tmp_path / "b.h5"), "-o", str(tmp_path / "b.png"), cwd=tmp_path)
+    assert drawn.returncode == 0, drawn.stderr
+    assert (tmp_path / "b.png").stat().st_size > 10_000
 
 
 def test_series_refusal_is_a_config_error(tmp_path):
