@@ -97,6 +97,7 @@ def simulate(
         raise run.loaded.error("solve.backend", note)
     path = default_output(run, output)
     backend = backend_class(run.model, stepper_options(run))
+    backend.prepare()
     with OutputFile(path, run.loaded.text) as out:
         writer = out.trajectory_writer(run.model.n)
         # the sink's I/O time is measured and taken off, so solve_seconds is the solve alone
@@ -124,7 +125,9 @@ def solve_trajectory(run: Run, progress: Callable[[float], None] | None = None) 
     if backend_class is None:
         raise run.loaded.error("solve.backend", note)
     chunks: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    backend_class(run.model, stepper_options(run)).simulate(
+    backend = backend_class(run.model, stepper_options(run))
+    backend.prepare()
+    backend.simulate(
         lambda t, q, v: chunks.append((t, q, v)), progress
     )
     return Trajectory(*(np.concatenate([c[i] for c in chunks]) for i in range(3)))

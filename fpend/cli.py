@@ -82,6 +82,13 @@ def _progress(t_end: float, quiet: bool) -> Iterator[Callable[[float], None] | N
         yield lambda t: bar.update(task, completed=t)
 
 
+def _notes(run, quiet: bool) -> None:
+    from .describe import warnings
+
+    for text in warnings(run.config, run.model):
+        _say(f"fpend: note: {text}", quiet)
+
+
 def _finish(summary, json_output: bool, quiet: bool, text: str) -> None:
     if json_output:
         print(json.dumps(summary.as_dict()))
@@ -97,6 +104,7 @@ def simulate(config: ConfigArg, output: OutputOpt = None, set_: SetOpt = None, q
 
     with _reported(json_output):
         run = api.load(config, set_ or ())
+        _notes(run, quiet or json_output)
         with _progress(run.config.solve.t_end, quiet or json_output) as progress:
             summary = api.simulate(run, output, progress)
         steps = int(summary.counters.get("steps", 0))

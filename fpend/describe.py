@@ -63,6 +63,20 @@ def _link_text(link: tuple[int, int]) -> str:
     return f"{i}-{j}"
 
 
+def warnings(config, model: Model) -> list[str]:
+    """Things that are valid but probably not meant: elements that act on no link."""
+    notes = []
+    chain = default_links(model.n, config.system.ends)
+    for index, element in enumerate(config.element):
+        links = element.links if element.links is not None else chain
+        if not links:
+            notes.append(
+                f"element {index} ({element.kind}) acts on no link: {model.n} pendulum(s) with ends = "
+                f"\"{config.system.ends}\" have no chain or wall link (use ends = \"fixed-free\" or links = [[0, 1]])"
+            )
+    return notes
+
+
 def describe(config, model: Model) -> list[str]:
     """Lines describing the derived model (links, elements, normalized frequencies, back ends)."""
     n = model.n
@@ -118,4 +132,5 @@ def describe(config, model: Model) -> list[str]:
     backends += [f"{name}: {why}" for name, why in NOT_YET.items()]
     lines.append("back ends: " + "; ".join(backends))
     lines.append(f"auto takes: {AUTO_ORDER[0] if AUTO_ORDER else 'timestep'}")
+    lines += [f"note: {text}" for text in warnings(config, model)]
     return lines

@@ -35,6 +35,9 @@ class Backend(ABC):
     def refusal(cls, model: Model) -> str | None:
         """Why this back end cannot solve ``model`` (None when it can)."""
 
+    def prepare(self) -> None:
+        """Start-up work that is not the solve (imports, loading compiled code); untimed."""
+
     @abstractmethod
     def simulate(self, sink: Sink, progress: Progress | None = None) -> dict[str, float]:
         """Solve from 0 to t_end, handing output rows to ``sink``; return run counters."""
@@ -48,6 +51,14 @@ class TimestepBackend(Backend):
     @classmethod
     def refusal(cls, model: Model) -> str | None:
         return None
+
+    def prepare(self) -> None:
+        from .timestep import compiled_applies
+
+        if compiled_applies(self.model, self.options):
+            from .compiled import warm_up
+
+            warm_up(self.model, self.options)
 
     def simulate(self, sink: Sink, progress: Progress | None = None) -> dict[str, float]:
         return integrate(self.model, self.options, sink, progress)
@@ -64,6 +75,9 @@ class SeriesBackend(Backend):
         from . import series
 
         return series.refusal(model)
+
+    def prepare(self) -> None:
+        import mpmath  # noqa: F401  (the import is start-up, not solve)
 
     def simulate(self, sink: Sink, progress: Progress | None = None) -> dict[str, float]:
         from . import series

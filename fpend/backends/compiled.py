@@ -167,3 +167,12 @@ def compiled_chunks(
         if len(chunk[0]):
             yield chunk
     counters.update(steps=float(steps), min_step=float(min_step))
+
+
+def warm_up(model: Model, options: StepperOptions) -> None:
+    """Load (or compile) the kernel for this model's argument types without stepping, so that a
+    timed solve measures the solve alone (numba loads its cache on the first call)."""
+    _, _, min_step = plan_steps(model, options)
+    state = KernelState(model, options, min_step)
+    empty = np.zeros(0)
+    state.run(empty, np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.bool_), np.empty((1, model.n)), np.empty((1, model.n)))

@@ -31,6 +31,7 @@ Sink = Callable[[np.ndarray, np.ndarray, np.ndarray], None]
 Progress = Callable[[float], None]
 
 NEWTON_MAX_ITERATIONS = 30
+CHUNK_BYTES = 1 << 22  # output rows are handed on in chunks of about this many bytes per array
 NEWTON_TOLERANCE = 1e-13
 
 
@@ -220,7 +221,12 @@ def run_chunks(
     model: Model, options: StepperOptions, counters: dict, progress: Progress | None = None,
     chunk_rows: int = 4096, compiled: bool = True,
 ) -> Iterator[Chunk]:
-    """Output rows of one run at options.dt: the compiled loop where it applies, else Python."""
+    """Output rows of one run at options.dt: the compiled loop where it applies, else Python.
+
+    Chunks hold at most ``chunk_rows`` rows and about 4 MiB per array, so memory stays flat
+    however many rows a run writes.
+    """
+    chunk_rows = max(16, min(chunk_rows, CHUNK_BYTES // (8 * max(model.n, 1))))
     if compiled and compiled_applies(model, options):
         from .compiled import compiled_chunks
 
