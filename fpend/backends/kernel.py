@@ -149,7 +149,8 @@ def run_schedule(
     c_xold = np.zeros(n_creep)
     c_basej = np.zeros(n_creep)
     h_xold = np.zeros(n_hered)
-    h_base = np.zeros((n_hered, n_terms))
+    t_cd = np.zeros((n_hered, n_terms))
+    t_cw = np.zeros((n_hered, n_terms))
     rows = 0
     h_prev = -1.0
     fresh = False
@@ -168,6 +169,8 @@ def run_schedule(
                 for t in range(n_terms):
                     t_decay[e, t], t_wold[e, t], t_wnew[e, t] = _exp_weights(h_term_rate[e, t], h)
                     coef += h_term_c[e, t] * t_wnew[e, t]
+                    t_cd[e, t] = h_term_c[e, t] * (t_decay[e, t] - 1.0)
+                    t_cw[e, t] = h_term_c[e, t] * t_wold[e, t]
                 h_coef[e] = coef
             for e in range(n_creep):
                 c_coef[e] = 0.5 * h * c_c0[e] + c_ca[e] * g_anew[c_group[e]]
@@ -216,9 +219,8 @@ def run_schedule(
                 h_xold[e] = x_old
                 force = (0.5 * h * h_long[e] + h_coef[e]) * x_old
                 for t in range(n_terms):
-                    b = t_decay[e, t] * h_state[e, t] + t_wold[e, t] * x_old
-                    h_base[e, t] = b
-                    force += h_term_c[e, t] * (b - h_state[e, t])
+                    # c (H(t+h) - H(t)) without x(t+h): c (decay - 1) H + c w_old x_old
+                    force += t_cd[e, t] * h_state[e, t] + t_cw[e, t] * x_old
                 _scatter(rhs, n, h_i[e], h_j[e], -h_arm[e] * force)
             if linear:
                 # (base + h/2 K) dq = rhs, factorized once per step size
@@ -253,7 +255,7 @@ def run_schedule(
             for e in range(n_hered):
                 x_new = h_arm[e] * (q1[h_j[e]] - q1[h_i[e]])
                 for t in range(n_terms):
-                    h_state[e, t] = h_base[e, t] + t_wnew[e, t] * x_new
+                    h_state[e, t] = t_decay[e, t] * h_state[e, t] + t_wold[e, t] * h_xold[e] + t_wnew[e, t] * x_new
             for i in range(n):
                 v[i] = 2.0 * dq[i] / h - v[i]
                 q[i] = q1[i]
