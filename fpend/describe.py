@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .backends import AUTO_ORDER, NOT_YET
+from .backends import REGISTRY, choose_backend
 from .backends.modal import elastic_eigenproblem
 from .config import CreepElement, DamperElement, HereditaryElement, SpringElement
 from .model import WALL, Model, default_links
@@ -128,9 +128,11 @@ def describe(config, model: Model) -> list[str]:
     freqs = np.sqrt(np.clip(values, 0, None))
     shown = ", ".join(f"{w:.6g}" for w in freqs[:10]) + (" ..." if n > 10 else "")
     lines.append(f"elastic eigenfrequencies (momentary stiffness): {shown} rad/s")
-    backends = ["timestep (any model)", "modes: elastic modes"]
-    backends += [f"{name}: {why}" for name, why in NOT_YET.items()]
-    lines.append("back ends: " + "; ".join(backends))
-    lines.append(f"auto takes: {AUTO_ORDER[0] if AUTO_ORDER else 'timestep'}")
+    lines.append("back ends:")
+    for name, backend in REGISTRY.items():
+        reason = backend.refusal(model)
+        lines.append(f"  {name}: " + ("applies" if reason is None else f"does not apply ({reason})"))
+    chosen, _ = choose_backend("auto", model)
+    lines.append(f"  auto takes: {chosen.name if chosen else 'none'}")
     lines += [f"note: {text}" for text in warnings(config, model)]
     return lines

@@ -102,22 +102,46 @@ class SeriesBackend(Backend):
         return {"modes": float(plan.n), **{k: float(v) for k, v in counters.items() if isinstance(v, (int, float))}}
 
 
-REGISTRY: dict[str, type[Backend]] = {"timestep": TimestepBackend, "series": SeriesBackend}
-NOT_YET = {
-    "modal": "the exact modal/Laplace back end for simulate is not implemented yet; use backend = \"timestep\"",
-}
-AUTO_ORDER: list[str] = []  # exact routes tried before the stepper, best first
+class ModalBackend(Backend):
+    """Exact solution of a linear time-invariant model at every output time, without stepping:
+    residues at the principal-sheet poles plus the branch-cut integral of the (matrix) resolvent,
+    decoupled into modes where the link matrices share eigenvectors (:mod:`.laplace`)."""
+
+    name = "modal"
+
+    @classmethod
+    def refusal(cls, model: Model) -> str | None:
+        from . import laplace
+
+        return laplace.refusal(model)
+
+    def simulate(self, sink: Sink, progress: Progress | None = None) -> dict[str, float]:
+        from . import laplace
+
+        times = output_times(self.options.t_end, self.options.output_dt)
+        system = laplace.linear_system(self.model)
+        # the solve's cost does not grow with t_end; chunks keep the sink's memory bounded
+        q, v = laplace.solve(system, times, self.options.tolerance)
+        sink(times, q, v)
+        if progress is not None:
+            progress(self.options.t_end)
+        return {"output_times": float(len(times))}
+
+
+REGISTRY: dict[str, type[Backend]] = {"timestep": TimestepBackend, "modal": ModalBackend, "series": SeriesBackend}
+AUTO_ORDER: list[str] = ["modal"]  # exact routes tried before the stepper, best first
 
 
 def choose_backend(name: str, model: Model) -> tuple[type[Backend] | None, str]:
     """The back-end class for `solve.backend` = name, or None with the reason it cannot run."""
     if name == "auto":
+        reasons = []
         for candidate in AUTO_ORDER:
-            if REGISTRY[candidate].refusal(model) is None:
-                return REGISTRY[candidate], f"auto chose {candidate}"
-        return REGISTRY["timestep"], "auto chose timestep"
-    if name in NOT_YET:
-        return None, NOT_YET[name]
+            reason = REGISTRY[candidate].refusal(model)
+            if reason is None:
+                return REGISTRY[candidate], f"auto chose {candidate}: the model is linear and time-invariant"
+            reasons.append(reason)
+        return REGISTRY["timestep"], "auto chose timestep" + (f" ({reasons[0]})" if reasons else "")
     backend = REGISTRY[name]
     reason = backend.refusal(model)
     return (None, reason) if reason else (backend, name)

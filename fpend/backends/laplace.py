@@ -543,13 +543,19 @@ class _Block:
             amplitude = amplitude.real.astype(complex)
         return _Pole(complex(p), U, Ginv, amplitude, 1.0 if real else 2.0, defective)
 
+    def relative_eigenvalues(self, x: np.ndarray) -> np.ndarray:
+        """Eigenvalues of (x, M)."""
+        if self.nb == 1:
+            return np.array([x[0, 0] / self.mass[0, 0]])
+        return la.eigvalsh(x, self.mass)
+
     def elastic_frequency_bound(self) -> float:
         """A radius R beyond which Z(p) has no root (Rayleigh-quotient bound)."""
         gam = {}
         for (kind, par), x in zip(self.kinds, self.X):
             if kind == "m":
                 continue
-            ev = la.eigvalsh(x, self.mass)
+            ev = self.relative_eigenvalues(x)
             gam[(kind, par)] = max(float(np.max(ev)), 0.0)
         hmax = sum(v for (k, _), v in gam.items() if k == "h")
         x = 1.0 + sum(gam.values())
@@ -1205,7 +1211,7 @@ def _feature_scales(block: _Block, t_max: float) -> tuple[float, float]:
     powers = {"m": 2.0, "c": 1.0, "k": 0.0}
     entries = []
     for (kind, par), x in zip(block.kinds, block.X):
-        ev = la.eigvalsh(x, block.mass)
+        ev = block.relative_eigenvalues(x)
         pos = ev[ev > 1e-14 * max(np.max(np.abs(ev)), 1e-300)]
         if pos.size == 0:
             continue
@@ -1289,12 +1295,11 @@ def _near_cut_singularities(block: _Block) -> list[tuple[complex, np.ndarray]]:
 class _CutQuadrature:
     """Trapezoidal rule for the branch-cut integral of one creep block."""
 
-    def __init__(self, block: _Block, t_min: float, t_max: float) -> None:
+    def __init__(self, block: _Block, s0: float, s_hi: float) -> None:
         self.block = block
         self.singular = _near_cut_singularities(block)
-        lo, hi = _feature_scales(block, t_max)
-        self.s0 = min(lo, 0.0) - 4.0
-        self.s_hi = max(math.log(46.0 / t_min), min(hi, 0.0)) + 1.0
+        self.s0 = s0
+        self.s_hi = s_hi
         # x(s) = s - exp(-(s - s0)) reaches LOG_R_MIN at s_lo
         target = -LOG_R_MIN + self.s0
         u = math.log(max(target, 1.0))
@@ -1350,10 +1355,17 @@ def _probe_times(times: np.ndarray) -> np.ndarray:
     return positive[index]
 
 
-def _cut(block: _Block, times: np.ndarray, tol_q: float, tol_v: float):
-    """Converged cut quadrature for one block: returns (quadrature, step h)."""
+def _cut_range(block: _Block, t_min: float, t_max: float) -> tuple[float, float]:
+    """(s0, s_hi) of the cut quadrature: compression left of every feature, r up to 46 / t_min."""
+    lo, hi = _feature_scales(block, t_max)
+    return min(lo, 0.0) - 4.0, max(math.log(46.0 / t_min), min(hi, 0.0)) + 1.0
+
+
+def _cut(block: _Block, times: np.ndarray, tol_q: float, tol_v: float, s0: float, s_hi: float):
+    """Converged cut quadrature for one block: returns (quadrature, step h). Blocks sharing s0
+    and s_hi share their nodes (nested grids s_lo + k h, h = 2^-j / 2)."""
     positive = times[times > 0]
-    quad = _CutQuadrature(block, float(np.min(positive)), float(np.max(positive)))
+    quad = _CutQuadrature(block, s0, s_hi)
     probes = _probe_times(times)
     basis_norm = float(np.max(np.sum(np.abs(block.basis), axis=1)))
     h = 0.5
@@ -1401,37 +1413,113 @@ def _solve(system: LinearSystem, times, tolerance: float = 1e-10, decouple: bool
     times = np.asarray(times, dtype=float).ravel()
     if np.any(times < 0) or not np.all(np.isfinite(times)):
         raise ValueError("times must be finite and non-negative")
-    n = system.n
-    q = np.zeros((times.size, n))
-    v = np.zeros((times.size, n))
     if analysis is None:
         analysis = _analyse(system, decouple)
-    for basis, a0, b0 in analysis.rigid:
-        q += (a0[None, :] + times[:, None] * b0[None, :]) @ basis.T
-        v += np.broadcast_to(b0, (times.size, b0.size)) @ basis.T
-    scale_q, scale_v = _scales(analysis)
-    tol_q = 0.2 * tolerance * scale_q / math.sqrt(max(1, sum(b.has_cut for b in analysis.blocks)))
-    tol_v = 0.2 * tolerance * scale_v / math.sqrt(max(1, sum(b.has_cut for b in analysis.blocks)))
-    positive = times > 0
-    chunk = 4096
-    for block in analysis.blocks:
-        quad = None
-        if block.has_cut and np.any(positive) and (scale_q > 0 or scale_v > 0):
-            quad, h = _cut(block, times, max(tol_q, 1e-300), max(tol_v, 1e-300))
-        t_top = float(np.max(times)) if times.size else 0.0
-        contours = _contours(block, t_top, tolerance)
-        for start in range(0, times.size, chunk):
-            t = times[start : start + chunk]
-            xq, xv = _pole_part(block, t, contours)
-            if quad is not None:
-                cq, cv = quad.evaluate(t, h)
-                xq, xv = xq + cq, xv + cv
-            q[start : start + chunk] += xq @ block.basis.T
-            v[start : start + chunk] += xv @ block.basis.T
+    terms = _Terms.build(analysis, times, tolerance)
+    q, v = terms.evaluate(times)
     zero = times == 0
     q[zero] = system.q0
     v[zero] = system.v0
     return q, v
+
+
+@dataclass
+class _Terms:
+    """Everything q(t), v(t) is summed from, in pendulum coordinates, shared by all blocks:
+    exponentials e^{p t} (poles and contour nodes), the cut nodes e^{-r t}, the exactly
+    integrated near-cut pole parts, and rigid motions."""
+
+    p: np.ndarray  # (K,) complex
+    c: np.ndarray  # (K, n) complex: q gets Re(c e^{p t}), v Re(p c e^{p t})
+    r: np.ndarray  # (M,) cut nodes
+    wq: np.ndarray  # (M, n): q gets e^{-r t} wq
+    wv: np.ndarray  # (M, n)
+    sp: np.ndarray  # (S,) near-cut poles subtracted from the cut integrand
+    sc: np.ndarray  # (S, n) their residues
+    rigid: list[tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+    @classmethod
+    def build(cls, analysis: _Analysis, times: np.ndarray, tolerance: float) -> "_Terms":
+        n = analysis.system.n
+        scale_q, scale_v = _scales(analysis)
+        cut_blocks = [b for b in analysis.blocks if b.has_cut]
+        tol_q = 0.2 * tolerance * scale_q / math.sqrt(max(1, len(cut_blocks)))
+        tol_v = 0.2 * tolerance * scale_v / math.sqrt(max(1, len(cut_blocks)))
+        positive = times[times > 0]
+        t_top = float(np.max(times)) if times.size else 0.0
+        ps, cs = [np.zeros(0, dtype=complex)], [np.zeros((0, n), dtype=complex)]
+        for block in analysis.blocks:
+            contours = _contours(block, t_top, tolerance)
+            covered = {m for contour in contours for m in contour.members}
+            single = [pole for k, pole in enumerate(block.poles) if k not in covered]
+            bad = [pole for pole in single if pole.defective]
+            if bad:
+                raise NumericalError(f"the root p = {bad[0].p:.6g} of the Laplace denominator is defective (a repeated "
+                                     "root); perturb a parameter slightly or use backend = \"timestep\"")
+            if single:
+                ps.append(np.array([pole.p for pole in single]))
+                cs.append(np.array([pole.weight * pole.amplitude for pole in single]) @ block.basis.T)
+            for contour in contours:
+                ps.append(contour.nodes)
+                cs.append((contour.weights[:, None] * contour.values) @ block.basis.T)
+        nodes: dict[int, int] = {}
+        r_list: list[float] = []
+        wq_rows: list[np.ndarray] = []
+        wv_rows: list[np.ndarray] = []
+        sps, scs = [np.zeros(0, dtype=complex)], [np.zeros((0, n), dtype=complex)]
+        if cut_blocks and positive.size and (scale_q > 0 or scale_v > 0):
+            t_min, t_max = float(np.min(positive)), float(np.max(positive))
+            ranges = [_cut_range(b, t_min, t_max) for b in cut_blocks]
+            s0 = min(lo for lo, _ in ranges)
+            s_hi = max(hi for _, hi in ranges)
+            finest = 0.5 / 2**14
+            for block in cut_blocks:
+                quad, h = _cut(block, times, max(tol_q, 1e-300), max(tol_v, 1e-300), s0, s_hi)
+                keys = np.rint((quad.s - quad.s_lo) / finest).astype(np.int64)
+                weighted = (h * quad.g) @ block.basis.T  # (nodes, n)
+                for key, radius, row in zip(keys, quad.r, weighted):
+                    at = nodes.get(int(key))
+                    if at is None:
+                        nodes[int(key)] = len(r_list)
+                        r_list.append(float(radius))
+                        wq_rows.append(-row)
+                        wv_rows.append(radius * row)
+                    else:
+                        wq_rows[at] = wq_rows[at] - row
+                        wv_rows[at] = wv_rows[at] + radius * row
+                if quad.singular:
+                    sps.append(np.array([pole for pole, _ in quad.singular]))
+                    scs.append(np.array([residue for _, residue in quad.singular]) @ block.basis.T)
+        wq = np.array(wq_rows).reshape(-1, n)
+        wv = np.array(wv_rows).reshape(-1, n)
+        return cls(np.concatenate(ps), np.concatenate(cs), np.array(r_list), wq, wv,
+                   np.concatenate(sps), np.concatenate(scs), analysis.rigid)
+
+    def evaluate(self, times: np.ndarray, chunk: int = 2048) -> tuple[np.ndarray, np.ndarray]:
+        n = self.c.shape[1]
+        q = np.zeros((times.size, n))
+        v = np.zeros((times.size, n))
+        for start in range(0, times.size, chunk):
+            t = times[start : start + chunk]
+            e = np.exp(np.outer(t, self.p))
+            qq = (e @ self.c).real
+            vv = (e @ (self.p[:, None] * self.c)).real
+            if self.r.size:
+                ec = np.exp(-np.outer(t, self.r))
+                qq += ec @ self.wq
+                vv += ec @ self.wv
+            if self.sp.size:
+                positive = t > 0
+                tp = t[positive]
+                ee = _exp_e1(np.outer(tp, self.sp))  # int_0^inf e^{-r t}/(-r - p) dr = -e^{p t} E1(p t)
+                qq[positive] += (ee @ self.sc).imag / math.pi
+                vv[positive] += ((self.sp[None, :] * ee - 1.0 / tp[:, None]) @ self.sc).imag / math.pi
+            for basis, a0, b0 in self.rigid:
+                qq += (a0[None, :] + t[:, None] * b0[None, :]) @ basis.T
+                vv += np.broadcast_to(b0 @ basis.T, (t.size, n))
+            q[start : start + chunk] = qq
+            v[start : start + chunk] = vv
+        return q, v
 
 
 def principal_roots(system: LinearSystem, tolerance: float = 1e-10) -> Spectrum:

@@ -1,0 +1,86 @@
+"""Back-end routing (`solve.backend`) and agreement of the three routes (MODEL.md §4)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from fpend.api import Run, solve_trajectory
+from fpend.backends import choose_backend
+from fpend.config import parse_config_text
+from fpend.model import build_model
+
+CHAIN = """
+[system]
+pendula = {n}
+gravity = 1.0
+gravity_model = "{gravity}"
+[[element]]
+kind = "spring"
+arm = 1.0
+stiffness = 0.5
+[[element]]
+kind = "creep"
+arm = 1.0
+c_alpha = 0.4
+alpha = 0.6
+[initial]
+angle = {angle}
+[solve]
+backend = "{backend}"
+t_end = {t_end}
+dt = 1e-3
+output_dt = 0.05
+tolerance = 1e-10
+extrapolate = "richardson"
+"""
+
+
+def run_of(text: str) -> Run:
+    loaded = parse_config_text(text, "<test>")
+    return Run(loaded, build_model(loaded.config))
+
+
+def chain(backend: str, n: int = 20, gravity: str = "linear", t_end: float = 10.0) -> Run:
+    angle = [round(float(0.1 * np.sin(1.3 * k)), 4) for k in range(n)]
+    return run_of(CHAIN.format(n=n, gravity=gravity, angle=angle, backend=backend, t_end=t_end))
+
+
+def test_three_routes_agree_on_a_chain_of_20():
+    """modal (residues + cut), series (mpmath) and timestep (Richardson) on one homogeneous creep
+    chain: the exact two to 1e-10, the stepper to its own accuracy (1e-7 here)."""
+    results = {name: solve_trajectory(chain(name)) for name in ("modal", "series", "timestep")}
+    scale = np.max(np.abs(results["modal"].angle))
+    assert np.allclose(results["modal"].time, results["timestep"].time, rtol=0, atol=1e-12)
+    assert np.max(np.abs(results["modal"].angle - results["series"].angle)) <= 1e-10 * scale
+    assert np.max(np.abs(results["modal"].angle - results["timestep"].angle)) <= 1e-7 * scale
+    assert np.max(np.abs(results["modal"].angular_velocity - results["series"].angular_velocity)) <= 1e-9 * scale
+
+
+def test_auto_takes_modal_for_linear_and_timestep_otherwise():
+    linear, _ = choose_backend("auto", chain("auto").model)
+    assert linear.name == "modal"
+    nonlinear, note = choose_backend("auto", chain("auto", gravity="exact").model)
+    assert nonlinear.name == "timestep" and "gravity" in note
+
+
+def test_auto_says_which_back_end_it_took(tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(chain("auto", n=3).loaded.text)
+    out = subprocess.run([sys.executable, "-m", "fpend", "simulate", str(cfg)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "auto chose modal" in out.stderr
+
+
+@pytest.mark.parametrize("backend", ["modal", "series"])
+def test_exact_back_ends_refuse_nonlinear_models_with_the_key(backend, tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(chain(backend, n=3, gravity="exact").loaded.text)
+    out = subprocess.run([sys.executable, "-m", "fpend", "simulate", str(cfg)], capture_output=True, text=True)
+    assert out.returncode == 2
+    [line] = out.stderr.strip().splitlines()
+    assert "solve.backend" in line and "c.toml:" in line and "Traceback" not in out.stderr
+    assert not (tmp_path / "c.h5").exists()
