@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from .backends import choose_backend
-from .backends.modal import elastic_modes
+from .backends.modal import dissipative_modes, elastic_modes, is_dissipative
 from .backends.timestep import StepperOptions
 from .config import LoadedConfig, load_config
 from .hdf5 import OutputFile
@@ -134,20 +134,36 @@ def solve_trajectory(run: Run, progress: Callable[[float], None] | None = None) 
 
 
 def compute_modes(run: Run) -> Modes:
-    """Elastic modes of the linearized model (MODEL.md §3-4)."""
-    return elastic_modes(run.model)
+    """Modes of the model linearized about rest (MODEL.md §3-4): elastic frequencies and shapes,
+    and for dissipative models the damped frequency, decay rate, damping ratio and creeping part
+    of each mode (see :func:`fpend.backends.modal.dissipative_modes`)."""
+    return _modes_and_relaxation(run)[0]
+
+
+def _modes_and_relaxation(run: Run) -> tuple[Modes, np.ndarray]:
+    if is_dissipative(run.model):
+        return dissipative_modes(run.model, run.config.solve.tolerance)
+    return elastic_modes(run.model), np.zeros(0)
 
 
 def modes(run: Run, output: str | os.PathLike | None = None) -> Summary:
-    """Modal analysis, written to `/modes`."""
+    """Modal analysis, written to `/modes` (and `/relaxation` for real roots)."""
     path = default_output(run, output)
     start = time.perf_counter()
-    result = compute_modes(run)
+    result, relaxation = _modes_and_relaxation(run)
     solve_seconds = time.perf_counter() - start
     with OutputFile(path, run.loaded.text) as out:
         out.write_modes(result)
+        if relaxation.size:
+            out.write_group(
+                "relaxation",
+                {"root": (np.arange(1, relaxation.size + 1), "1")},
+                {"rate": (("root",), relaxation, "1/s", {"long_name": "real principal-sheet roots p = -rate"})},
+            )
         out.set_attrs(backend="modal", solve_seconds=solve_seconds)
-    return Summary("modes", str(path), "modal", solve_seconds, counters={"modes": float(len(result.frequency))})
+    note = ("elastic frequencies and shapes, principal-sheet roots of the linearized model"
+            if "damped_frequency" in result.extra else "elastic frequencies and shapes")
+    return Summary("modes", str(path), "modal", solve_seconds, note, {"modes": float(len(result.frequency))})
 
 
 def surface(run: Run, output: str | os.PathLike | None = None) -> Summary:

@@ -126,7 +126,7 @@ def modes(config: ConfigArg, output: OutputOpt = None, set_: SetOpt = None, quie
         run = api.load(config, set_ or ())
         summary = api.modes(run, output)
         _finish(summary, json_output, quiet,
-                f"modes: {run.model.n} modes of the elastic part; wrote {summary.output}")
+                f"modes: {run.model.n} modes ({summary.note}); wrote {summary.output}")
 
 
 @app.command()

@@ -264,3 +264,13 @@ def build_model(config: Config) -> Model:
         initial_angle=config.initial.angles(n),
         initial_velocity=config.initial.velocities(n),
     )
+
+
+def linearized(model: Model) -> Model:
+    """The model linearized about rest: sin(phi) -> phi, cubic springs -> linear (MODEL.md §1-3)."""
+    from dataclasses import replace
+
+    springs = model.springs
+    params = dict(springs.params)
+    params["cubic"] = np.zeros_like(params["cubic"])
+    return replace(model, gravity_model="linear", springs=replace(springs, params=params))

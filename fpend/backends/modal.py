@@ -40,3 +40,65 @@ def elastic_modes(model: Model) -> Modes:
         "frequency_hz": ModeQuantity(frequency / (2 * np.pi), "Hz", "frequency / (2 pi)"),
     }
     return Modes(frequency=frequency, shape=shapes, extra=extra)
+
+
+def is_dissipative(model: Model) -> bool:
+    """Dampers, creep or hereditary elements: the modes have damped frequencies and decay rates."""
+    return model.dampers.count > 0 or model.hereditary.count > 0 or bool(model.creep)
+
+
+def dissipative_modes(model: Model, tolerance: float = 1e-10) -> tuple[Modes, np.ndarray]:
+    """Elastic modes plus, per mode, the principal-sheet root p = -sigma + i omega_d of the
+    linearized model (damped frequency, decay rate, damping ratio, logarithmic decrement) and the
+    size of its creeping (branch-cut) part at t = 0+ for the configured start; and the real
+    relaxation rates (hereditary relaxation roots, overdamped motions).
+
+    Roots are tracked from the elastic eigenvalues (:mod:`.laplace`); each oscillating root is
+    assigned to the elastic mode its eigenvector overlaps most (in the inertia inner product). A
+    mode with no oscillating root (overdamped) gets NaN.
+    """
+    from ..model import linearized
+    from . import laplace
+
+    modes = elastic_modes(model)
+    linear = linearized(model)
+    spectrum = laplace.principal_roots(laplace.linear_system(linear), tolerance)
+    inertia = model.inertia
+    shapes = modes.shape  # rows: modes
+    n_modes = shapes.shape[0]
+    columns = {name: np.full(n_modes, np.nan) for name in ("damped_frequency", "decay_rate", "damping_ratio", "log_decrement")}
+    overlaps = []
+    for index, root in enumerate(spectrum.oscillating):
+        u = np.asarray(root.shape[:, 0], dtype=complex)
+        u = np.real(u * np.exp(-1j * np.angle(u[np.argmax(np.abs(u))])))  # rotate to (nearly) real
+        weights = np.abs(shapes @ (inertia * u)) / (np.sqrt(np.sum(inertia * shapes**2, axis=1)) * np.sqrt(np.sum(inertia * u**2)))
+        for s in range(n_modes):
+            overlaps.append((weights[s], index, s))
+    taken_roots: set[int] = set()
+    taken_modes: set[int] = set()
+    roots = spectrum.oscillating
+    for _, index, s in sorted(overlaps, reverse=True):
+        if index in taken_roots or s in taken_modes:
+            continue
+        root = roots[index]
+        columns["damped_frequency"][s] = root.damped_frequency
+        columns["decay_rate"][s] = root.decay_rate + 0.0  # no negative zero
+        columns["damping_ratio"][s] = root.damping_ratio
+        columns["log_decrement"][s] = root.log_decrement
+        taken_roots.add(index)
+        taken_modes.add(s)
+    creep = np.asarray(spectrum.creep_at_0, dtype=float).reshape(-1)
+    creep_modal = (shapes @ (inertia * creep)) / np.sum(inertia * shapes**2, axis=1)
+    described = {
+        "damped_frequency": ("rad/s", "Im p of the principal-sheet root p = -sigma + i omega_d (NaN: overdamped)"),
+        "decay_rate": ("1/s", "sigma = -Re p"),
+        "damping_ratio": ("1", "sigma / |p|"),
+        "log_decrement": ("1", "2 pi sigma / omega_d"),
+    }
+    for name, (units, text) in described.items():
+        modes.extra[name] = ModeQuantity(columns[name], units, text)
+    modes.extra["creep_part"] = ModeQuantity(
+        creep_modal, "rad", "modal coordinate of the creeping (branch-cut) part of q at t = 0+ for the configured start"
+    )
+    relaxation = np.array(sorted(-r.p.real for r in spectrum.relaxation), dtype=float)
+    return modes, relaxation
