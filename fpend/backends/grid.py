@@ -57,23 +57,14 @@ def _split(span: float, dt: float, refine: int = 1) -> tuple[int, float, float]:
 def step_points(
     t_end: float, dt: float, outputs: np.ndarray, layer: np.ndarray | None = None, refine: int = 1
 ) -> Iterator[tuple[float, float, bool]]:
-    """Yield ``(t_new, h, is_output)`` for every step from 0 to t_end.
-
-    Between breakpoints (outputs and the end of the graded layer) the steps are equal and at
-    most dt; a step within 1e-10 relative of dt is taken as exactly dt, so a constant-step run
-    reuses its factorizations.
-    """
-    breaks, is_output = _breakpoints(outputs, layer)
+    """Yield ``(t_new, h, is_output)`` for every step from 0 to t_end: :func:`step_segments`
+    expanded, each segment's last step landing exactly on its end."""
     t = 0.0
-    for t_next, out in zip(breaks[1:], is_output[1:]):
-        span = t_next - t
-        if span <= 0.0:
-            continue
-        count, h, last = _split(span, dt, refine)
+    for t_segment_end, h, count, is_output in step_segments(t_end, dt, outputs, layer, refine):
         for k in range(1, count):
             yield t + k * h, h, False
-        yield float(t_next), last, bool(out)
-        t = float(t_next)
+        yield t_segment_end, h, is_output
+        t = t_segment_end
 
 
 def step_segments(

@@ -399,8 +399,11 @@ class _Block:
         self.bw = bw
         self.banded = nb >= BANDED_MIN and 4 * bw < nb
         self.Xband = np.array([_band_of(x, bw) for x in self.X]) if self.banded else None
+        self.Xband_flat = self.Xband.reshape(len(self.X), -1).astype(complex) if self.banded else None
+        self.X_flat = self.X.reshape(len(self.X), -1).astype(complex)
         self.poles: list[_Pole] = []
         self.exits: list[complex] = []  # where continuation tracks left the principal sheet
+        self.near_cut: list[_Pole] = []  # roots within THETA_CUT of the cut, either side (continued sheet)
         self.clusters: list = []
         self.root_count: int | None = None
 
@@ -444,23 +447,22 @@ class _Block:
         return b
 
     def factor(self, coef: np.ndarray):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            if self.banded:
-                ab = np.tensordot(coef, self.Xband, 1)
-                lu, piv, _ = lapack.zgbtrf(ab, self.bw, self.bw)
-                return ("band", lu, piv)
-            matrix = np.tensordot(coef, self.X, 1)
-            lu, piv = la.lu_factor(matrix, check_finite=False)
-            return ("dense", lu, piv)
+        """LU factors of Z = sum coef_t X_t (LAPACK band LU for wide narrow-band blocks)."""
+        if self.banded:
+            ab = (np.asarray(coef) @ self.Xband_flat).reshape(self.Xband.shape[1:])
+            lu, piv, _ = lapack.zgbtrf(ab, self.bw, self.bw)
+            return ("band", lu, piv)
+        matrix = (np.asarray(coef) @ self.X_flat).reshape(self.nb, self.nb)
+        lu, piv, _ = lapack.zgetrf(matrix)
+        return ("dense", lu, piv)
 
     def solve_factored(self, fac, b: np.ndarray) -> np.ndarray:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            if fac[0] == "band":
-                x, _ = lapack.zgbtrs(fac[1], self.bw, self.bw, np.asarray(b, dtype=complex), fac[2])
-                return x
-            return la.lu_solve((fac[1], fac[2]), np.asarray(b, dtype=complex), check_finite=False)
+        b = np.asarray(b, dtype=complex)
+        if fac[0] == "band":
+            x, _ = lapack.zgbtrs(fac[1], self.bw, self.bw, b, fac[2])
+        else:
+            x, _ = lapack.zgetrs(fac[1], fac[2], b)
+        return x
 
     def logdet_factored(self, fac) -> complex:
         diag = fac[1][2 * self.bw] if fac[0] == "band" else np.diagonal(fac[1])
@@ -508,20 +510,17 @@ class _Block:
                 except np.linalg.LinAlgError:
                     rate = np.full(p.shape, np.inf, dtype=complex)
             else:
-                # band LU only: log det at p and p (1 +- 1e-7) (the rate serves as a step bound)
+                # band LU only: log det at p and at p (1 + 1e-7) (the rate serves as a step bound)
                 phase = np.empty(p.shape)
                 rate = np.empty(p.shape, dtype=complex)
+                step = 1e-7 * p
+                coef2, _ = self.coefficients(p + step, lp + np.log1p(1e-7))
                 for j in range(p.size):
-                    h = 1e-7 * abs(p[j])
-                    logs = []
-                    for shift in (0.0, h, -h):
-                        q = p[j] + shift
-                        c, _ = self.coefficients(q, lp[j] + np.log1p(shift / p[j]))
-                        logs.append(self.logdet_factored(self.factor(c)))
-                    phase[j] = logs[0].imag
-                    diff = logs[1] - logs[2]
-                    diff = diff.real + 1j * np.angle(np.exp(1j * diff.imag))
-                    rate[j] = diff / (2 * h)
+                    here = self.logdet_factored(self.factor(coef[j]))
+                    there = self.logdet_factored(self.factor(coef2[j]))
+                    phase[j] = here.imag
+                    diff = there - here
+                    rate[j] = (diff.real + 1j * np.angle(np.exp(1j * diff.imag))) / step[j]
         for time, rank in zip(self.times, self.ranks):
             phase = phase + rank * np.angle(time * p + 1.0)
             rate = rate + rank * time / (time * p + 1.0)
@@ -822,44 +821,50 @@ def _track(block: _Block, p: complex, u: np.ndarray, max_step: float = 0.125):
     return p, u
 
 
-def _winding(block: _Block, radius: float, eps: float) -> float:
-    """(1/2 pi) * change of arg f (see :meth:`_Block.phase`) along the boundary of the upper half
-    of the slit plane: big arc, upper edge of the cut, small arc (f > 0 on the positive axis).
+def _winding(block: _Block, radius: float, eps: float, phi0: float, phi1: float) -> float:
+    """(1/2 pi) * change of arg f (see :meth:`_Block.phase`) around the sector
+    {eps < |p| < radius, phi0 < arg p < phi1}, arg taken continuously (log p = ln r + i phi, so
+    that a sector across the negative axis counts the roots of Z continued from above the cut).
 
     Samples are refined until neighbouring phases differ by less than 0.6 and the spacing is
-    below 0.8 / |d log f / du| at both ends, so that a zero close to the contour (roots next to
-    the cut) cannot slip between two samples with a full turn of the phase.
+    below 1.2 / |d log f / du| at both ends, so that a zero close to the contour cannot slip
+    between two samples with a full turn of the phase.
     """
     log_r, log_e = math.log(radius), math.log(eps)
+    span = phi1 - phi0
 
-    def arc_big(u):
-        theta = math.pi * u
-        p = radius * np.exp(1j * theta)
-        return p, log_r + 1j * theta, math.pi * np.abs(p)
+    def arc(rho, log_rho, start, stop):
+        def path(u):
+            phi = start + (stop - start) * u
+            return rho * np.exp(1j * phi), log_rho + 1j * phi, abs(stop - start) * rho * np.ones_like(u)
+        return path
 
-    def cut(u):
-        lr = log_r + (log_e - log_r) * u
-        p = -np.exp(lr) + 0j
-        return p, lr + 1j * math.pi, (log_r - log_e) * np.abs(p)
-
-    def arc_small(u):
-        theta = math.pi * (1.0 - u)
-        p = eps * np.exp(1j * theta)
-        return p, log_e + 1j * theta, math.pi * np.abs(p)
+    def ray(phi, lr_start, lr_stop):
+        def path(u):
+            lr = lr_start + (lr_stop - lr_start) * u
+            p = np.exp(lr + 1j * phi)
+            return p, lr + 1j * phi, abs(lr_stop - lr_start) * np.abs(p)
+        return path
 
     def sample(path, u):
         p, lp, speed = path(u)
         phase, rate = block.phase(p, lp)
         return phase, rate * speed
 
+    pieces = [
+        (arc(radius, log_r, phi0, phi1), int(4 * block.nb * span / math.pi) + 64),
+        (ray(phi1, log_r, log_e), 4 * block.nb + 128),
+        (arc(eps, log_e, phi1, phi0), 32),
+        (ray(phi0, log_e, log_r), 4 * block.nb + 128 if phi0 != 0.0 else 64),
+    ]
     total = 0.0
-    for path, start in ((arc_big, 8 * block.nb + 64), (cut, 8 * block.nb + 128), (arc_small, 32)):
+    for path, start in pieces:
         u = np.linspace(0.0, 1.0, start)
         phase, rate = sample(path, u)
         for _ in range(60):
             d = np.angle(np.exp(1j * np.diff(phase)))
             spacing = np.diff(u) * np.maximum(rate[:-1], rate[1:])
-            bad = np.flatnonzero((np.abs(d) > 0.6) | (spacing > 0.8))
+            bad = np.flatnonzero((np.abs(d) > 0.6) | (spacing > 1.2))
             if bad.size == 0:
                 break
             if u.size + bad.size > 400000:
@@ -877,8 +882,34 @@ def _winding(block: _Block, radius: float, eps: float) -> float:
     return total / (2.0 * math.pi)
 
 
+def _count(block: _Block, radius: float, eps: float, phi0: float, phi1: float) -> int:
+    count = _winding(block, radius, eps, phi0, phi1)
+    expected = int(round(count))
+    if abs(count - expected) > 0.05 or expected < 0:
+        raise NumericalError(f"argument-principle count of the roots is not an integer ({count:.3f})")
+    return expected
+
+
+THETA_CUT = 0.1  # half-width (rad) of the wedge about the cut whose roots are counted on the continued sheet
+
+
+def _continued_arg(p: complex) -> float:
+    """arg p in (0, 2 pi) (sheet 1: continued across the negative axis from above)."""
+    phi = float(np.angle(p))
+    return phi + 2.0 * math.pi if phi < 0 else phi
+
+
 def _creep_poles(block: _Block) -> list[_Pole]:
-    """Principal-sheet roots of a block with creep (continuation + argument-principle check)."""
+    """Principal-sheet roots of a block with creep.
+
+    The upper half plane is split into the sector arg p < pi - THETA_CUT and the wedge about the
+    cut, pi - THETA_CUT < arg p < pi + THETA_CUT, counted with Z continued across the cut from
+    above (roots close to the cut, such as relaxation roots of hereditary elements, then lie
+    inside a region, not next to its boundary, whichever side of the cut they are on). Sector
+    roots come from continuation and deflated Newton; wedge roots from deflated Newton on the
+    continued sheet. Wedge roots above the cut are poles; all wedge roots are kept in
+    ``block.near_cut`` to be subtracted from the cut integrand.
+    """
     nb = block.nb
     start = np.zeros((nb, nb))
     for (kind, _), x in zip(block.kinds, block.X):
@@ -892,19 +923,22 @@ def _creep_poles(block: _Block) -> list[_Pole]:
         )
     radius = block.elastic_frequency_bound()
     eps = min(1e-9 * math.sqrt(float(np.min(w2))), 1e-6 * radius)
-    count = _winding(block, radius, eps)
-    expected = int(round(count))
-    if abs(count - expected) > 0.05 or expected < 0:
-        raise NumericalError(f"argument-principle count of the roots is not an integer ({count:.3f})")
-    block.root_count = expected
+    edge = math.pi - THETA_CUT
+    in_sector = lambda p: _in_sheet(p) and np.angle(p) < edge  # noqa: E731
+    expected = _count(block, radius, eps, 0.0, edge)
+    in_wedge = _count(block, radius, eps, edge, math.pi + THETA_CUT)
     found: list[tuple[complex, np.ndarray]] = []
+    near: list[tuple[complex, np.ndarray]] = []
     origin: list[int] = []
     retry: set[int] = set()
     for s in range(nb):
         result = _track(block, 1j * math.sqrt(w2[s]), vecs[:, s])
         if isinstance(result, tuple):
-            found.append(result)
-            origin.append(s)
+            if in_sector(result[0]):
+                found.append(result)
+                origin.append(s)
+            else:
+                near.append(result)
         elif isinstance(result, _Left):
             block.exits.append(result.p)
         elif result == "failed":
@@ -918,17 +952,96 @@ def _creep_poles(block: _Block) -> list[_Pole]:
         for s in sorted(retry):
             result = _track(block, 1j * math.sqrt(w2[s]), vecs[:, s], max_step=1.0 / 128)
             if isinstance(result, tuple):
-                found.append(result)
+                (found if in_sector(result[0]) else near).append(result)
         roots, duplicated = _distinct_roots(block, found)
     if _multiplicity(roots) < expected:
-        roots = _deflated_search(block, roots, expected, radius, duplicated)
+        roots = _deflated_search(block, roots, expected, radius, duplicated, in_sector)
     if _multiplicity(roots) != expected:
-        got = _multiplicity(roots)
         raise NumericalError(
-            f"found {got} principal-sheet roots where the argument principle counts {expected}; "
+            f"found {_multiplicity(roots)} principal-sheet roots where the argument principle counts {expected}; "
             "use backend = \"timestep\""
         )
-    return [block.pole(p, U) for p, U in roots]
+    wedge = _wedge_roots(block, in_wedge, near, roots, radius, eps)
+    block.near_cut = [block.pole(p, u[:, None], sheet=1) for p, u in wedge]
+    above = [(p, u[:, None]) for p, u in wedge if p.imag > 0]
+    block.root_count = expected + len(above)
+    return [block.pole(p, U) for p, U in roots + above]
+
+
+def _wedge_roots(block: _Block, expected: int, initial, sector_roots, radius: float, eps: float):
+    """The `expected` roots of Z continued across the cut from above with |arg p - pi| < THETA_CUT:
+    deflated Newton on the continued sheet from seeds at the Prony poles, where tracks left the
+    sheet, and along the cut, repeated from each seed while it yields new roots."""
+    roots: list[tuple[complex, np.ndarray]] = []
+
+    def inside(p: complex) -> bool:
+        return np.isfinite(p) and abs(_continued_arg(p) - math.pi) < THETA_CUT and eps < abs(p) < radius
+
+    def add(p: complex, u: np.ndarray) -> bool:
+        if not inside(p) or any(abs(p - q) <= 1e-10 * abs(p) for q, _ in roots):
+            return False
+        roots.append((p, u / np.linalg.norm(u)))
+        return True
+
+    for p, u in initial:
+        add(p, u)
+    # relaxation roots next to each Prony pole -1/n_k: with zeta = n_k p + 1, Z = Z_reg - H_k / zeta,
+    # so H_k x = zeta Z_reg x with Z_reg frozen at the pole gives starting values and vectors
+    for k, (time, rank) in enumerate(zip(block.times, block.ranks)):
+        if len(roots) >= expected:
+            break
+        p0 = complex(-1.0 / time, 0.0)
+        with np.errstate(all="ignore"):
+            coef, _ = block.coefficients(p0, complex(math.log(1.0 / time), math.pi))
+        index = [t for t, (kind, par) in enumerate(block.kinds) if kind == "h"][k]
+        coef[index] = 1.0
+        H = block.X[index]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                zeta, vectors = la.eig(H, block.matrix(coef))
+            except (la.LinAlgError, ValueError):
+                continue
+        size = np.nanmax(np.abs(zeta[np.isfinite(zeta)])) if np.any(np.isfinite(zeta)) else 0.0
+        for z, x in zip(zeta, vectors.T):
+            if len(roots) >= expected:
+                break
+            if not np.isfinite(z) or abs(z) <= 1e-12 * size:
+                continue
+            q, w, ok = _newton(block, complex((z - 1.0) / time), x, 1.0, maxit=30, rtol=1e-15, sheet=1)
+            if ok:
+                add(q, w)
+    seeds = [-1.0 / t for t in block.times] + [-abs(p) for p in block.exits] + [-abs(p) for p, _ in initial]
+    seeds += list(-np.geomspace(max(eps * 10, radius * 1e-6), radius, 48))
+    known_sector = [p for p, _ in sector_roots]
+    for seed in seeds:
+        if len(roots) >= expected:
+            break
+        for _ in range(sum(block.ranks) + expected + 2):
+            if len(roots) >= expected:
+                break
+            progress = False
+            for theta in (1e-9, 1e-3, -1e-3, 3e-2):
+                start = abs(seed) * np.exp(1j * (math.pi - theta))
+                deflate = np.array([p for p, _ in roots] + known_sector, dtype=complex)
+                q, ok = _det_newton(block, complex(start), 1, deflate, np.ones(deflate.size), radius)
+                if not (ok and inside(q)):
+                    continue
+                u = _null_vector(block, q, 1)
+                polished, w, ok = _newton(block, q, u, 1.0, maxit=6, rtol=1e-15, sheet=1)
+                if not (ok and abs(polished - q) <= 1e-6 * abs(q)):
+                    continue
+                if add(polished, w):
+                    progress = True
+                    break
+            if not progress:
+                break
+    if len(roots) != expected:
+        raise NumericalError(
+            f"found {len(roots)} roots next to the branch cut where the argument principle counts {expected}; "
+            "use backend = \"timestep\""
+        )
+    return roots
 
 
 def _multiplicity(roots) -> int:
@@ -976,7 +1089,7 @@ def _distinct_roots(block: _Block, found):
     return roots, duplicated
 
 
-def _deflated_search(block: _Block, roots, expected: int, radius: float, duplicated):
+def _deflated_search(block: _Block, roots, expected: int, radius: float, duplicated, accept=None):
     """Newton on det Z(p) / prod (p - p_j)^m_j (the known roots and their conjugates divided out),
     d/dp log det Z = tr(Z^-1 Z'), from seeds near the duplicated and known roots, then a polar grid."""
     roots = list(roots)
@@ -996,11 +1109,11 @@ def _deflated_search(block: _Block, roots, expected: int, radius: float, duplica
         known = np.array([p for p, _ in roots])
         mult = np.array([U.shape[1] for _, U in roots])
         p, ok = _det_newton(block, complex(seed), 0, known, mult, radius, maxit=80)
-        if not (ok and _in_sheet(p) and abs(p) < radius):
+        if not (ok and _in_sheet(p) and abs(p) < radius and (accept is None or accept(p))):
             continue
         u = _null_vector(block, p, 0)
         q, w, ok = _newton(block, p, u, 1.0, maxit=6, rtol=1e-15)
-        if not (ok and abs(q - p) <= 1e-6 * abs(p) and _in_sheet(q)):
+        if not (ok and abs(q - p) <= 1e-6 * abs(p) and _in_sheet(q) and (accept is None or accept(q))):
             continue  # not confirmed by inverse iteration (a false stationary point)
         p, u = q, w
         if np.any(np.abs(known - p) <= 1e-10 * abs(p)):
@@ -1253,51 +1366,67 @@ def _exp_e1(z: np.ndarray) -> np.ndarray:
     return out
 
 
-def _near_cut_singularities(block: _Block) -> list[tuple[complex, np.ndarray]]:
+def _near_cut_singularities(block: _Block, extra_seeds=(), known=None) -> list[tuple[complex, np.ndarray]]:
     """Poles of F continued from the upper edge of the cut that lie close to the cut: principal
     roots just above it and roots of the next sheet just below it (such as the relaxation roots
-    of hereditary elements, which sit next to the Prony poles -1/n_k). Each is (p, residue of F).
+    of hereditary elements, which sit next to the Prony poles -1/n_k, up to rank(H_k) of them).
+    Each is (p, residue of F).
 
     Their pole parts make narrow peaks in the cut integrand; they are subtracted there and
-    integrated exactly (exponential integrals) instead.
+    integrated exactly (exponential integrals) instead. The search runs deflated Newton on the
+    next sheet from seeds at the Prony poles, where tracks left the sheet, at the mirror images
+    of near-cut principal roots and at ``extra_seeds`` (magnitudes of peaks seen in the cut
+    integrand), repeating from each seed while it yields new roots.
     """
-    found: list[tuple[complex, np.ndarray]] = []
-    for pole in block.poles:
-        if pole.p.imag > 0 and np.angle(pole.p) > math.pi - NEAR_CUT and not pole.defective:
-            found.append((pole.p, pole.amplitude))
-    seeds = [-1.0 / t for t in block.times] + list(block.exits)
+    if known is None:
+        found: list[tuple[complex, np.ndarray]] = []
+        for pole in block.poles:
+            if pole.p.imag > 0 and np.angle(pole.p) > math.pi - NEAR_CUT and not pole.defective:
+                found.append((pole.p, pole.amplitude))
+    else:
+        found = list(known)
+    seeds = [-1.0 / t for t in block.times] + list(block.exits) + list(extra_seeds)
     seeds += [pole.p.conjugate() for pole in block.poles if pole.p.imag > 0 and np.angle(pole.p) > math.pi - NEAR_CUT]
-    secondary: list[complex] = []
+    secondary: list[complex] = [p for p, _ in found if p.imag < 0]
     radius = block.elastic_frequency_bound()
+    budget = sum(block.ranks) + 3
     for seed in seeds:
-        for theta in (1e-9, 1e-3, 3e-2):
-            start = abs(seed) * np.exp(-1j * (math.pi - theta))  # just below the cut, on the next sheet
-            known = np.array(secondary, dtype=complex)
-            q, ok = _det_newton(block, start, 1, known, np.ones(known.size), radius)
-            if not (ok and q.imag < 0 and q.real < 0 and abs(np.angle(q)) > math.pi - NEAR_CUT):
-                continue
-            if any(abs(q - x) <= 1e-9 * abs(q) for x in secondary):
-                continue
-            u = _null_vector(block, q, 1)
-            polished, w, ok = _newton(block, q, u, 1.0, maxit=6, rtol=1e-15, sheet=1)
-            if not (ok and abs(polished - q) <= 1e-6 * abs(q) and polished.imag < 0):
-                continue
-            q, u = polished, w
-            if any(abs(q - x) <= 1e-9 * abs(q) for x in secondary):
-                continue
-            secondary.append(q)
-            pole = block.pole(q, u[:, None], sheet=1)
-            if not pole.defective:
-                found.append((q, pole.amplitude))
+        new_here = 0
+        progress = True
+        while progress and new_here < budget:
+            progress = False
+            for theta in (1e-9, 1e-3, 3e-2):
+                start = abs(seed) * np.exp(-1j * (math.pi - theta))  # just below the cut, on the next sheet
+                deflate = np.array(secondary, dtype=complex)
+                q, ok = _det_newton(block, start, 1, deflate, np.ones(deflate.size), radius)
+                if not (ok and q.imag < 0 and q.real < 0 and abs(np.angle(q)) > math.pi - NEAR_CUT):
+                    continue
+                if any(abs(q - x) <= 1e-9 * abs(q) for x in secondary):
+                    continue
+                u = _null_vector(block, q, 1)
+                polished, w, ok = _newton(block, q, u, 1.0, maxit=6, rtol=1e-15, sheet=1)
+                if not (ok and abs(polished - q) <= 1e-6 * abs(q) and polished.imag < 0):
+                    continue
+                q, u = polished, w
+                if any(abs(q - x) <= 1e-9 * abs(q) for x in secondary):
+                    continue
+                secondary.append(q)
+                new_here += 1
+                progress = True
+                pole = block.pole(q, u[:, None], sheet=1)
+                if not pole.defective:
+                    found.append((q, pole.amplitude))
     return found
 
 
 class _CutQuadrature:
     """Trapezoidal rule for the branch-cut integral of one creep block."""
 
-    def __init__(self, block: _Block, s0: float, s_hi: float) -> None:
+    def __init__(self, block: _Block, s0: float, s_hi: float, singular=None) -> None:
         self.block = block
-        self.singular = _near_cut_singularities(block)
+        if singular is None:
+            singular = [(pole.p, pole.amplitude) for pole in block.near_cut if not pole.defective]
+        self.singular = singular
         self.s0 = s0
         self.s_hi = s_hi
         # x(s) = s - exp(-(s - s0)) reaches LOG_R_MIN at s_lo
@@ -1337,6 +1466,20 @@ class _CutQuadrature:
             v[positive] += ((pole * ee - 1.0 / times[positive])[:, None] * residue[None, :]).imag / math.pi
         return q, v
 
+    def peaks(self, count: int = 8) -> list[float]:
+        """r of the sharpest local maxima of |integrand| on the current nodes (seeds for poles
+        close to the cut that the search missed)."""
+        order = np.argsort(self.s)
+        size = np.max(np.abs(self.g[order]), axis=1)
+        if size.size < 5:
+            return []
+        inner = np.arange(2, size.size - 2)
+        base = np.maximum(size[inner - 2], size[inner + 2])
+        sharp = (size[inner] > size[inner - 1]) & (size[inner] >= size[inner + 1]) & (size[inner] > 3.0 * base)
+        picks = inner[sharp]
+        picks = picks[np.argsort(-size[picks])][:count]
+        return [float(self.r[order][k]) for k in picks]
+
     def tails(self, t_min: float) -> float:
         """Size of the q and v integrands at the two ends of the range (at the earliest time)."""
         lo, hi = np.argmin(self.s), np.argmax(self.s)
@@ -1365,24 +1508,35 @@ def _cut(block: _Block, times: np.ndarray, tol_q: float, tol_v: float, s0: float
     """Converged cut quadrature for one block: returns (quadrature, step h). Blocks sharing s0
     and s_hi share their nodes (nested grids s_lo + k h, h = 2^-j / 2)."""
     positive = times[times > 0]
-    quad = _CutQuadrature(block, s0, s_hi)
     probes = _probe_times(times)
     basis_norm = float(np.max(np.sum(np.abs(block.basis), axis=1)))
-    h = 0.5
-    quad.add(np.arange(quad.s_lo, quad.s_hi + h, h))
-    previous = quad.evaluate(probes, h)
-    for _ in range(12):
-        h /= 2
-        quad.add(np.arange(quad.s_lo + h, quad.s_hi + h, 2 * h))
-        current = quad.evaluate(probes, h)
-        dq = basis_norm * float(np.max(np.abs(current[0] - previous[0])))
-        dv = basis_norm * float(np.max(np.abs(current[1] - previous[1])))
-        if dq <= tol_q and dv <= tol_v:
-            if basis_norm * quad.tails(float(np.min(positive))) > 1e-3 * min(tol_q, tol_v):
-                raise NumericalError("the branch-cut integrand does not decay at the ends of the quadrature range "
-                                     "(creep order too small?); use backend = \"timestep\"")
-            return quad, h
-        previous = current
+    singular = None
+    for attempt in range(3):
+        quad = _CutQuadrature(block, s0, s_hi, singular)
+        h = 0.5
+        quad.add(np.arange(quad.s_lo, quad.s_hi + h, h))
+        previous = quad.evaluate(probes, h)
+        for level in range(12):
+            h /= 2
+            quad.add(np.arange(quad.s_lo + h, quad.s_hi + h, 2 * h))
+            current = quad.evaluate(probes, h)
+            dq = basis_norm * float(np.max(np.abs(current[0] - previous[0])))
+            dv = basis_norm * float(np.max(np.abs(current[1] - previous[1])))
+            if dq <= tol_q and dv <= tol_v:
+                if basis_norm * quad.tails(float(np.min(positive))) > 1e-3 * min(tol_q, tol_v):
+                    raise NumericalError("the branch-cut integrand does not decay at the ends of the quadrature "
+                                         "range (creep order too small?); use backend = \"timestep\"")
+                return quad, h
+            previous = current
+            if level == 5 and attempt < 2:
+                # slow convergence: look for poles next to the cut behind peaks of the integrand
+                seeds = quad.peaks()
+                more = _near_cut_singularities(block, seeds, quad.singular) if seeds else quad.singular
+                if len(more) > len(quad.singular):
+                    singular = more
+                    break
+        else:
+            break
     raise NumericalError(f"the branch-cut quadrature did not reach the tolerance (q: {dq:.2e} > {tol_q:.2e} "
                          f"or v: {dv:.2e} > {tol_v:.2e})")
 
