@@ -327,6 +327,11 @@ class _Pole:
     defective: bool = False  # U^T Z' U singular: a repeated root without a full set of null vectors
 
 
+def _times_real(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a @ b for complex a and real b by two real products (numpy's mixed-type matmul is slow)."""
+    return a.real @ b + 1j * (a.imag @ b)
+
+
 def _band_of(matrix: np.ndarray, bw: int) -> np.ndarray:
     """LAPACK general band storage with room for the LU fill: ab[2 bw + i - j, j] = a[i, j]."""
     n = matrix.shape[0]
@@ -477,16 +482,16 @@ class _Block:
         return out.reshape(len(self.kinds), self.nb)
 
     def matrix(self, coef: np.ndarray) -> np.ndarray:
-        return np.tensordot(coef, self.X, 1)
+        return (np.asarray(coef, dtype=complex) @ self.X_flat).reshape(self.nb, self.nb)
 
     def resolve(self, p: np.ndarray, lp: np.ndarray) -> np.ndarray:
         """F = Z^-1 b at many points (N,) -> (N, nb)."""
         coef, _ = self.coefficients(p, lp)
         b = self.rhs(p, lp)
         if self.nb == 1:
-            return b / (coef @ self.X[:, 0, :])
+            return b / (coef @ self.X_flat)
         if self.nb <= DENSE_STACK:
-            Z = np.einsum("nt,tij->nij", coef, self.X)
+            Z = (coef @ self.X_flat).reshape(-1, self.nb, self.nb)
             return np.linalg.solve(Z, b[..., None])[..., 0]
         out = np.empty((p.size, self.nb), dtype=complex)
         for j in range(p.size):
@@ -501,8 +506,8 @@ class _Block:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             if self.nb <= DENSE_STACK:
-                Z = np.einsum("nt,tij->nij", coef, self.X)
-                dZ = np.einsum("nt,tij->nij", dcoef, self.X)
+                Z = (coef @ self.X_flat).reshape(-1, self.nb, self.nb)
+                dZ = (dcoef @ self.X_flat).reshape(-1, self.nb, self.nb)
                 sign, _ = np.linalg.slogdet(Z)
                 phase = np.angle(sign)
                 try:
@@ -1550,7 +1555,7 @@ def _scales(analysis: _Analysis) -> tuple[float, float]:
         for k, pole in enumerate(block.poles):
             if pole.defective or k in clustered:
                 continue
-            amp = np.abs(block.basis @ pole.amplitude) * pole.weight
+            amp = np.abs(_times_real(pole.amplitude, block.basis.T)) * pole.weight
             scale_q = max(scale_q, float(np.max(amp, initial=0.0)))
             scale_v = max(scale_v, float(np.max(amp, initial=0.0)) * abs(pole.p))
     return scale_q, scale_v
@@ -1612,10 +1617,10 @@ class _Terms:
                                      "root); perturb a parameter slightly or use backend = \"timestep\"")
             if single:
                 ps.append(np.array([pole.p for pole in single]))
-                cs.append(np.array([pole.weight * pole.amplitude for pole in single]) @ block.basis.T)
+                cs.append(_times_real(np.array([pole.weight * pole.amplitude for pole in single]), block.basis.T))
             for contour in contours:
                 ps.append(contour.nodes)
-                cs.append((contour.weights[:, None] * contour.values) @ block.basis.T)
+                cs.append(_times_real(contour.weights[:, None] * contour.values, block.basis.T))
         nodes: dict[int, int] = {}
         r_list: list[float] = []
         wq_rows: list[np.ndarray] = []
@@ -1643,7 +1648,7 @@ class _Terms:
                         wv_rows[at] = wv_rows[at] + radius * row
                 if quad.singular:
                     sps.append(np.array([pole for pole, _ in quad.singular]))
-                    scs.append(np.array([residue for _, residue in quad.singular]) @ block.basis.T)
+                    scs.append(_times_real(np.array([residue for _, residue in quad.singular]), block.basis.T))
         wq = np.array(wq_rows).reshape(-1, n)
         wv = np.array(wv_rows).reshape(-1, n)
         return cls(np.concatenate(ps), np.concatenate(cs), np.array(r_list), wq, wv,
@@ -1693,7 +1698,8 @@ def _spectrum(analysis: _Analysis, tolerance: float = 1e-10) -> Spectrum:
         members = []
         for pole in block.poles:
             members.append(len(roots))
-            roots.append(Root(pole.p, index, basis @ pole.U, pole.Ginv, basis @ pole.amplitude))
+            roots.append(Root(pole.p, index, _times_real(pole.U.T, basis.T).T, pole.Ginv,
+                              _times_real(pole.amplitude, basis.T)))
         xq, xv = _pole_part(block, np.zeros(1), _contours(block, 0.0, tolerance))
         creep_q = basis @ (block.xi0 - xq[0])
         creep_v = basis @ (block.eta0 - xv[0])
