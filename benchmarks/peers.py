@@ -275,10 +275,9 @@ def main() -> None:
                 f"(speed-up {peer['median'] / solve_f:.0f}x)"))
             lines.append("      info: " + (
                 f"in-process after a warm-up fpend takes {warm['median']:.4f} s "
-                f"(speed-up {peer['median'] / warm['median']:.0f}x); the difference is start-up work that "
-                f"solve_seconds includes: the import of numba and the kernel module, which fpend does lazily "
-                f"inside the timed solve, and the first call of the compiled loop in a process "
-                f"({warm['cold_seconds']:.3f} s here, numba import excluded)"))
+                f"(speed-up {peer['median'] / warm['median']:.0f}x); the first call of the compiled loop in a "
+                f"process (loading numba's cache) takes {warm['cold_seconds']:.3f} s, which `fpend simulate` "
+                f"does before its timed solve (Backend.prepare)"))
     if lines:
         print("Checks")
         for line in lines:
