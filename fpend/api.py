@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .backends import choose_backend
+from .backends import REGISTRY, choose_backend
+from .errors import NumericalError
 from .backends.modal import dissipative_modes, elastic_modes, is_dissipative
 from .backends.timestep import StepperOptions
 from .config import LoadedConfig, load_config
@@ -91,32 +92,54 @@ def simulate(
     output: str | os.PathLike | None = None,
     progress: Callable[[float], None] | None = None,
 ) -> Summary:
-    """Solve the motion and write `/trajectory` (INTERFACE.md); returns what was done."""
+    """Solve the motion and write `/trajectory` (INTERFACE.md); returns what was done.
+
+    With `backend = "auto"`, an exact route that fails numerically (see :mod:`.backends.laplace`,
+    its limits) before writing anything hands over to the time stepper, and the note says so.
+    """
     backend_class, note = choose_backend(run.config.solve.backend, run.model)
     if backend_class is None:
         raise run.loaded.error("solve.backend", note)
     path = default_output(run, output)
-    backend = backend_class(run.model, stepper_options(run))
-    backend.prepare()
     with OutputFile(path, run.loaded.text) as out:
-        writer = out.trajectory_writer(run.model.n)
-        # the sink's I/O time is measured and taken off, so solve_seconds is the solve alone
-        io_seconds = 0.0
+        writer = None
+        io_seconds = 0.0  # the sink's I/O time is taken off, so solve_seconds is the solve alone
 
         def sink(t: np.ndarray, q: np.ndarray, v: np.ndarray) -> None:
-            nonlocal io_seconds
+            nonlocal io_seconds, writer
             start = time.perf_counter()
+            if writer is None:
+                writer = out.trajectory_writer(run.model.n)
             writer.append(t, q, v)
             io_seconds += time.perf_counter() - start
 
-        start = time.perf_counter()
-        counters = backend.simulate(sink, progress)
-        solve_seconds = time.perf_counter() - start - io_seconds
+        backend, counters, solve_seconds = _solve(backend_class, run, sink, progress)
+        if backend is None:  # auto: the exact route failed before any output
+            backend_class = REGISTRY["timestep"]
+            note += f"; it failed ({counters['error']}), so auto fell back to timestep"
+            io_seconds = 0.0
+            backend, counters, solve_seconds = _solve(backend_class, run, sink, progress)
+        solve_seconds -= io_seconds
         for name, (coords, data_vars, attrs) in backend.groups.items():
             out.write_group(name, coords, data_vars, attrs)
         extra = {"estimated_error": counters["estimated_error"]} if "estimated_error" in counters else {}
         out.set_attrs(backend=backend.name, solve_seconds=solve_seconds, steps=int(counters.get("steps", 0)), **extra)
     return Summary("simulate", str(path), backend.name, solve_seconds, note, counters)
+
+
+def _solve(backend_class, run: Run, sink, progress):
+    """Prepare (untimed) and run one back end: (backend, counters, seconds); with `auto`, a
+    NumericalError of an exact route raised before any output gives (None, {"error": ...}, 0)."""
+    backend = backend_class(run.model, stepper_options(run))
+    backend.prepare()
+    start = time.perf_counter()
+    try:
+        counters = backend.simulate(sink, progress)
+    except NumericalError as err:
+        if run.config.solve.backend == "auto" and backend.name != "timestep":
+            return None, {"error": str(err)}, 0.0
+        raise
+    return backend, counters, time.perf_counter() - start
 
 
 def solve_trajectory(run: Run, progress: Callable[[float], None] | None = None) -> Trajectory:

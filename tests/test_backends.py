@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import subprocess
+from pathlib import Path
 import sys
 
 import numpy as np
@@ -84,3 +85,22 @@ def test_exact_back_ends_refuse_nonlinear_models_with_the_key(backend, tmp_path)
     [line] = out.stderr.strip().splitlines()
     assert "solve.backend" in line and "c.toml:" in line and "Traceback" not in out.stderr
     assert not (tmp_path / "c.h5").exists()
+
+
+def test_auto_falls_back_to_timestep_when_the_exact_route_fails(tmp_path):
+    """Caputo alpha = 0.01: the cut integrand does not decay within the modal back end's range,
+    so `modal` exits 3 and `auto` hands over to the stepper, saying so."""
+    config = Path(__file__).resolve().parents[1] / "configs" / "surface_ratio_1.toml"
+    sets = ["--set", "element.0.alpha=0.01", "--set", "element.0.derivative=caputo"]
+    exact = subprocess.run([sys.executable, "-m", "fpend", "simulate", str(config), "-o", str(tmp_path / "m.h5"),
+                            "--set", "solve.backend=modal", *sets], capture_output=True, text=True)
+    assert exact.returncode == 3 and not (tmp_path / "m.h5").exists()
+    auto = subprocess.run([sys.executable, "-m", "fpend", "simulate", str(config), "-o", str(tmp_path / "a.h5"),
+                           "--set", "solve.backend=auto", *sets], capture_output=True, text=True)
+    assert auto.returncode == 0, auto.stderr
+    assert "fell back to timestep" in auto.stderr
+    import h5py
+
+    with h5py.File(tmp_path / "a.h5") as f:
+        assert f.attrs["backend"] == "timestep"
+        assert f["trajectory/angle"].shape[0] == len(f["trajectory/time"])
