@@ -330,3 +330,14 @@ def creep_series(times, *, alpha: float, a: float, b: float, phi0: float, v0: fl
                 k += 1
             values.append(float(total))
     return np.array(values)
+
+
+def plain_scheme_errors(name: str, dt: float, **case_options) -> tuple[float, float]:
+    """Max error / max|q_ref| of the plain trapezoidal scheme at dt and dt/2 on a reference case."""
+    case = load_case(name)
+    errors = []
+    for step in (dt, dt / 2):
+        solution = run_config(case_config(case, dt=step, **case_options))
+        errors.append(max_error_on_grid(solution, case.t, case.q) / float(np.max(np.abs(case.q))))
+    print(f"\n{name}: plain max error / max|q_ref| = {errors[0]:.3e} at dt = {dt:g}, ratio {errors[0] / errors[1]:.3f}")
+    return errors[0], errors[1]

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from reference import (
+    plain_scheme_errors,
     ABSENT_REASON,
     CREEP_FAMILIES,
     case_config,
@@ -47,14 +48,9 @@ def test_reference_case_plain_scheme_second_order(name):
     divides the max error by 4 (3.5 .. 4.5). Its own error at dt = 1e-3 is the phase error
     omega^3 dt^2 t / 12 (up to 2e-5 of the amplitude for the undamped cases); the 1e-6 acceptance
     at dt = 1e-3 is met with Richardson extrapolation (the next test)."""
-    case = load_case(name)
-    errors = []
-    for dt in (ACCEPT_DT, ACCEPT_DT / 2):
-        solution = run_config(case_config(case, dt=dt, tolerance=ACCEPT_TOLERANCE))
-        errors.append(max_error_on_grid(solution, case.t, case.q) / float(np.max(np.abs(case.q))))
-    print(f"\n{name}: plain max error / max|q_ref| = {errors[0]:.3e} at dt = 1e-3, ratio {errors[0] / errors[1]:.3f}")
-    assert errors[0] < 5e-5
-    assert 3.5 <= errors[0] / errors[1] <= 4.5, errors
+    coarse, fine = plain_scheme_errors(name, ACCEPT_DT, tolerance=ACCEPT_TOLERANCE)
+    assert coarse < 5e-5
+    assert 3.5 <= coarse / fine <= 4.5, (coarse, fine)
 
 
 @pytest.mark.parametrize("name", case_params(CREEP_FAMILIES))
