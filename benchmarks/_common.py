@@ -570,3 +570,25 @@ if __name__ == "__main__":
         _child_main(sys.argv[2:])
     else:
         print(__doc__)
+
+
+def measure_references(patterns: list[str], mode: str, work: Path, table: "Table"):
+    """Run every matching reference case at dt = 1e-3 in a child process; yield
+    ``(name, meta, config, result, error)`` per case that ran (a failed one is added to ``table``
+    as a FAILED row), with error = max|q - q_ref| / max|q_ref| on the shared samples."""
+    import numpy as np
+
+    for name in reference_names(patterns):
+        meta, ref = load_reference(name)
+        config = reference_config(meta, dt=1e-3)
+        save = work / f"ref_{name}.npz"
+        try:
+            res = run_child(Path(__file__).resolve(), "measure_case", timeout=600, config=config, save=str(save),
+                            quick=mode == "quick")
+        except ChildError as err:
+            table.add(case=name, n=config["system"]["pendula"], note=f"FAILED: {str(err).splitlines()[-1]}")
+            continue
+        with np.load(save) as data:
+            error, shared = relative_error(data["t"], data["q"], ref["t"], ref["q"])
+        res["shared_samples"] = shared
+        yield name, meta, config, res, error

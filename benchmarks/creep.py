@@ -61,18 +61,8 @@ def reference_table(settings: dict, mode: str, work: Path) -> list[float]:
     table = C.Table("1. Reference cases (dt = 1e-3, output_dt = reference grid; error = max|q - q_ref| / max|q_ref|)",
                     [*C.STANDARD_COLUMNS, ("note", "note", "str")])
     colds = []
-    for name in C.reference_names(settings["refs"]):
-        meta, ref = C.load_reference(name)
-        config = C.reference_config(meta, dt=1e-3)
-        save = work / f"ref_{name}.npz"
-        try:
-            res = C.run_child(COMMON, "measure_case", timeout=600, config=config, save=str(save),
-                              quick=mode == "quick")
-        except C.ChildError as err:
-            table.add(case=name, n=config["system"]["pendula"], note=f"FAILED: {str(err).splitlines()[-1]}")
-            continue
-        with np.load(save) as data:
-            error, shared = C.relative_error(data["t"], data["q"], ref["t"], ref["q"])
+    for name, meta, config, res, error in C.measure_references(settings["refs"], mode, work, table):
+        shared = res["shared_samples"]
         p = meta["parameters"]
         note = f"{meta.get('definition')}, alpha={p.get('alpha')}, {shared} samples"
         note += C.path_note(res["compiled"])

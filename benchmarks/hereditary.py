@@ -30,7 +30,6 @@ from pathlib import Path  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import numpy as np  # noqa: E402
 
 import _common as C  # noqa: E402
 
@@ -67,18 +66,7 @@ def chain(n: int, steps: int, kind: str, dt: float = 1e-3) -> dict:
 
 
 def reference_rows(settings: dict, mode: str, work: Path, table: C.Table) -> None:
-    for name in C.reference_names(settings["refs"]):
-        meta, ref = C.load_reference(name)
-        config = C.reference_config(meta, dt=1e-3)
-        save = work / f"ref_{name}.npz"
-        try:
-            res = C.run_child(COMMON, "measure_case", timeout=600, config=config, save=str(save),
-                              quick=mode == "quick")
-        except C.ChildError as err:
-            table.add(case=name, n=config["system"]["pendula"], note=f"FAILED: {str(err).splitlines()[-1]}")
-            continue
-        with np.load(save) as data:
-            error, shared = C.relative_error(data["t"], data["q"], ref["t"], ref["q"])
+    for name, meta, config, res, error in C.measure_references(settings["refs"], mode, work, table):
         p = meta["parameters"]
         table.add(case=f"reference {name}", n=config["system"]["pendula"], steps=res["steps"],
                   seconds=res["median"], us=1e6 * res["median"] / res["steps"], rate=res["steps"] / res["median"],
