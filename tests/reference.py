@@ -118,12 +118,12 @@ def _toml_value(value) -> str:
         return json.dumps(value)
     if isinstance(value, bool):
         return "true" if value else "false"
-    if isinstance(value, (list, tuple)):
+    if isinstance(value, (list, tuple, np.ndarray)):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     if isinstance(value, dict):
         return "{" + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()) + "}"
-    if isinstance(value, int):
-        return str(value)
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
     return repr(float(value))
 
 
@@ -136,10 +136,11 @@ def config_text(
     angle: list[float],
     velocity: list[float],
     t_end: float,
-    dt: float,
-    output_dt: float,
+    dt: float | None = None,
+    output_dt: float | None = None,
     tolerance: float = 1e-10,
     history: str = "soe",
+    backend: str = "timestep",
     gravity_model: str = "linear",
     mass: float = 1.0,
     length: float = 1.0,
@@ -164,13 +165,13 @@ def config_text(
         f"velocity = {_toml_value(list(velocity))}",
         "",
         "[solve]",
-        'backend = "timestep"',
+        f"backend = {_toml_value(backend)}",
         f"t_end = {_toml_value(t_end)}",
-        f"dt = {_toml_value(dt)}",
-        f"output_dt = {_toml_value(output_dt)}",
         f"tolerance = {_toml_value(tolerance)}",
         f"history = {_toml_value(history)}",
-    ] + [f"{k} = {_toml_value(v)}" for k, v in (solve_extra or {}).items()]
+    ]
+    steps = {"dt": dt, "output_dt": output_dt, **(solve_extra or {})}
+    lines += [f"{k} = {_toml_value(v)}" for k, v in steps.items() if v is not None]
     return "\n".join(lines) + "\n"
 
 

@@ -21,6 +21,7 @@ import pytest
 from fpend.backends import laplace
 from fpend.config import parse_config_text
 from fpend.model import build_model
+from reference import config_text as reference_config_text
 
 REFERENCE = Path(__file__).resolve().parents[1].parent / "shared" / "reference"
 ABSENT = f"reference solutions not found at {REFERENCE}"
@@ -29,33 +30,9 @@ ABSENT = f"reference solutions not found at {REFERENCE}"
 # ---- configs ------------------------------------------------------------------------------------
 
 
-def _value(value) -> str:
-    if isinstance(value, str):
-        return json.dumps(value)
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return "[" + ", ".join(_value(v) for v in value) + "]"
-    if isinstance(value, dict):
-        return "{" + ", ".join(f"{k} = {_value(v)}" for k, v in value.items()) + "}"
-    if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
-        return str(int(value))
-    return repr(float(value))
-
-
-def config_text(*, pendula, ends, gravity, elements, angle, velocity, mass=1.0, length=1.0, gravity_model="linear", t_end=50.0):
-    lines = [
-        "[system]",
-        f"pendula = {pendula}",
-        f"mass = {_value(mass)}",
-        f"length = {_value(length)}",
-        f"gravity = {_value(gravity)}",
-        f"gravity_model = {_value(gravity_model)}",
-        f"ends = {_value(ends)}",
-    ]
-    for element in elements:
-        lines += ["", "[[element]]"] + [f"{k} = {_value(v)}" for k, v in element.items()]
-    lines += ["", "[initial]", f"angle = {_value(angle)}", f"velocity = {_value(velocity)}"]
-    lines += ["", "[solve]", 'backend = "modal"', f"t_end = {_value(t_end)}"]
-    return "\n".join(lines) + "\n"
+def config_text(*, t_end: float = 50.0, **keys) -> str:
+    """A config for the modal back end (tests/reference.py writes it)."""
+    return reference_config_text(backend="modal", t_end=t_end, **keys)
 
 
 def build(text: str):

@@ -540,28 +540,10 @@ class _ModeSeries:
         tm, td = float(t0).as_integer_ratio()
         tx = -(td.bit_length() - 1)  # t0 = tm * 2^tx
         t2m, t2x = tm * tm, 2 * tx
-        pm, px = [], []  # t0^(2k+2)
-        m, x = t2m, t2x
-        for _ in range(k_max + 1):
-            pm.append(m)
-            px.append(x)
-            m, x = m * t2m, x + t2x
-            extra = m.bit_length() - guard
-            if extra > 0:
-                m >>= extra
-                x += extra
+        pm, px = _capped_powers(t2m, t2x, t2m, t2x, k_max + 1, guard)  # t0^(2k+2)
         with mpmath.workprec(guard + 16):
             ym_, yx_ = _signed_man_exp(mpmath.power(mpmath.mpf(t0), -mpmath.mpf(self.alpha)))
-        ym, yx = [], []  # t0^(-alpha j)
-        m, x = 1, 0
-        for _ in range(j_max + 1):
-            ym.append(m)
-            yx.append(x)
-            m, x = m * ym_, x + yx_
-            extra = m.bit_length() - guard
-            if extra > 0:
-                m >>= extra
-                x += extra
+        ym, yx = _capped_powers(1, 0, ym_, yx_, j_max + 1, guard)  # t0^(-alpha j)
         gm, gx = terms.mant[sel].tolist(), terms.expo[sel].tolist()
         ks_l, js_l = ks.tolist(), js.tolist()
         mant = [pm[k] * ym[j] * g for k, j, g in zip(ks_l, js_l, gm)]
@@ -616,6 +598,21 @@ class _ModeSeries:
         else:
             theta = (budget / tail) ** (1.0 / (n_taylor - 4))
         return coef, theta
+
+
+def _capped_powers(m: int, x: int, base_m: int, base_x: int, count: int, guard: int) -> tuple[list[int], list[int]]:
+    """``count`` successive powers (m 2^x) * (base_m 2^base_x)^k as (mantissa, exponent) lists,
+    mantissas truncated to ``guard`` bits."""
+    mantissas, exponents = [], []
+    for _ in range(count):
+        mantissas.append(m)
+        exponents.append(x)
+        m, x = m * base_m, x + base_x
+        extra = m.bit_length() - guard
+        if extra > 0:
+            m >>= extra
+            x += extra
+    return mantissas, exponents
 
 
 def _shift(m: int, x: int) -> int:
