@@ -1,0 +1,199 @@
+"""Loading: a file, TOML text or a dict -> ``LoadedConfig`` (overrides applied, validated, table
+files read), with the limits on nesting and integer size checked first."""
+
+from __future__ import annotations
+
+import copy
+import os
+import re
+import tomllib
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, NoReturn
+
+from pydantic import ValidationError
+
+from fpend.errors import ConfigError
+
+from .fields import _describe
+from .functions import TableFunction
+from .messages import _collect, _located_error, _pendula_problems
+from .overrides import _apply_override, _parse_override
+from .root import Config
+
+
+@dataclass(frozen=True)
+class LoadedConfig:
+    """A validated config together with the TOML text as run and where it came from."""
+
+    config: Config
+    text: str
+    source: str
+    _file_text: str = field(default="", repr=False, compare=False)
+    _overrides: tuple[tuple[str, ...], ...] = field(default=(), repr=False, compare=False)
+    _lines: bool = field(default=True, repr=False, compare=False)  # False: no text to point into (a dict)
+
+    @property
+    def path(self) -> str:
+        """The file path as given (alias of ``source``)."""
+        return self.source
+
+    def error(self, key: str, message: str) -> ConfigError:
+        """A ConfigError located at dotted ``key`` (for checks done after loading)."""
+        text = (self._file_text or self.text) if self._lines else ""
+        return _located_error(key.split("."), message, self.source, text, self._overrides)
+
+
+
+def _toml_error(exc: tomllib.TOMLDecodeError, text: str, source: str) -> ConfigError:
+    message = str(exc)
+    m = re.search(r"\s*\(at line (\d+), column (\d+)\)$", message)
+    line = None
+    if m:
+        line = int(m.group(1))
+        message = message[: m.start()] + f" (column {m.group(2)})"
+    elif message.endswith("(at end of document)"):
+        line = max(1, len(text.splitlines()))
+        message = message.removesuffix(" (at end of document)") + " (at end of file)"
+    message = message[:1].lower() + message[1:]
+    return ConfigError(f"not valid TOML: {message}", file=source, line=line)
+
+
+def parse_config_text(text: str, source: str = "<string>", overrides: Sequence[str] = ()) -> LoadedConfig:
+    """Parse and validate config TOML ``text``; ``overrides`` are ``KEY=VALUE`` strings (``--set``)."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise _toml_error(exc, text, source) from None
+    except RecursionError:
+        raise ConfigError(f"not valid TOML for fpend: nested more than {MAX_NESTING} levels deep",
+                          file=source) from None
+    except ValueError as exc:  # an integer beyond Python's digit limit (4300 digits)
+        raise ConfigError("not valid TOML for fpend: an integer has more than 4300 digits", file=source) from None
+    _check_nesting(data, source, text)
+    return _validate(data, text, source, overrides, verbatim=True)
+
+
+def parse_config_data(data: dict[str, Any], source: str = "<dict>", overrides: Sequence[str] = ()) -> LoadedConfig:
+    """Validate a config given as a dict (the shape ``tomllib`` gives); the text as run is its TOML.
+
+    Errors name the key path but no line (``<dict>: key.path: message``).
+    """
+    if not isinstance(data, dict):
+        raise ConfigError(f"a config must be a table (dict), got {_describe(data)}", file=source)
+    _check_nesting(data, source, "")  # before deepcopy, which recurses
+    return _validate(copy.deepcopy(data), "", source, overrides, verbatim=False)
+
+
+def _validate(data: dict[str, Any], text: str, source: str, overrides: Sequence[str], verbatim: bool) -> LoadedConfig:
+    """Apply the overrides to ``data`` and validate it; ``text`` (may be empty) locates errors."""
+    parsed = [_parse_override(item, source) for item in overrides]
+    if parsed:
+        data = copy.deepcopy(data)
+        for override in parsed:
+            _apply_override(data, override, source)
+    paths = tuple(o.path for o in parsed)
+    if parsed:
+        _check_nesting(data, source, text, paths)
+    try:
+        config = Config.model_validate(data)
+    except ValidationError as exc:
+        # the checks against system.pendula run in the schema only once every key is valid on its
+        # own; on the raw data they report their errors together with the others
+        raise _collect(exc.errors(), data, source, text, paths, _pendula_problems(data)) from None
+    _read_tables(config, source, text, paths)
+    if parsed or not verbatim:
+        import tomli_w
+
+        try:
+            run_text = tomli_w.dumps(_without_none(data))
+        except TypeError as exc:
+            raise ConfigError(f"not representable as TOML: {exc}", file=source) from None
+    else:
+        run_text = text
+    return LoadedConfig(config, run_text, source, _file_text=text, _overrides=paths, _lines=verbatim)
+
+
+def _without_none(value: Any) -> Any:
+    """The dict with None values (absent keys in TOML) left out, recursively."""
+    if isinstance(value, dict):
+        return {k: _without_none(v) for k, v in value.items() if v is not None}
+    if isinstance(value, (list, tuple)):
+        return [_without_none(v) for v in value]
+    return value
+
+
+def _read_tables(config: Config, source: str, text: str, overrides: Sequence[tuple[str, ...]]) -> None:
+    """Read and check every ``kind = "table"`` time function (files relative to the config's folder):
+    a missing or unreadable file, too few rows, NaN, unsorted times or a table that ends before
+    ``solve.t_end`` is refused with the key of its ``file``."""
+    from fpend import timefunctions
+
+    for key, function in config.time_functions():
+        if not isinstance(function, TableFunction):
+            continue
+        where = key + ".file"
+
+        def refuse(message: str, at: str = where) -> NoReturn:
+            raise _located_error(at.split("."), message, source, text, overrides)
+
+        path = function.file
+        if not os.path.isabs(path) and source not in ("<string>", ""):
+            path = os.path.join(os.path.dirname(os.path.abspath(source)), path)
+        if not os.path.isfile(path):
+            refuse(f"no such table file: {function.file}")
+        try:
+            if path.lower().endswith((".h5", ".hdf5", ".hdf")):
+                from fpend.hdf5 import read_time_table
+
+                times, values = read_time_table(path, "moment" if key.startswith("load") else "temperature")
+            else:
+                times, values = timefunctions.read_csv_table(path)
+        except (OSError, ValueError, KeyError) as exc:
+            refuse(f"cannot read table {function.file}: {exc}")
+        problem = timefunctions.check_table(times, values)
+        if problem:
+            refuse(f"{function.file}: {problem}")
+        if times[-1] < config.solve.t_end * (1 - 1e-12):
+            refuse(f"{function.file}: the table ends at t = {times[-1]:g} s, before solve.t_end = "
+                   f"{config.solve.t_end:g} s (the run would outlast it)")
+        function._samples = (times, values)
+
+
+MAX_NESTING = 16  # tables and lists inside one another; the schema needs 4
+MAX_INT_DIGITS = 30  # no integer of the schema needs more; bigger ones are refused before use
+
+
+def _check_nesting(data: Any, source: str, text: str, overrides: Sequence[tuple[str, ...]] = ()) -> None:
+    """Refuse values nested deeper than MAX_NESTING and absurdly long integers, without recursion."""
+    stack: list[tuple[Any, tuple[str | int, ...]]] = [(data, ())]
+    while stack:
+        node, path = stack.pop()
+        if len(path) > MAX_NESTING:
+            raise _located_error(path[:MAX_NESTING], f"nested more than {MAX_NESTING} levels deep",
+                                 source, text, overrides)
+        if isinstance(node, dict):
+            stack.extend((v, path + (k,)) for k, v in node.items())
+        elif isinstance(node, list):
+            stack.extend((v, path + (i,)) for i, v in enumerate(node))
+        elif isinstance(node, int) and not isinstance(node, bool) and node.bit_length() > 3.33 * MAX_INT_DIGITS:
+            raise _located_error(path, f"integer with more than {MAX_INT_DIGITS} digits", source, text, overrides)
+
+
+def load_config(path: str | os.PathLike[str], overrides: Sequence[str] = ()) -> LoadedConfig:
+    """Read, parse and validate the config file at ``path`` (see :func:`parse_config_text`)."""
+    source = os.fspath(path)
+    try:
+        with open(source, "rb") as f:
+            raw = f.read()
+    except FileNotFoundError:
+        raise ConfigError("no such file", file=source) from None
+    except IsADirectoryError:
+        raise ConfigError("is a directory, not a config file", file=source) from None
+    except OSError as exc:
+        raise ConfigError(f"cannot read: {exc.strerror or exc}", file=source) from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"not UTF-8 text (byte {exc.start})", file=source) from None
+    return parse_config_text(text, source, overrides)
