@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from .config import Config, HereditaryElement
+from .config.loading import plain_toml
 from .model import default_links
 from .result import SystemTable
 
@@ -48,7 +49,7 @@ def resolved_config(config: Config) -> dict[str, Any]:
     data["initial"]["angle"] = [float(a) for a in config.initial.angles(n)]
     data["initial"]["velocity"] = [float(v) for v in config.initial.velocities(n)]
     data["element"] = [{"kind": e.pop("kind"), **e} for e in data.get("element", [])]
-    data = _plain(data)
+    data = plain_toml(data)
     return {k: v for k, v in data.items() if v != {}}  # an empty [output] says nothing
 
 
@@ -57,15 +58,6 @@ def resolved_text(config: Config) -> str:
     import tomli_w
 
     return tomli_w.dumps(resolved_config(config))
-
-
-def _plain(value: Any) -> Any:
-    """Tuples -> lists and None (an absent key) left out, recursively: what TOML can hold."""
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items() if v is not None}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    return value
 
 
 def system_table(config: Config) -> SystemTable:

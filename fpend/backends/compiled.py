@@ -15,9 +15,19 @@ from scipy.special import gamma as gamma_fn
 from ..errors import NumericalError
 from ..model import Model
 from . import kernel
+from .excitation import Excitation
 from .grid import step_segments
 from .linsolve import to_symmetric_banded
-from .timestep import NEWTON_MAX_ITERATIONS, NEWTON_TOLERANCE, Chunk, Progress, StepperOptions, TimeStepper, plan_steps
+from .memory_terms import CreepTerm
+from .step_plan import (
+    NEWTON_MAX_ITERATIONS,
+    NEWTON_TOLERANCE,
+    Chunk,
+    Progress,
+    StepperOptions,
+    creep_terms,
+    plan_steps,
+)
 
 
 def ghost_indices(n: int, links: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
@@ -41,12 +51,13 @@ class KernelState:
     """Every array the kernel reads or advances, built once from the model and options."""
 
     def __init__(self, model: Model, options: StepperOptions, min_step: float) -> None:
-        stepper = TimeStepper(model, options, min_step=min_step)  # builds the SOE kernels
+        # the starting state and memory terms exactly as the Python stepper builds them
+        self.q = np.array(model.initial_coordinates, dtype=float)
+        self.v = np.array(model.initial_rates, dtype=float)
+        creep = creep_terms(model, options, self.q, min_step)  # builds the SOE kernels
         n = model.n
         self.n = n
         self.w = max(model.bandwidth(), 0)
-        self.q = stepper.q.copy()
-        self.v = stepper.v.copy()
         self.inertia = model.inertia
         self.g_moment = model.gravity_moment
         self.exact_gravity = model.gravity_model == "exact" and model.gravity != 0.0
@@ -55,13 +66,14 @@ class KernelState:
         self.s_arm = np.asarray(springs.arms, dtype=float)
         self.s_c = np.asarray(springs.params["stiffness"], dtype=float)
         self.s_eps = np.asarray(springs.params["cubic"], dtype=float)
-        self.c_band = to_symmetric_banded(stepper.damping, self.w)
-        self._creep(stepper)
+        self.c_band = to_symmetric_banded(model.damping_matrix(), self.w)
+        self._creep(creep)
         self._hereditary(model)
         # [Jacobian factor valid, Newton iterations, factorizations] (kernel._newton)
         self.factor_state = np.zeros(3, dtype=np.int64)
         self._excitation(model)
-        self.excitation = stepper.excitation  # time functions over every step (None: none)
+        # time functions over every step (None: none)
+        self.excitation = Excitation(model, options.seed) if model.has_excitation else None
 
     def _excitation(self, model: Model) -> None:
         thermo = model.thermo
@@ -88,8 +100,7 @@ class KernelState:
         left, right = self.excitation.steps(t0, hs)
         return np.ascontiguousarray(left[:, :, 0]), np.ascontiguousarray(right[:, :, 0])
 
-    def _creep(self, stepper: TimeStepper) -> None:
-        creep = stepper.creep
+    def _creep(self, creep: list[CreepTerm]) -> None:
         nodes = max((len(t.integral.kernel.rates) for t in creep), default=1)
         self.g_rates = np.zeros((max(len(creep), 1), nodes))
         self.g_weights = np.zeros_like(self.g_rates)

@@ -2,7 +2,7 @@
 
 All paths advance together in one compiled call per batch of steps (:mod:`.ensemble_kernel`),
 with the time-function values of every path and step drawn beforehand by
-:class:`fpend.backends.timestep.Excitation` from one seeded generator (so the same seed gives
+:class:`fpend.backends.excitation.Excitation` from one seeded generator (so the same seed gives
 the same bits). Batches are sized so that the drawn values and the stored rows stay within a few
 MiB whatever the number of paths. Statistics over the paths (mean, mean square and its standard
 error) are accumulated per output row; for stochastic stability the energy of every path is
@@ -20,8 +20,9 @@ from ..errors import NumericalError
 from ..model import Model, frozen, linearized
 from . import ensemble_kernel, kernel
 from .compiled import KernelState
+from .excitation import Excitation
 from .grid import output_times, step_segments
-from .timestep import NEWTON_MAX_ITERATIONS, NEWTON_TOLERANCE, Excitation, StepperOptions
+from .step_plan import NEWTON_MAX_ITERATIONS, NEWTON_TOLERANCE, StepperOptions
 
 BATCH_VALUES = 1 << 19  # time-function values drawn per batch (x 2 arrays x 8 bytes)
 BATCH_ROWS_BYTES = 1 << 22

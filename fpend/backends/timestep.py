@@ -16,7 +16,7 @@ take one solve with a factorization reused while the step size repeats.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 import scipy.linalg as la
@@ -24,134 +24,51 @@ import scipy.sparse as sp
 
 from ..errors import NumericalError
 from ..model import Model
-from ..network import creep_orders_loaded_at_start
-from .grid import OutputGrid, _split, graded_layer, step_points, step_segments
+from .excitation import Excitation
+from .grid import step_points
 from .linsolve import Factorization
-from .memory_terms import CreepTerm, HereditaryTerm
+from .memory_terms import HereditaryTerm
+from .step_plan import (  # re-exported: the names this module has always offered
+    CHUNK_BYTES,
+    COMPRESS_MIN_WORK,
+    MAX_NODE_GRADING,
+    NEWTON_MAX_ITERATIONS,
+    NEWTON_TOLERANCE,
+    Chunk,
+    Progress,
+    Sink,
+    StepperOptions,
+    compiled_applies,
+    compress_memory,
+    creep_terms,
+    default_grading,
+    default_layer_end,
+    plan_steps,
+)
 
-Sink = Callable[[np.ndarray, np.ndarray, np.ndarray], None]
-Progress = Callable[[float], None]
-
-NEWTON_MAX_ITERATIONS = 30
-CHUNK_BYTES = 1 << 22  # output rows are handed on in chunks of about this many bytes per array
-NEWTON_TOLERANCE = 1e-13
-MAX_NODE_GRADING = 6.0
-
-
-@dataclass
-class StepperOptions:
-    """Numerical settings of the stepper (from `[solve]`)."""
-
-    t_end: float
-    dt: float
-    output_dt: float
-    tolerance: float = 1e-8
-    history: str = "soe"
-    layer_end: float | None = None  # length T0 of the graded start; None: chosen from the model
-    grading: float | None = None  # exponent r of the graded start; None: 2/(2 - alpha) * 1.25
-    extrapolate: str = "none"  # "richardson": combine runs at dt and dt/2 on nested grids
-    refine: int = 1  # internal: every step of the dt grid split into this many
-    accuracy: float | None = None  # rad: choose the step for this bound (backends/accuracy.py); dt is the first guess
-    memory_horizon: float | None = None  # span the SOE kernel is built for (None: t_end); pilots use the run's
-    dt_given: bool = True  # with accuracy: whether dt was given (then it is the first guess)
-    energy: bool = False  # also hand on the absorbed work W as a last column of q (fpend.energy)
-    seed: int = 0  # random temperatures and loads draw from it
-
-
-COMPRESS_MIN_WORK = 1e6  # element-steps from which the compressed SOE repays its fit
-
-
-def compress_memory(elements: int, options: StepperOptions) -> bool:
-    """Whether a creep group takes the compressed SOE (docs/NUMERICS.md, "Fractional memory"):
-    its fit costs 10-50 ms and saves about 35 exponentials per element and step, about 35 ns,
-    so it pays from about 1e6 element-steps. Decided from the config alone (same bits every run)."""
-    steps = (options.memory_horizon or options.t_end) / options.dt * options.refine
-    return elements * steps >= COMPRESS_MIN_WORK
-
-
-class Excitation:
-    """Values of a model's time functions over each step, as (left, right) pairs such that the
-    trapezoidal impulse ``h/2 (F(left) + F(right))`` is the scheme's (docs/NUMERICS.md): end-point
-    values of deterministic and OU functions, ``left = right = mean + dW/h`` for white noise.
-    ``paths`` sample paths side by side: arrays (functions, paths); ``paths = None`` gives (functions,).
-    """
-
-    def __init__(self, model: Model, seed: int = 0, paths: int | None = None) -> None:
-        from ..timefunctions import PathSampler
-
-        functions = model.functions
-        self.count = len(functions)
-        self.paths = paths
-        self.deterministic = [k for k, f in enumerate(functions) if not f.random]
-        self.random = [k for k, f in enumerate(functions) if f.random]
-        self.functions = functions
-        self.sampler = PathSampler([functions[k] for k in self.random], seed, paths or 1) if self.random else None
-
-    def steps(self, t0: np.ndarray, hs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`step` for many steps at once: (left, right), each (steps, functions, paths)
-        (paths = 1 when ``paths`` is None); the same values and draws as step by step."""
-        t0 = np.asarray(t0, dtype=float)
-        hs = np.asarray(hs, dtype=float)
-        width = self.paths or 1
-        if self.sampler is not None and not self.deterministic:
-            return self.sampler.steps(hs)  # every function random: the sampler's arrays as they are
-        left = np.empty((t0.size, self.count, width))
-        right = np.empty((t0.size, self.count, width))
-        for k in self.deterministic:
-            left[:, k, :] = self.functions[k].value(t0)[:, None]
-            right[:, k, :] = self.functions[k].value(t0 + hs)[:, None]
-        if self.sampler is not None:
-            rl, rr = self.sampler.steps(hs)
-            left[:, self.random, :] = rl
-            right[:, self.random, :] = rr
-        return left, right
-
-    def step(self, t0: float, h: float) -> tuple[np.ndarray, np.ndarray]:
-        width = self.paths or 1
-        left = np.empty((self.count, width))
-        right = np.empty((self.count, width))
-        for k in self.deterministic:
-            left[k] = self.functions[k].value(t0)
-            right[k] = self.functions[k].value(t0 + h)
-        if self.sampler is not None:
-            rl, rr = self.sampler.step(h)
-            left[self.random] = rl
-            right[self.random] = rr
-        if self.paths is None:
-            return left[:, 0], right[:, 0]
-        return left, right
-
-
-def default_grading(model: Model) -> float:
-    """r = 1.25 * 2/(2 - alpha_max): strictly above the 2/(2 - alpha) that order 2 needs.
-
-    A creep element at a massless node that carries a force from t = 0+ creeps like t^alpha
-    (docs/MODEL.md §5), and the piecewise-linear elongation then errs by t_1^alpha =
-    O(K^(-r alpha)) in the first step: such models take r = 2/alpha_min over those elements, at
-    most MAX_NODE_GRADING (the first step T0 K^-r must stay well above underflow and the SOE's
-    range finite; below alpha = 1/3 the start is then of order 6 alpha locally).
-    """
-    if not model.creep:
-        return 1.0
-    alpha = max(group.alpha for group in model.creep)
-    grading = 1.25 * 2.0 / (2.0 - alpha)
-    loaded = creep_orders_loaded_at_start(model)
-    if loaded:
-        grading = max(grading, min(2.0 / min(loaded), MAX_NODE_GRADING))
-    return grading
-
-
-def default_layer_end(model: Model, t_end: float) -> float:
-    """T0: one radian of the fastest elastic motion (at least 1/ w of the creep-free frequency)."""
-    if not model.creep:
-        return 0.0
-    n = model.n  # the pendula set the time scale; massless nodes add no inertia
-    stiffness = model.momentary_stiffness_matrix().diagonal()[:n]
-    creep = sum(
-        group.elements.stiffness_matrix(group.elements.params["c_alpha"]).diagonal()[:n] for group in model.creep
-    )
-    rate = float(np.max(np.sqrt((stiffness + creep) / model.inertia)))
-    return min(t_end, 1.0 / max(rate, 1e-300)) if rate > 0 else min(t_end, 1.0)
+__all__ = [
+    "CHUNK_BYTES",
+    "COMPRESS_MIN_WORK",
+    "MAX_NODE_GRADING",
+    "NEWTON_MAX_ITERATIONS",
+    "NEWTON_TOLERANCE",
+    "Chunk",
+    "Excitation",
+    "Progress",
+    "Sink",
+    "StepperOptions",
+    "TimeStepper",
+    "compiled_applies",
+    "compress_memory",
+    "creep_terms",
+    "default_grading",
+    "default_layer_end",
+    "integrate",
+    "plan_steps",
+    "python_chunks",
+    "richardson_chunks",
+    "run_chunks",
+]
 
 
 class TimeStepper:
@@ -171,18 +88,7 @@ class TimeStepper:
         self._dense_damping = self.damping.toarray() if self._dense else None
         self.bandwidth = max(model.bandwidth(), 0)
         self.hereditary = HereditaryTerm(model.hereditary) if model.hereditary.count else None
-        self.creep = [
-            CreepTerm(
-                group,
-                group.elements.elongation(self.q),
-                history=options.history,
-                delta=min_step,
-                horizon=options.memory_horizon or options.t_end,
-                tolerance=options.tolerance,
-                compress=compress_memory(group.elements.count, options),
-            )
-            for group in model.creep
-        ]
+        self.creep = creep_terms(model, options, self.q, min_step)
         self._terms = ([(self.hereditary, model.hereditary)] if self.hereditary else []) + [
             (term, term.group.elements) for term in self.creep
         ]
@@ -311,7 +217,6 @@ class TimeStepper:
             f"Newton's method did not converge at t = {self.t + h:.6g} s (try a smaller solve.dt)"
         )
 
-
 class _DenseFactorization:
     """LU of a small dense step matrix (models with massless nodes)."""
 
@@ -320,38 +225,6 @@ class _DenseFactorization:
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         return la.lu_solve(self._lu, rhs, check_finite=False)
-
-
-Chunk = tuple[np.ndarray, np.ndarray, np.ndarray]
-
-
-def plan_steps(model: Model, options: StepperOptions):
-    """The output times, the graded layer (creep models only) and the smallest step."""
-    outputs = OutputGrid(options.t_end, options.output_dt)  # chunked: the plan does not grow with rows
-    layer_end = options.layer_end if options.layer_end is not None else default_layer_end(model, options.t_end)
-    grading = options.grading if options.grading is not None else default_grading(model)
-    layer = None
-    if model.creep and layer_end > 0:
-        # the layer of dt; refinement bisects every step of it (nested grids for Richardson)
-        layer = graded_layer(layer_end, options.dt, grading)
-    min_step = options.dt / options.refine
-    if layer is not None:
-        min_step = min(min_step, float(layer[1] - layer[0]) / options.refine)
-    # the SOE must resolve every lag the run takes: short steps can only arise in the graded layer
-    # and in a last output interval shorter than dt (walking those, not every segment of the run)
-    taken = min_step
-    for t_segment, h, _, _ in step_segments(options.t_end, options.dt, outputs, layer, options.refine):
-        taken = min(taken, h)
-        if layer is None or t_segment > layer[-1]:
-            break
-    tail = np.zeros(0)
-    for chunk in outputs.chunks():
-        tail = np.concatenate([tail, chunk])[-2:]
-    if len(tail) == 2:
-        _, h, last = _split(float(tail[1] - tail[0]), options.dt, options.refine)
-        taken = min(taken, h, last)
-    return outputs, layer, taken
-
 
 def python_chunks(
     model: Model, options: StepperOptions, counters: dict, progress: Progress | None, chunk_rows: int
@@ -391,10 +264,8 @@ def python_chunks(
         yield _stack(rows)
     counters.update(steps=float(steps), min_step=float(min_step))
 
-
 def _stack(rows: list[tuple[float, np.ndarray, np.ndarray]]) -> Chunk:
     return np.array([r[0] for r in rows]), np.array([r[1] for r in rows]), np.array([r[2] for r in rows])
-
 
 def run_chunks(
     model: Model, options: StepperOptions, counters: dict, progress: Progress | None = None,
@@ -411,7 +282,6 @@ def run_chunks(
 
         return compiled_chunks(model, options, counters, progress, chunk_rows)
     return python_chunks(model, options, counters, progress, chunk_rows)
-
 
 def richardson_chunks(
     model: Model, options: StepperOptions, counters: dict, progress: Progress | None = None,
@@ -457,7 +327,6 @@ def richardson_chunks(
         min_step=fine_counters.get("min_step", 0.0),
     )
 
-
 def _take(buffer: list[Chunk], count: int) -> Chunk:
     """Pop the first ``count`` rows from a list of chunks."""
     parts: list[Chunk] = []
@@ -472,7 +341,6 @@ def _take(buffer: list[Chunk], count: int) -> Chunk:
             buffer[0] = (t[need:], q[need:], v[need:])
             need = 0
     return tuple(np.concatenate([p[i] for p in parts]) for i in range(3))  # type: ignore[return-value]
-
 
 def integrate(
     model: Model,
@@ -512,14 +380,3 @@ def integrate(
     if progress is not None:
         progress(options.t_end)
     return counters
-
-
-def compiled_applies(model: Model, options: StepperOptions) -> bool:
-    """The compiled loop serves models with SOE (or no) memory, a band of at most 64, no
-    massless nodes (its elongations use one arm at both ends) and the small-angle geometry."""
-    from .linsolve import BANDED_LIMIT
-
-    return (
-        options.history == "soe" and model.bandwidth() <= BANDED_LIMIT and not model.nodes and model.geometry == "small"
-        and model.motion == "planar" and not options.energy
-    )

@@ -106,7 +106,7 @@ def _validate(data: dict[str, Any], text: str, source: str, overrides: Sequence[
         import tomli_w
 
         try:
-            run_text = tomli_w.dumps(_without_none(data))
+            run_text = tomli_w.dumps(plain_toml(data))
         except TypeError as exc:
             raise ConfigError(f"not representable as TOML: {exc}", file=source) from None
     else:
@@ -114,12 +114,12 @@ def _validate(data: dict[str, Any], text: str, source: str, overrides: Sequence[
     return LoadedConfig(config, run_text, source, _file_text=text, _overrides=paths, _lines=verbatim)
 
 
-def _without_none(value: Any) -> Any:
-    """The dict with None values (absent keys in TOML) left out, recursively."""
+def plain_toml(value: Any) -> Any:
+    """Tuples -> lists and None (an absent key) left out, recursively: what TOML can hold."""
     if isinstance(value, dict):
-        return {k: _without_none(v) for k, v in value.items() if v is not None}
+        return {k: plain_toml(v) for k, v in value.items() if v is not None}
     if isinstance(value, (list, tuple)):
-        return [_without_none(v) for v in value]
+        return [plain_toml(v) for v in value]
     return value
 
 

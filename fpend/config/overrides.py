@@ -17,7 +17,8 @@ class _Override:
     value: Any
 
 
-def _parse_value(text: str) -> Any:
+def parse_value(text: str) -> Any:
+    """A value as ``--set`` reads it: TOML, else the bare string (also ``fpend sweep --values``)."""
     try:
         parsed = tomllib.loads("v = " + text)
     except tomllib.TOMLDecodeError:
@@ -34,7 +35,7 @@ def _parse_override(item: str, source: str) -> _Override:
     if not key or not all(parts):
         raise ConfigError(f"bad key {key!r} in {item!r} (expected a dotted path like solve.dt)",
                           file=source, key="--set")
-    return _Override(parts, _parse_value(value.strip()))
+    return _Override(parts, parse_value(value.strip()))
 
 
 def _apply_override(data: dict[str, Any], override: _Override, source: str) -> None:

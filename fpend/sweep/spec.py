@@ -8,13 +8,13 @@ the order given, first dim slowest (C order), and point ``i`` is one full run wi
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from fpend.config.overrides import parse_value
 from fpend.errors import ConfigError, UsageError
 
 # units of the swept coordinate, by the last part of the key path (docs/MODEL.md §1-2 symbols)
@@ -90,15 +90,6 @@ def _toml_literal(value: Any) -> str:
     return tomli_w.dumps({"v": value}).strip().removeprefix("v = ")
 
 
-def _parse_value(text: str) -> Any:
-    """A value as ``--set`` reads it: TOML, else the bare string."""
-    try:
-        parsed = tomllib.loads("v = " + text)
-    except tomllib.TOMLDecodeError:
-        return text
-    return parsed["v"] if list(parsed) == ["v"] else text
-
-
 def _split_key(item: str, flag: str) -> tuple[str, str]:
     key, sep, rest = item.partition("=")
     key = key.strip()
@@ -172,7 +163,7 @@ def values_dim(item: str) -> Dim:
     literals = split_values(text)
     if not text or any(not s for s in literals):
         raise UsageError(f"--values {key}: expected V1,V2,... with no empty value, got {text!r}")
-    return Dim(key, tuple(_parse_value(s) for s in literals), tuple(literals), f"--values {key}")
+    return Dim(key, tuple(parse_value(s) for s in literals), tuple(literals), f"--values {key}")
 
 
 def table_dims(table: Any, loaded) -> list[Dim]:

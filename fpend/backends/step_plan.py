@@ -1,0 +1,142 @@
+"""The step plan shared by the Python stepper (:mod:`.timestep`) and the compiled loop (:mod:`.compiled`):
+numerical settings, the output grid, the graded start (docs/NUMERICS.md), the smallest step the
+memory must resolve, the memory terms built for it, and which loop serves a model."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model import Model
+from ..network import creep_orders_loaded_at_start
+from .grid import OutputGrid, _split, graded_layer, step_segments
+from .memory_terms import CreepTerm
+
+Sink = Callable[[np.ndarray, np.ndarray, np.ndarray], None]
+Progress = Callable[[float], None]
+Chunk = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+NEWTON_MAX_ITERATIONS = 30
+CHUNK_BYTES = 1 << 22  # output rows are handed on in chunks of about this many bytes per array
+NEWTON_TOLERANCE = 1e-13
+MAX_NODE_GRADING = 6.0
+
+
+@dataclass
+class StepperOptions:
+    """Numerical settings of the stepper (from `[solve]`)."""
+
+    t_end: float
+    dt: float
+    output_dt: float
+    tolerance: float = 1e-8
+    history: str = "soe"
+    layer_end: float | None = None  # length T0 of the graded start; None: chosen from the model
+    grading: float | None = None  # exponent r of the graded start; None: 2/(2 - alpha) * 1.25
+    extrapolate: str = "none"  # "richardson": combine runs at dt and dt/2 on nested grids
+    refine: int = 1  # internal: every step of the dt grid split into this many
+    accuracy: float | None = None  # rad: choose the step for this bound (backends/accuracy.py); dt is the first guess
+    memory_horizon: float | None = None  # span the SOE kernel is built for (None: t_end); pilots use the run's
+    dt_given: bool = True  # with accuracy: whether dt was given (then it is the first guess)
+    energy: bool = False  # also hand on the absorbed work W as a last column of q (fpend.energy)
+    seed: int = 0  # random temperatures and loads draw from it
+
+
+COMPRESS_MIN_WORK = 1e6  # element-steps from which the compressed SOE repays its fit
+
+
+def compress_memory(elements: int, options: StepperOptions) -> bool:
+    """Whether a creep group takes the compressed SOE (docs/NUMERICS.md, "Fractional memory"):
+    its fit costs 10-50 ms and saves about 35 exponentials per element and step, about 35 ns,
+    so it pays from about 1e6 element-steps. Decided from the config alone (same bits every run)."""
+    steps = (options.memory_horizon or options.t_end) / options.dt * options.refine
+    return elements * steps >= COMPRESS_MIN_WORK
+
+
+def creep_terms(model: Model, options: StepperOptions, q: np.ndarray, min_step: float) -> list[CreepTerm]:
+    """One memory term per creep group, starting from the coordinates ``q``; the SOE kernels are
+    built for lags down to ``min_step`` over the memory horizon (docs/NUMERICS.md, "Fractional memory")."""
+    return [
+        CreepTerm(
+            group,
+            group.elements.elongation(q),
+            history=options.history,
+            delta=min_step,
+            horizon=options.memory_horizon or options.t_end,
+            tolerance=options.tolerance,
+            compress=compress_memory(group.elements.count, options),
+        )
+        for group in model.creep
+    ]
+
+
+def default_grading(model: Model) -> float:
+    """r = 1.25 * 2/(2 - alpha_max): strictly above the 2/(2 - alpha) that order 2 needs.
+
+    A creep element at a massless node that carries a force from t = 0+ creeps like t^alpha
+    (docs/MODEL.md §5), and the piecewise-linear elongation then errs by t_1^alpha =
+    O(K^(-r alpha)) in the first step: such models take r = 2/alpha_min over those elements, at
+    most MAX_NODE_GRADING (the first step T0 K^-r must stay well above underflow and the SOE's
+    range finite; below alpha = 1/3 the start is then of order 6 alpha locally).
+    """
+    if not model.creep:
+        return 1.0
+    alpha = max(group.alpha for group in model.creep)
+    grading = 1.25 * 2.0 / (2.0 - alpha)
+    loaded = creep_orders_loaded_at_start(model)
+    if loaded:
+        grading = max(grading, min(2.0 / min(loaded), MAX_NODE_GRADING))
+    return grading
+
+def default_layer_end(model: Model, t_end: float) -> float:
+    """T0: one radian of the fastest elastic motion (at least 1/ w of the creep-free frequency)."""
+    if not model.creep:
+        return 0.0
+    n = model.n  # the pendula set the time scale; massless nodes add no inertia
+    stiffness = model.momentary_stiffness_matrix().diagonal()[:n]
+    creep = sum(
+        group.elements.stiffness_matrix(group.elements.params["c_alpha"]).diagonal()[:n] for group in model.creep
+    )
+    rate = float(np.max(np.sqrt((stiffness + creep) / model.inertia)))
+    return min(t_end, 1.0 / max(rate, 1e-300)) if rate > 0 else min(t_end, 1.0)
+
+
+def plan_steps(model: Model, options: StepperOptions):
+    """The output times, the graded layer (creep models only) and the smallest step."""
+    outputs = OutputGrid(options.t_end, options.output_dt)  # chunked: the plan does not grow with rows
+    layer_end = options.layer_end if options.layer_end is not None else default_layer_end(model, options.t_end)
+    grading = options.grading if options.grading is not None else default_grading(model)
+    layer = None
+    if model.creep and layer_end > 0:
+        # the layer of dt; refinement bisects every step of it (nested grids for Richardson)
+        layer = graded_layer(layer_end, options.dt, grading)
+    min_step = options.dt / options.refine
+    if layer is not None:
+        min_step = min(min_step, float(layer[1] - layer[0]) / options.refine)
+    # the SOE must resolve every lag the run takes: short steps can only arise in the graded layer
+    # and in a last output interval shorter than dt (walking those, not every segment of the run)
+    taken = min_step
+    for t_segment, h, _, _ in step_segments(options.t_end, options.dt, outputs, layer, options.refine):
+        taken = min(taken, h)
+        if layer is None or t_segment > layer[-1]:
+            break
+    tail = np.zeros(0)
+    for chunk in outputs.chunks():
+        tail = np.concatenate([tail, chunk])[-2:]
+    if len(tail) == 2:
+        _, h, last = _split(float(tail[1] - tail[0]), options.dt, options.refine)
+        taken = min(taken, h, last)
+    return outputs, layer, taken
+
+
+def compiled_applies(model: Model, options: StepperOptions) -> bool:
+    """The compiled loop serves models with SOE (or no) memory, a band of at most 64, no
+    massless nodes (its elongations use one arm at both ends) and the small-angle geometry."""
+    from .linsolve import BANDED_LIMIT
+
+    return (
+        options.history == "soe" and model.bandwidth() <= BANDED_LIMIT and not model.nodes and model.geometry == "small"
+        and model.motion == "planar" and not options.energy
+    )

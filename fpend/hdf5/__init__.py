@@ -1,0 +1,41 @@
+"""The one place the HDF5 output layout is written and read (README.md, "Output layout (HDF5)").
+
+Layout rules kept here: every coordinate dataset is named after its dimension and made an HDF5
+dimension scale, every axis of every data variable has a scale attached, every dataset has a
+``units`` attribute, attributes hold no booleans (stored as 0/1) and nothing complex is stored.
+Files are written to a temporary file in the target folder and renamed into place on success.
+
+One idea per module: :mod:`.values` (what may be stored, group names), :mod:`.trajectory`
+(``/trajectory`` rows), :mod:`.groups` (the result groups), :mod:`.output_file` (the single-run
+file, temp-then-rename), :mod:`.reading` (reading and checking files, input tables),
+:mod:`.snapshot` (a file as plain arrays) and :mod:`.sweep_file` (the sweep file). Every name is
+re-exported here; no module outside this package knows the layout.
+"""
+
+from __future__ import annotations
+
+from .groups import GroupWriters
+from .output_file import OutputFile
+from .reading import FileContents, read_file, read_time_table
+from .snapshot import GroupSnapshot, Snapshot, Variable, read_snapshot
+from .sweep_file import SweepFile
+from .trajectory import TrajectoryWriter
+from .values import MODES, SWEEP, SYSTEM, TRAJECTORY
+
+__all__ = [
+    "MODES",
+    "SWEEP",
+    "SYSTEM",
+    "TRAJECTORY",
+    "FileContents",
+    "GroupSnapshot",
+    "GroupWriters",
+    "OutputFile",
+    "Snapshot",
+    "SweepFile",
+    "TrajectoryWriter",
+    "Variable",
+    "read_file",
+    "read_snapshot",
+    "read_time_table",
+]

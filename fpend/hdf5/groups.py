@@ -1,0 +1,219 @@
+"""The result groups of an output file (``/modes``, ``/system``, ``/stability``, ``/stability_chart``,
+``/resonance``, ``/ensemble``) and the generic xarray-style group they are written as."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import h5py
+import numpy as np
+
+from fpend.errors import NumericalError
+from fpend.result import Modes, SystemTable, normalize_shapes
+
+from .values import MODES, SYSTEM, _data_array, _refuse_non_finite, _set_attrs, _unpack
+
+
+class GroupWriters:
+    """The group writers of :class:`fpend.hdf5.OutputFile` (a base class of it; ``h5`` is its open file)."""
+
+    h5: h5py.File
+
+    def write_modes(self, modes: Modes) -> None:
+        """Write ``/modes``: mode, pendulum, frequency, shape and every extra (dims: mode)."""
+        shape = np.asarray(modes.shape)
+        if shape.dtype.kind == "c" or np.asarray(modes.frequency).dtype.kind == "c":
+            raise TypeError("modes: complex values are not stored (split into _real/_imag)")
+        shape = normalize_shapes(shape)
+        n_modes, n_pendula = shape.shape
+        freq = np.asarray(modes.frequency, dtype=float)
+        if freq.shape != (n_modes,):
+            raise ValueError(f"modes.frequency: expected shape ({n_modes},), got {freq.shape}")
+        data_vars: dict[str, tuple] = {
+            "frequency": (("mode",), freq, "rad/s", {"long_name": "undamped eigenfrequency"}),
+            "shape": (("mode", "pendulum"), shape, "1", {"long_name": "mode shape (unit norm)"}),
+        }
+        for name, q in modes.extra.items():
+            if name in data_vars or name in ("mode", "pendulum"):
+                raise ValueError(f"modes.extra: name {name!r} is reserved")
+            values = np.asarray(q.values)
+            if values.shape != (n_modes,):
+                raise ValueError(
+                    f"modes.extra[{name!r}]: expected shape ({n_modes},), got {values.shape}"
+                )
+            data_vars[name] = (("mode",), values, q.units, {"long_name": q.description or name})
+        self.write_group(
+            MODES,
+            coords={
+                "mode": (np.arange(1, n_modes + 1, dtype=np.int64), "1"),
+                "pendulum": (np.arange(1, n_pendula + 1, dtype=np.int64), "1"),
+            },
+            data_vars=data_vars,
+        )
+
+    def write_system(self, table: SystemTable) -> None:
+        """Write ``/system``: pendula (dim ``pendulum``), the config's elements (dim ``element``,
+        0-based as in ``element.K``), their link instances (dims ``link``, ``end``) and Prony
+        terms (dim ``term``); NaN or "" where a key does not apply to an element's kind."""
+        n = len(table.mass)
+        k = len(table.element_kind)
+        coords = {
+            "pendulum": (np.arange(1, n + 1, dtype=np.int64), "1", {"long_name": "pendulum index (1 = first of the chain)"}),
+            "element": (np.arange(k, dtype=np.int64), "1", {"long_name": "index of the [[element]] table (as in --set element.K)"}),
+            "link": (np.arange(1, len(table.link_element) + 1, dtype=np.int64), "1", {"long_name": "link instance"}),
+            "end": (np.array([1, 2], dtype=np.int64), "1", {"long_name": "end of a link"}),
+            "term": (np.arange(1, len(table.term_element) + 1, dtype=np.int64), "1", {"long_name": "Prony term"}),
+        }
+        data_vars: dict[str, tuple] = {
+            "mass": (("pendulum",), table.mass, "kg", {"long_name": "point mass m_k"}),
+            "length": (("pendulum",), table.length, "m", {"long_name": "rod length l_k"}),
+            "initial_angle": (("pendulum",), table.initial_angle, "rad", {"long_name": "angle at t = 0"}),
+            "initial_velocity": (("pendulum",), table.initial_velocity, "rad/s", {"long_name": "angular velocity at t = 0"}),
+            "gravity": ((), np.float64(table.gravity), "m/s^2", {"long_name": "gravitational acceleration g"}),
+            "kind": (("element",), np.array(table.element_kind, dtype=str).reshape(k), "1", {"long_name": "element kind"}),
+            "arm": (("element",), table.element_arm, "m", {"long_name": "lever arm h on both rods"}),
+        }
+        for name, (values, units) in table.element_parameters.items():
+            data_vars[name] = (("element",), values, units, {"long_name": f"element key {name} (NaN: not of this kind)"})
+        for name, values in table.element_labels.items():
+            data_vars[name] = (("element",), np.array(values, dtype=str).reshape(k), "1",
+                               {"long_name": f"element key {name} (empty: not of this kind)"})
+        data_vars["link_ends"] = (("link", "end"), table.link_ends.reshape(-1, 2), "1",
+                                  {"long_name": "pendula joined by the link (0 = the wall, -k = the k-th massless node)"})
+        data_vars["link_element"] = (("link",), table.link_element, "1", {"long_name": "element the link instance belongs to"})
+        data_vars["term_element"] = (("term",), table.term_element, "1", {"long_name": "hereditary element of the Prony term"})
+        data_vars["term_stiffness"] = (("term",), table.term_stiffness, "N/m", {"long_name": "Prony term stiffness c_k"})
+        data_vars["term_relaxation_time"] = (("term",), table.term_relaxation_time, "s",
+                                             {"long_name": "Prony term relaxation time n_k"})
+        self.write_group(SYSTEM, coords, data_vars,
+                         {"pendula": n, "gravity_model": table.gravity_model, "ends": table.ends})
+
+    def write_stability(self, multipliers: np.ndarray, period: float, growth_rate: float, stable: bool,
+                        **attrs: Any) -> None:
+        """Group ``/stability`` of `fpend stability` (README.md "Stability"), method "floquet":
+        dim ``multiplier``; ``multiplier_real``, ``multiplier_imag``, ``exponent_real`` = ln|rho|/period."""
+        rho = np.asarray(multipliers, dtype=complex)
+        with np.errstate(divide="ignore"):
+            exponent = np.log(np.abs(rho)) / period
+        self.write_group(
+            "stability",
+            {"multiplier": (np.arange(1, rho.size + 1), "1")},
+            {
+                "multiplier_real": (("multiplier",), rho.real, "1", {"long_name": "Floquet multiplier rho, real part"}),
+                "multiplier_imag": (("multiplier",), rho.imag, "1", {"long_name": "Floquet multiplier rho, imaginary part"}),
+                "exponent_real": (("multiplier",), exponent, "1/s", {"long_name": "ln|rho| / period"}),
+            },
+            {"method": "floquet", "period": float(period), "growth_rate": float(growth_rate), "stable": int(stable), **attrs},
+        )
+
+    def write_stability_chart(self, frequency: np.ndarray, amplitude: np.ndarray, growth_rate: np.ndarray,
+                              max_multiplier: np.ndarray, **attrs: Any) -> None:
+        """Group ``/stability_chart`` (`fpend chart`, kind "stability"): dims (amplitude, frequency)."""
+        self.write_group(
+            "stability_chart",
+            {"amplitude": (amplitude, "K"), "frequency": (frequency, "rad/s")},
+            {
+                "growth_rate": (("amplitude", "frequency"), growth_rate, "1/s",
+                                {"long_name": "largest Floquet exponent ln|rho|/period (0: tongue boundary)"}),
+                "max_multiplier": (("amplitude", "frequency"), max_multiplier, "1", {"long_name": "largest |rho|"}),
+                "stable": (("amplitude", "frequency"), (max_multiplier <= 1.0 + 1e-9).astype(np.int8), "1",
+                           {"long_name": "1 when no |rho| exceeds 1 + 1e-9"}),
+            },
+            attrs,
+        )
+
+    def write_resonance(self, frequency: np.ndarray, amplitude: np.ndarray, mode_frequency: np.ndarray,
+                        **attrs: Any) -> None:
+        """Group ``/resonance`` (`fpend chart`, kind "resonance"): dims (frequency, pendulum), plus
+        the elastic eigenfrequencies (mode) that the resonances sit at, near or twice."""
+        n = np.shape(amplitude)[1]
+        self.write_group(
+            "resonance",
+            {"frequency": (frequency, "rad/s"), "pendulum": (np.arange(1, n + 1), "1"),
+             "mode": (np.arange(1, len(mode_frequency) + 1), "1")},
+            {
+                "amplitude": (("frequency", "pendulum"), amplitude, "rad",
+                              {"long_name": "steady amplitude: max |angle| over the settled part of the run"}),
+                "mode_frequency": (("mode",), mode_frequency, "rad/s",
+                                   {"long_name": "elastic eigenfrequencies at the mean temperature"}),
+            },
+            attrs,
+        )
+
+    def write_stochastic_stability(self, **attrs: Any) -> None:
+        """Group ``/stability`` for random temperatures: attrs only, method "ensemble"
+        (``top_lyapunov``, ``mean_square_growth_rate`` and their ``_stderr``, 1/s)."""
+        group = self.h5.create_group("stability", track_order=True)
+        _set_attrs(group, {"method": "ensemble", **attrs})
+
+    def write_ensemble(self, time: np.ndarray, mean: np.ndarray, mean_square: np.ndarray,
+                       mean_square_stderr: np.ndarray, paths: int, seed: int, **attrs: Any) -> None:
+        """Group ``/ensemble`` (README.md "Ensembles"): dims (time, pendulum)."""
+        n = np.shape(mean)[1]
+        self.write_group(
+            "ensemble",
+            {"time": (np.asarray(time, dtype=float), "s"), "pendulum": (np.arange(1, n + 1), "1")},
+            {
+                "angle_mean": (("time", "pendulum"), mean, "rad", {"long_name": "mean angle over the paths"}),
+                "angle_mean_square": (("time", "pendulum"), mean_square, "rad^2", {"long_name": "mean of angle^2 over the paths"}),
+                "angle_mean_square_stderr": (("time", "pendulum"), mean_square_stderr, "rad^2",
+                                             {"long_name": "standard error of angle_mean_square"}),
+            },
+            {"paths": int(paths), "seed": int(seed), **attrs},
+        )
+
+    def write_group(
+        self,
+        name: str,
+        coords: Mapping[str, tuple],
+        data_vars: Mapping[str, tuple],
+        attrs: Mapping[str, Any] | None = None,
+    ) -> None:
+        """Write an xarray-style group.
+
+        ``coords``: name -> ``(values, units)`` (1-D, the name is its dimension);
+        ``data_vars``: name -> ``(dims, values, units)``; either may carry a 4th item, a dict of
+        extra attributes (e.g. ``long_name``). Every dim of a data var must be a coord.
+        Complex values are refused: store ``NAME_real`` and ``NAME_imag``.
+        """
+        if name in self.h5:
+            raise ValueError(f"the file already holds /{name}")
+        group = self.h5.create_group(name, track_order=True)
+        scales: dict[str, h5py.Dataset] = {}
+        for cname, spec in coords.items():
+            values, units, extra = _unpack(cname, spec, 2)
+            arr = _data_array(cname, values)
+            if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+                raise NumericalError(f"/{name}/{cname}: coordinate values are not finite; nothing was written")
+            if arr.ndim != 1:
+                raise ValueError(f"coord {name}/{cname}: must be 1-D, got shape {arr.shape}")
+            ds = group.create_dataset(cname, data=arr)
+            _set_attrs(ds, {"units": str(units), **extra})
+            ds.make_scale(cname)
+            scales[cname] = ds
+        for vname, spec in data_vars.items():
+            if vname in scales:
+                raise ValueError(f"{name}/{vname}: name used by a coord")
+            dims, values, units, extra = _unpack(vname, spec, 3)
+            dims = (dims,) if isinstance(dims, str) else tuple(dims)
+            arr = _data_array(vname, values)
+            if arr.ndim != len(dims):
+                raise ValueError(f"{name}/{vname}: {arr.ndim}-D values for dims {dims}")
+            for axis, dim in enumerate(dims):
+                if dim not in scales:
+                    raise ValueError(f"{name}/{vname}: dim {dim!r} has no coord")
+                if arr.shape[axis] != scales[dim].shape[0]:
+                    raise ValueError(
+                        f"{name}/{vname}: axis {axis} has {arr.shape[axis]} entries, "
+                        f"coord {dim!r} has {scales[dim].shape[0]}"
+                    )
+            if "time" in dims and arr.dtype.kind == "f":  # a time history: finite or exit 3
+                axis = dims.index("time")
+                _refuse_non_finite(f"/{name}/{vname}", scales["time"][()], [np.moveaxis(arr, axis, 0)])
+            ds = group.create_dataset(vname, data=arr)
+            _set_attrs(ds, {"units": str(units), **extra})
+            for axis, dim in enumerate(dims):
+                ds.dims[axis].attach_scale(scales[dim])
+        if attrs:
+            _set_attrs(group, attrs)

@@ -1,0 +1,65 @@
+"""A single-run file as plain arrays: what a sweep point returns to the process that writes the sweep file."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+import h5py
+import numpy as np
+
+from .reading import _dims_of, _read_array
+from .values import _decode
+
+_SCALE_ATTRS = ("CLASS", "NAME", "DIMENSION_LIST", "REFERENCE_LIST", "_Netcdf4Dimid", "_Netcdf4Coordinates")
+
+
+@dataclass
+class Variable:
+    """One dataset of a snapshot: its dims, values and attributes (``units``, ``long_name``, ...)."""
+
+    dims: tuple[str, ...]
+    values: np.ndarray
+    attrs: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class GroupSnapshot:
+    """One group: coords (dimension scales), data variables, attributes."""
+
+    coords: dict[str, Variable] = field(default_factory=dict)
+    variables: dict[str, Variable] = field(default_factory=dict)
+    attrs: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class Snapshot:
+    """Every group and dataset of one single-run file as plain arrays (what a sweep point returns)."""
+
+    attrs: dict[str, Any] = field(default_factory=dict)
+    groups: dict[str, GroupSnapshot] = field(default_factory=dict)
+
+
+def _plain_attrs(obj: h5py.HLObject) -> dict[str, Any]:
+    return {k: _decode(obj.attrs[k]) for k in obj.attrs.keys() if k not in _SCALE_ATTRS}
+
+
+def read_snapshot(path: str | os.PathLike[str]) -> Snapshot:
+    """Read every group and dataset of a single-run file into a :class:`Snapshot`."""
+    snap = Snapshot()
+    with h5py.File(path, "r") as f:
+        snap.attrs = _plain_attrs(f)
+
+        def visit(name: str, obj: h5py.HLObject) -> None:
+            if not isinstance(obj, h5py.Group):
+                return
+            group = GroupSnapshot(attrs=_plain_attrs(obj))
+            for key, ds in obj.items():
+                if isinstance(ds, h5py.Dataset):
+                    var = Variable(_dims_of(ds), _read_array(ds), _plain_attrs(ds))
+                    (group.coords if ds.is_scale else group.variables)[key] = var
+            snap.groups[name] = group
+
+        f.visititems(visit)
+    return snap

@@ -1,0 +1,322 @@
+"""The one output file of a sweep.
+
+A sweep file holds every group and dataset of the single-run output with the swept dims first
+(README.md, "Sweeps"). It is written in place, point by point, and must stay readable when
+the process is killed at any instant. HDF5 corrupts a file when it dies while metadata is
+being written, so every dataset is created once, before any point is written, as a contiguous
+dataset allocated (and filled) at creation, and strings are fixed-length: after that, writing a
+point touches raw data only, never metadata. Status is written last, after the point's data, and
+the file is flushed after every batch; a point whose status is still -1 is not done.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+import fpend
+from fpend import outputs
+from fpend.errors import UsageError
+
+from .snapshot import Snapshot, _plain_attrs
+from .values import SWEEP, _attr_value, _data_array, _decode, _set_attrs
+
+_STATUS_UNDONE = -1
+_MESSAGE_BYTES = 240
+_TEXT_BYTES = 64
+_PROVENANCE = ("fpend_version", "config", "created")
+_SWEEP_LIBVER = ("v108", "v108")  # superblock v2: no write-in-progress flag to clear after a crash
+# units of root and group attributes that become per-point datasets
+_ATTR_UNITS = {
+    "solve_seconds": "s", "steps": "1", "estimated_error": "rad", "backend": "1", "period": "s",
+    "growth_rate": "1/s", "stable": "1", "top_lyapunov": "1/s", "top_lyapunov_stderr": "1/s",
+    "mean_square_growth_rate": "1/s", "mean_square_growth_rate_stderr": "1/s", "a": "s^-2", "b": "s^-2",
+    "kinetic_ratio": "1", "mode": "1", "alpha": "1", "paths": "1", "seed": "1",
+}
+
+
+
+def _text_dtype(length: int) -> np.dtype:
+    return h5py.string_dtype("utf-8", length)
+
+
+def _fixed_text(value: Any, length: int) -> bytes:
+    """UTF-8 bytes of ``value`` cut to ``length`` bytes at a character boundary."""
+    return str(value).encode("utf-8")[:length].decode("utf-8", "ignore").encode("utf-8")
+
+
+def _preallocated(group: h5py.Group, name: str, shape: tuple[int, ...], dtype: Any, fill: Any) -> h5py.Dataset:
+    """A contiguous dataset whose storage is allocated and filled now, so later writes touch no metadata."""
+    dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
+    dcpl.set_alloc_time(h5py.h5d.ALLOC_TIME_EARLY)
+    return group.create_dataset(name, shape=shape, dtype=dtype, fillvalue=fill, dcpl=dcpl)
+
+
+def _per_point_kind(value: Any) -> tuple[Any, Any] | None:
+    """(dtype, fill) of a scalar attribute stored per point, or None when it is not a scalar."""
+    if isinstance(value, (bool, np.bool_, int, np.integer)):
+        return np.int64, 0
+    if isinstance(value, (float, np.floating)):
+        return np.float64, np.nan
+    if isinstance(value, str):
+        return _text_dtype(_TEXT_BYTES), b""
+    return None
+
+
+def _fill_for(dtype: np.dtype) -> tuple[Any, Any]:
+    if dtype.kind == "f":
+        return np.float64, np.nan
+    if dtype.kind in "iub":
+        return np.int64, 0
+    return _text_dtype(_TEXT_BYTES), b""
+
+
+class SweepFile:
+    """The one output file of a sweep, written in place point by point (see the notes above).
+
+    ``/sweep`` holds the swept coords, ``status`` (-1 until the point is done, then its exit
+    status) and ``message``; every other group is the single-run group with the swept dims first.
+    Scalar attributes of the single-run root (``backend``, ``solve_seconds``, ...) become datasets
+    of ``/sweep``, scalar attributes of a group become datasets of that group (``NAME_attr`` where
+    a dataset already has the name).
+    """
+
+    def __init__(self, path: Path, h5: h5py.File) -> None:
+        self.path = path
+        self.h5 = h5
+        group = h5[SWEEP]
+        self.dims = tuple(_decode(group.attrs["dims"]))
+        self.shape = tuple(group["status"].shape)
+        self._coords = {name: group[name][()] for name in self.dims}
+        self._layout: dict[str, dict[str, tuple[str, str]]] = {}  # group -> dataset -> (source, kind)
+        self._own_coords: dict[str, dict[str, np.ndarray]] = {}
+        self._read_layout()
+
+    # -- creating and opening
+
+    @classmethod
+    def create(cls, path: str | os.PathLike[str], config_text: str, dims: Sequence[tuple[str, np.ndarray, str]],
+               attrs: Mapping[str, Any]) -> SweepFile:
+        """Create the file with ``/sweep`` (status all -1), built in a temporary file and renamed into place."""
+        path = Path(path)
+        folder = path.parent if str(path.parent) else Path(".")
+        if path.is_dir():
+            raise UsageError(f"{path}: is a folder, not an output file name")
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.tmp-", dir=folder)
+        except OSError as err:
+            raise UsageError(f"cannot write in {folder}: {err.strerror or err}") from None
+        os.close(fd)
+        try:
+            with h5py.File(tmp, "w", libver=_SWEEP_LIBVER, track_order=True) as f:
+                _set_attrs(f, {"fpend_version": fpend.__version__, "config": config_text,
+                               "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), **attrs})
+                group = f.create_group(SWEEP, track_order=True)
+                group.attrs["dims"] = np.array([name for name, _, _ in dims], dtype=h5py.string_dtype())
+                shape = tuple(len(values) for _, values, _ in dims)
+                scales = _swept_coords(group, dims)
+                status = _preallocated(group, "status", shape, np.int16, _STATUS_UNDONE)
+                _set_attrs(status, {"units": "1", "long_name": "exit status of the point (0, 2, 3; 1 a bug; -1 not done yet)"})
+                message = _preallocated(group, "message", shape, _text_dtype(_MESSAGE_BYTES), b"")
+                _set_attrs(message, {"units": "1", "long_name": "one-line message of a failed point (empty on success)"})
+                for ds in (status, message):
+                    _attach(ds, scales, [name for name, _, _ in dims])
+            outputs.apply_default_mode(Path(tmp))
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return cls.open(path)
+
+    @classmethod
+    def open(cls, path: str | os.PathLike[str]) -> SweepFile:
+        """Open an existing sweep file to go on writing (raises UsageError if it is not one or unreadable)."""
+        p = Path(path)
+        try:
+            # no lock: others may read the file while the sweep writes it (metadata never changes
+            # after the layout, and a point's status is written after its data)
+            f = h5py.File(p, "r+", libver=_SWEEP_LIBVER, locking=False)
+        except OSError as err:
+            raise UsageError(f"{p}: cannot open as HDF5: {err}") from None
+        try:
+            if not isinstance(f.get(SWEEP), h5py.Group) or "dims" not in f[SWEEP].attrs:
+                raise UsageError(f"{p}: not an fpend sweep file (no /sweep group)")
+            return cls(p, f)
+        except BaseException:
+            f.close()
+            raise
+
+    def close(self) -> None:
+        if self.h5.id.valid:
+            self.h5.close()
+
+    def flush(self) -> None:
+        self.h5.flush()
+
+    @property
+    def root_attrs(self) -> dict[str, Any]:
+        return _plain_attrs(self.h5)
+
+    def coordinate(self, name: str) -> np.ndarray:
+        return self._coords[name]
+
+    def status(self) -> np.ndarray:
+        """Exit status of every point (flat, C order), -1 where not done."""
+        return np.asarray(self.h5[SWEEP]["status"][()]).reshape(-1)
+
+    @property
+    def has_layout(self) -> bool:
+        return "layout_point" in self.h5[SWEEP].attrs
+
+    # -- layout
+
+    def _read_layout(self) -> None:
+        for gname, group in self.h5.items():
+            if not isinstance(group, h5py.Group):
+                continue
+            entries = {}
+            for key, ds in group.items():
+                if key in self.dims or not isinstance(ds, h5py.Dataset):
+                    continue
+                if ds.is_scale:
+                    self._own_coords.setdefault(gname, {})[key] = ds[()]
+                elif gname != SWEEP or key not in ("status", "message"):
+                    entries[key] = (str(_decode(ds.attrs.get("fpend_source", key))),
+                                    str(_decode(ds.attrs.get("fpend_kind", "data"))))
+            self._layout[gname] = entries
+
+    @staticmethod
+    def layout_bytes(snapshot: Snapshot, points: int) -> int:
+        """Bytes the datasets of ``points`` points laid out like ``snapshot`` take."""
+        per_point = 0
+        for group in snapshot.groups.values():
+            for var in group.variables.values():
+                per_point += var.values.size * (8 if var.values.dtype.kind in "iufb" else _TEXT_BYTES)
+            per_point += 8 * len(group.attrs)
+        return per_point * points + points * (2 + _MESSAGE_BYTES + 8 * len(snapshot.attrs))
+
+    def create_layout(self, snapshot: Snapshot, point: int) -> None:
+        """Create every dataset of the single-run output of ``snapshot`` with the swept dims first."""
+        dims_meta = [(name, self._coords[name], str(_decode(self.h5[SWEEP][name].attrs.get("units", "1"))))
+                     for name in self.dims]
+        for gname, group in snapshot.groups.items():
+            target = self.h5.require_group(gname)
+            if gname == SWEEP:
+                raise ValueError("a single-run output holds a /sweep group")
+            scales = _swept_coords(target, dims_meta)
+            for cname, coord in group.coords.items():
+                if cname in self.dims:
+                    raise UsageError(f"swept key {cname} clashes with the dim {cname!r} of /{gname}")
+                ds = target.create_dataset(cname, data=_data_array(cname, coord.values))
+                _set_attrs(ds, {k: v for k, v in coord.attrs.items()})
+                ds.make_scale(cname)
+                scales[cname] = ds
+            for vname, var in group.variables.items():
+                for dim, size in zip(var.dims, var.values.shape):
+                    if dim not in scales:  # an axis without a scale gets an index coordinate
+                        ds = target.create_dataset(dim, data=np.arange(size, dtype=np.int64))
+                        _set_attrs(ds, {"units": "1"})
+                        ds.make_scale(dim)
+                        scales[dim] = ds
+                dtype, fill = _fill_for(var.values.dtype)
+                ds = _preallocated(target, vname, self.shape + var.values.shape, dtype, fill)
+                _set_attrs(ds, {**var.attrs, "fpend_kind": "data"})
+                _attach(ds, scales, list(self.dims) + list(var.dims))
+            for aname, value in group.attrs.items():
+                kind = _per_point_kind(value)
+                if kind is None:  # arrays: kept as the layout point's attribute
+                    target.attrs[aname] = _attr_value(aname, value)
+                    continue
+                name = aname if aname not in group.variables and aname not in scales else f"{aname}_attr"
+                self._per_point_dataset(target, name, aname, kind, scales)
+        sweep = self.h5[SWEEP]
+        sweep_scales = {name: sweep[name] for name in self.dims}
+        for aname, value in snapshot.attrs.items():
+            kind = _per_point_kind(value)
+            if aname in _PROVENANCE or kind is None or aname in ("status", "message"):
+                continue
+            self._per_point_dataset(sweep, aname, aname, kind, sweep_scales, source_root=True)
+        sweep.attrs["layout_point"] = int(point)
+        self.h5.flush()
+        self._layout.clear()
+        self._own_coords.clear()
+        self._read_layout()
+
+    def _per_point_dataset(self, group: h5py.Group, name: str, attr: str, kind: tuple, scales: dict,
+                           source_root: bool = False) -> None:
+        ds = _preallocated(group, name, self.shape, *kind)
+        where = "the root" if source_root else f"/{group.name.strip('/')}"
+        _set_attrs(ds, {"units": _ATTR_UNITS.get(attr, "unknown"), "long_name": f"attribute {attr} of {where} of each point's run",
+                        "fpend_source": attr, "fpend_kind": "root_attr" if source_root else "attr"})
+        _attach(ds, scales, list(self.dims))
+
+    # -- points
+
+    def mismatch(self, snapshot: Snapshot) -> str | None:
+        """Why a successful point's output does not fit the layout (None when it fits)."""
+        for gname, coords in self._own_coords.items():
+            group = snapshot.groups.get(gname)
+            if group is None:
+                continue
+            for cname, values in coords.items():
+                mine = group.coords.get(cname)
+                if mine is not None and not (mine.values.shape == values.shape and np.array_equal(mine.values, values)):
+                    return (f"its /{gname}/{cname} ({mine.values.size} values) differs from the sweep's"
+                            f" ({values.size} values, from the first successful point): a key that changes the"
+                            " output grid cannot be swept into one file")
+            for vname, (source, kind) in self._layout.get(gname, {}).items():
+                var = group.variables.get(vname) if kind == "data" else None
+                if var is not None and var.values.shape != self.h5[gname][vname].shape[len(self.shape):]:
+                    return f"its /{gname}/{vname} has shape {var.values.shape}, unlike the sweep's"
+        return None
+
+    def write_point(self, point: int, status: int, message: str, snapshot: Snapshot | None) -> None:
+        """Write one point's datasets, then its message and status (call :meth:`flush` after a batch)."""
+        index = tuple(int(i) for i in np.unravel_index(point, self.shape))
+        if snapshot is not None and status == 0:
+            for gname, entries in self._layout.items():
+                group = snapshot.groups.get(gname)
+                for vname, (source, kind) in entries.items():
+                    if kind == "root_attr":
+                        value = snapshot.attrs.get(source)
+                    elif group is None:
+                        continue
+                    elif kind == "attr":
+                        value = group.attrs.get(source)
+                    else:
+                        var = group.variables.get(vname)
+                        value = None if var is None else var.values
+                    if value is None:
+                        continue  # not in this point's output: the fill value stays
+                    ds = self.h5[gname][vname]
+                    if ds.dtype.kind in "SOU" or h5py.check_string_dtype(ds.dtype) is not None:
+                        value = _fixed_text(value, _TEXT_BYTES) if np.ndim(value) == 0 else np.array(
+                            [_fixed_text(v, _TEXT_BYTES) for v in np.ravel(value)], dtype=ds.dtype).reshape(np.shape(value))
+                    ds[index] = value
+        sweep = self.h5[SWEEP]
+        sweep["message"][index] = _fixed_text(message, _MESSAGE_BYTES)
+        sweep["status"][index] = int(status)
+
+
+def _swept_coords(group: h5py.Group, dims: Sequence[tuple[str, np.ndarray, str]]) -> dict[str, h5py.Dataset]:
+    scales = {}
+    for name, values, units in dims:
+        arr = np.asarray(values)
+        data = arr.astype(h5py.string_dtype()) if arr.dtype.kind in "US" else arr
+        ds = group.create_dataset(name, data=data)
+        _set_attrs(ds, {"units": units, "long_name": f"swept key {name}"})
+        ds.make_scale(name)
+        scales[name] = ds
+    return scales
+
+
+def _attach(ds: h5py.Dataset, scales: Mapping[str, h5py.Dataset], dims: Sequence[str]) -> None:
+    for axis, dim in enumerate(dims):
+        ds.dims[axis].attach_scale(scales[dim])

@@ -1,0 +1,168 @@
+"""``/trajectory``: rows appended in chunks (datasets resizable and chunked along time)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import h5py
+import numpy as np
+
+from .values import _CHUNK_BYTES, _refuse_non_finite
+
+
+class TrajectoryWriter:
+    """Appends rows to ``/trajectory`` (datasets resizable and chunked along time)."""
+
+    def __init__(
+        self, group: h5py.Group, n_pendula: int, chunk_rows: int = 4096, nodes: Sequence[str] = (),
+        spherical: bool = False, energy: bool = False,
+    ) -> None:
+        if n_pendula < 1:
+            raise ValueError(f"n_pendula must be >= 1, got {n_pendula}")
+        self.n_pendula = int(n_pendula)
+        rows = max(1, int(chunk_rows))
+        rows2d = max(1, min(rows, _CHUNK_BYTES // (8 * self.n_pendula)))
+        n = self.n_pendula
+        self._time = group.create_dataset(
+            "time", shape=(0,), maxshape=(None,), chunks=(rows,), dtype="f8"
+        )
+        self._time.attrs["units"] = "s"
+        self._time.attrs["long_name"] = "time"
+        self._time.make_scale("time")
+        pendulum = group.create_dataset("pendulum", data=np.arange(1, n + 1, dtype=np.int64))
+        pendulum.attrs["units"] = "1"
+        pendulum.attrs["long_name"] = "pendulum index (1 = first of the chain)"
+        pendulum.make_scale("pendulum")
+        self._vars: list[h5py.Dataset] = []
+        for name, units, long_name in (
+            ("angle", "rad", "angle from the vertical"),
+            ("angular_velocity", "rad/s", "angular velocity"),
+        ):
+            ds = group.create_dataset(
+                name, shape=(0, n), maxshape=(None, n), chunks=(rows2d, n), dtype="f8"
+            )
+            ds.attrs["units"] = units
+            ds.attrs["long_name"] = long_name
+            ds.dims[0].attach_scale(self._time)
+            ds.dims[1].attach_scale(pendulum)
+            self._vars.append(ds)
+        self.n_nodes = len(nodes)
+        self._nodes: h5py.Dataset | None = None
+        if self.n_nodes:
+            # massless nodes (docs/MODEL.md §5): (time, node) with a coordinate of the names
+            node = group.create_dataset("node", data=np.array(list(nodes), dtype=h5py.string_dtype()))
+            node.attrs["units"] = "1"
+            node.attrs["long_name"] = "massless node name"
+            node.make_scale("node")
+            m = self.n_nodes
+            ds = group.create_dataset(
+                "node_displacement", shape=(0, m), maxshape=(None, m), chunks=(max(1, min(rows, _CHUNK_BYTES // (8 * m))), m), dtype="f8"
+            )
+            ds.attrs["units"] = "m"
+            ds.attrs["long_name"] = "node displacement along its link (positive as a pendulum attachment moves for a positive angle)"
+            ds.dims[0].attach_scale(self._time)
+            ds.dims[1].attach_scale(node)
+            self._nodes = ds
+        self._energy: h5py.Dataset | None = None
+        if energy:
+            from fpend.energy import TERMS
+
+            term = group.create_dataset("term", data=np.array(TERMS, dtype=h5py.string_dtype()))
+            term.attrs["units"] = "1"
+            term.attrs["long_name"] = "energy term; absorbed = work absorbed so far by dampers, hereditary and creep elements"
+            term.make_scale("term")
+            ds = group.create_dataset("energy", shape=(0, len(TERMS)), maxshape=(None, len(TERMS)), chunks=(rows, len(TERMS)), dtype="f8")
+            ds.attrs["units"] = "J"
+            ds.attrs["long_name"] = "energy balance: kinetic + gravitational + elastic + absorbed = total (the initial energy)"
+            ds.dims[0].attach_scale(self._time)
+            ds.dims[1].attach_scale(term)
+            self._energy = ds
+        self._spherical: dict[str, h5py.Dataset] = {}
+        if spherical:
+            # pendula in space (docs/MODEL.md §5): azimuth psi unwrapped, and the unit directions
+            axis = group.create_dataset("axis", data=np.arange(1, 4, dtype=np.int64))
+            axis.attrs["units"] = "1"
+            axis.attrs["long_name"] = "axis 1..3 = x, y, z (z up)"
+            axis.make_scale("axis")
+            for name, units, long_name in (
+                ("azimuth", "rad", "azimuth psi about the vertical through the pivot (unwrapped)"),
+                ("azimuth_velocity", "rad/s", "azimuth rate psi'"),
+            ):
+                ds = group.create_dataset(name, shape=(0, n), maxshape=(None, n), chunks=(rows2d, n), dtype="f8")
+                ds.attrs["units"], ds.attrs["long_name"] = units, long_name
+                ds.dims[0].attach_scale(self._time)
+                ds.dims[1].attach_scale(pendulum)
+                self._spherical[name] = ds
+            rows3d = max(1, min(rows, _CHUNK_BYTES // (24 * n)))
+            ds = group.create_dataset("direction", shape=(0, n, 3), maxshape=(None, n, 3), chunks=(rows3d, n, 3), dtype="f8")
+            ds.attrs["units"], ds.attrs["long_name"] = "1", "unit vector pivot -> bob"
+            ds.dims[0].attach_scale(self._time)
+            ds.dims[1].attach_scale(pendulum)
+            ds.dims[2].attach_scale(axis)
+            self._spherical["direction"] = ds
+
+    @property
+    def rows(self) -> int:
+        """Number of rows written so far."""
+        return int(self._time.shape[0])
+
+    def rewind(self) -> None:
+        """Drop every row written so far (a run repeated at a smaller step starts over)."""
+        self._time.resize((0,))
+        for ds in self._vars:
+            ds.resize((0, self.n_pendula))
+        for ds in [self._nodes, self._energy, *self._spherical.values()]:
+            if ds is not None:
+                ds.resize((0, *ds.shape[1:]))
+
+    def append(
+        self, time: np.ndarray, angle: np.ndarray, angular_velocity: np.ndarray,
+        node_displacement: np.ndarray | None = None, spherical: Mapping[str, np.ndarray] | None = None,
+        energy: np.ndarray | None = None,
+    ) -> None:
+        """Append k rows: ``time`` (k,), ``angle`` and ``angular_velocity`` (k, n), and for a writer
+        made with nodes ``node_displacement`` (k, nodes)."""
+        t = np.asarray(time, dtype=float).reshape(-1)
+        k = t.shape[0]
+        blocks = []
+        for name, values in (("angle", angle), ("angular_velocity", angular_velocity)):
+            arr = np.asarray(values)
+            if arr.dtype.kind == "c":
+                raise TypeError(f"{name}: complex values are not stored")
+            arr = arr.astype(float, copy=False)
+            if arr.ndim == 1 and self.n_pendula == 1 and arr.shape[0] == k:
+                arr = arr[:, None]
+            if arr.shape != (k, self.n_pendula):
+                raise ValueError(
+                    f"{name}: expected shape ({k}, {self.n_pendula}), got {arr.shape}"
+                )
+            blocks.append(arr)
+        if self.n_nodes:
+            if node_displacement is None:
+                raise ValueError("node_displacement: required (the writer was made with nodes)")
+            nodes = np.asarray(node_displacement, dtype=float).reshape(k, self.n_nodes)
+        elif node_displacement is not None and np.size(node_displacement):
+            raise ValueError("node_displacement: the writer was made without nodes")
+        if k == 0:
+            return
+        _refuse_non_finite("/trajectory", t, blocks)
+        start = self.rows
+        self._time.resize((start + k,))
+        self._time[start:] = t
+        for ds, arr in zip(self._vars, blocks):
+            ds.resize((start + k, self.n_pendula))
+            ds[start:, :] = arr
+        if self._nodes is not None:
+            self._nodes.resize((start + k, self.n_nodes))
+            self._nodes[start:, :] = nodes
+        if self._energy is not None:
+            if energy is None:
+                raise ValueError("energy: required (the writer was made with energy)")
+            self._energy.resize((start + k, self._energy.shape[1]))
+            self._energy[start:] = np.asarray(energy, dtype=float).reshape(k, -1)
+        for name, ds in self._spherical.items():
+            if spherical is None or name not in spherical:
+                raise ValueError(f"{name}: required (the writer was made for spherical motion)")
+            values = np.asarray(spherical[name], dtype=float)
+            ds.resize((start + k, *ds.shape[1:]))
+            ds[start:] = values.reshape((k, *ds.shape[1:]))
