@@ -25,6 +25,8 @@ NonNegative = Annotated[Number, Field(ge=0)]
 Int = Annotated[int, Strict()]
 Text = Annotated[str, Strict()]
 NodeName = Annotated[Text, Field(min_length=1)]
+
+
 def _link_end(value: Any) -> int | str:
     """A link end: a pendulum 1..n, the wall 0, or a massless node by name (docs/MODEL.md §5);
     one message per bad end (not one per member of a union)."""

@@ -165,4 +165,3 @@ class _Locator:
         else:
             while self.pos < len(text) and text[self.pos] not in ",]}#\r\n":
                 self.pos += 1
-

@@ -249,4 +249,3 @@ def _located_error(
     if parts and parts not in locator.lines and any(o[: len(parts)] == parts for o in overrides):
         return ConfigError(message, file=source, key="--set " + key)  # a table only --set made
     return ConfigError(message, file=source, line=locator.line(parts), key=key or None)
-

@@ -219,4 +219,3 @@ def _write_failure(exc: BaseException | None) -> bool:
     if isinstance(exc, OSError):
         return True
     return isinstance(exc, RuntimeError) and "write failed" in str(exc)
-
