@@ -1,42 +1,51 @@
 """Accuracy on request (`solve.accuracy`): the step chosen from measured errors, and the a-priori
 error of a user's fixed dt (docs/NUMERICS.md, "Accuracy on request"; the scheme is docs/MODEL.md §3).
 
-The production run is a Romberg triple: runs at D, D/2, D/4 on nested grids, their Richardson
-extrapolants ``R1 = (4 q_{D/2} - q_D)/3`` and ``R2 = (4 q_{D/4} - q_{D/2})/3``; the output is R2 and
-its error estimate, per output row, ``c |R2 - R1|`` (:func:`romberg_factor`): the run's own
-difference, no model of it. The step D comes from pilots: the same triple over the first tenth of
-the span, its estimate carried to t_end (the start as measured, the rest growing like t) and the
-order observed between successive pilots predicting the D whose estimate is 0.6 of the accuracy.
-Pilots are repeated at the predicted step until the prediction is within a factor 2 of the
-pilot's step. A production run whose estimate exceeds the accuracy (or, part way, exceeds
-``accuracy * 2 t / t_end``) is abandoned and repeated, the sink rewound, at a step predicted with
-the weakest order 2, at most ``RETRIES`` times; after that the run fails (exit 3) naming the first
-time the estimate exceeded the accuracy.
+The output is the Richardson pair at D: ``P = (4 q_{D/2} - q_D)/3`` from runs at D and D/2 on
+nested grids (what ``extrapolate = "richardson"`` gives at dt = D). Its error is estimated from one
+more run at 2D, every other point of the D run's grid (:func:`.grid.coarsened_segments`): the
+coarse pair ``P_c = (4 q_D - q_2D)/3`` and, if the pair's error expands like ``e D^p``,
+``err(P) = |P_c - P| / (2^p - 1)`` (:func:`leading_order`: p = 4 for smooth models, 3 - alpha for
+Caputo creep, 2 - alpha for Riemann-Liouville creep, the largest alpha of the model), times a
+margin. The coarse run costs half a run at D: 3.5 units of t_end/D against 3 for the bare pair.
+
+The step: the production runs start at a first guess; at a tenth of the span (the pilot span) the
+estimate so far, carried to t_end by the growth seen between the two halves of that span, predicts
+the D whose error is TARGET of the accuracy. If the prediction is within STEP_SLACK of the running
+D the runs go on (the pilot is the start of the production run); else they restart at the
+predicted D, at most PILOTS times. A run whose estimate passes the accuracy (or, part way,
+``accuracy * ABANDON t / t_end``) is abandoned and repeated, the sink rewound, at most RETRIES
+times; after that it fails (exit 3) naming the first time the estimate exceeded the accuracy.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import replace
 
 import numpy as np
 
 from ..errors import NumericalError
 from ..model import Model
-from .timestep import Progress, Sink, StepperOptions, _take, default_layer_end, run_chunks
+from .timestep import Progress, Sink, StepperOptions, _take, run_chunks
 
 DEFAULT_ACCURACY = 1e-6  # rad: what a run that sets neither dt nor accuracy is held to
-PILOT_FRACTION = 0.1  # the pilots integrate this share of the span
-PILOTS = 4  # at most this many pilot triples
-RETRIES = 2  # production runs repeated at most this many times
-TARGET = 0.6  # aim the predicted error at this share of the accuracy
-BOUND_FACTOR = 4.0 / 3.0  # error of R1 <= |R2 - R1| * 2^p/(2^p - 1), p >= 2
-ORDER_RANGE = (2.0, 5.0)  # observed orders of the extrapolant are clipped to this range
+PILOT_FRACTION = 0.2  # the step is predicted after this share of the span
+PILOTS = 4  # the runs restart at a predicted step at most this many times
+RETRIES = 2  # full runs repeated at most this many times after failing the bound
+TARGET = 0.7  # aim the predicted error at this share of the accuracy
+ACCEPT = 0.9  # go on at the running D only if its predicted error is below this share of the accuracy
+GROWTH_RANGE = (0.25, 1.0)  # exponent of t by which the pilot's estimate is carried to t_end
+STEP_SLACK = 1.3  # go on at the running D unless the predicted D is larger by more than this
+MARGIN = 1.2  # safety factor on |P_c - P| / (2^p - 1) (measured ratios up to 1.07 of 1/(2^p - 1))
+FIRST_JUMP_ORDER = 4.0  # order assumed for the first prediction (too coarse a step costs least)
+ORDER_RANGE = (1.0, 5.0)  # orders observed between pilots are clipped to [leading order, 5]
 INACCURATE_SHARE = 1e-2  # a fixed dt is flagged when its estimate exceeds 1 % of the amplitude
 RESOLUTION_LIMIT = 0.5  # ... or when omega_max dt exceeds this (fewer than ~13 steps per period)
-ABANDON = 2.0  # a production run is abandoned once its estimate exceeds accuracy * 2 t / t_end
-MAX_STEPS = 5e7  # a production pair needing more steps than this is refused (exit 3), not attempted
+MAX_STEPS = 5e7  # a production run needing more steps than this is refused (exit 3), not attempted
+DEBUG = False
+COST_UNITS = 3.5  # runs at D, D/2 and 2D: 1 + 2 + 1/2 runs at D
 
 
 def memory_tolerance(tolerance: float, accuracy: float | None) -> float:
@@ -46,98 +55,55 @@ def memory_tolerance(tolerance: float, accuracy: float | None) -> float:
     return tolerance if accuracy is None else min(tolerance, 1e-2 * accuracy)
 
 
-def _collect(model: Model, options: StepperOptions, compiled: bool) -> tuple[np.ndarray, np.ndarray, float]:
-    counters: dict = {}
-    chunks = list(run_chunks(model, options, counters, None, 4096, compiled))
-    t = np.concatenate([c[0] for c in chunks])
-    q = np.concatenate([c[1] for c in chunks])
-    return t, q, float(counters.get("steps", 0.0))
+def leading_order(model: Model) -> float:
+    """The exponent p of the leading error term of the Richardson pair (docs/NUMERICS.md,
+    "Accuracy on request"): 4 without creep (the trapezoidal scheme's error expands in even
+    powers); with creep the smallest over the groups of 3 - alpha (Caputo) and 2 - alpha
+    (Riemann-Liouville: the singular start leaves an h^(2 - alpha) term), measured on the
+    reference cases as the pair's observed order at dt = 0.025 / 2^k."""
+    orders = [4.0]
+    for group in model.creep:
+        orders.append((3.0 if group.derivative == "caputo" else 2.0) - float(group.alpha))
+    return min(orders)
 
 
-def pilot(model: Model, options: StepperOptions, dt: float, compiled: bool = True) -> dict[str, float]:
-    """Three nested runs at dt, dt/2, dt/4 over the pilot span: ``4/3 max |R2 - R1|`` (a bound on the
-    error of R1 for extrapolant orders >= 2) on the first and second half of the span."""
-    layer_end = options.layer_end if options.layer_end is not None else default_layer_end(model, options.t_end)
-    span = min(options.t_end, max(PILOT_FRACTION * options.t_end, 2.0 * options.output_dt))
-    # the same graded layer and memory kernel as the full run: only the span is shorter
-    base = replace(options, t_end=span, dt=dt, layer_end=layer_end, accuracy=None, extrapolate="none",
-                   memory_horizon=options.t_end)
-    runs = [_collect(model, replace(base, refine=k), compiled) for k in (1, 2, 4)]
-    (t, q1, s1), (_, q2, s2), (_, q4, s4) = runs
-    bound = BOUND_FACTOR * np.max(np.abs((4.0 * q4 - q2) / 3.0 - (4.0 * q2 - q1) / 3.0), axis=1)
-    # the start (creep transient, graded layer) and the rest have different ratios: measured apart
-    early = t <= 0.5 * span
-    late = ~early if np.any(~early) else early
-    return {"dt": dt, "span": span, "steps": s1 + s2 + s4, "bound": float(np.max(bound)),
-            "bound_early": float(np.max(bound[early])), "bound_late": float(np.max(bound[late]))}
-
-
-def romberg_factor(model: Model) -> float:
-    """c in the estimate ``c |R2 - R1|`` of the error of R2: without creep 1.5/(2^4 - 1) (even error
-    expansion, order 4: measured ratio 1/15 on the hereditary cases); with creep 1 (the extrapolant's
-    order is irregular, 1 .. 3.7: measured ratios up to 0.82)."""
-    return 1.0 if model.creep else 1.5 / 15.0
-
-
-def predicted_error(measured: dict, t_end: float, factor: float) -> float:
-    """The pilot's estimate carried to t_end: the start as measured, the rest growing like t."""
-    difference = max(measured["bound_early"], measured["bound_late"] * t_end / measured["span"]) / BOUND_FACTOR
-    return factor * difference
+def estimate_factor(model: Model) -> float:
+    """c in ``err(P) <= c |P_c - P|``: MARGIN / (2^p - 1), p = :func:`leading_order`."""
+    return MARGIN / (2.0 ** leading_order(model) - 1.0)
 
 
 def first_guess(model: Model, options: StepperOptions, dt_given: bool) -> float:
-    """The first pilot's step: a given dt, else one radian of the fastest elastic mode (at most output_dt)."""
+    """The first D: a given dt, else one radian of the fastest elastic mode (at most output_dt)."""
     if dt_given:
         return min(options.dt, options.output_dt)
     omega = a_priori_error(model, options.dt, options.t_end)["omega_max"]
     return min(options.output_dt, 1.0 / omega) if omega > 0 else options.output_dt
 
 
-def choose_step(model: Model, options: StepperOptions, accuracy: float, first: float,
-                compiled: bool = True) -> tuple[float, dict]:
-    """The production step D and the last pilot (repeated while its prediction moves by > 2x)."""
-    dt = first
-    order = 3.0
-    previous = None
-    spent = 0.0
-    for _ in range(PILOTS):
-        _check_budget(options, accuracy, dt, previous)
-        measured = pilot(model, options, dt, compiled)
-        spent += measured["steps"]
-        if previous is not None and measured["bound"] > 0 and previous["bound"] > 0:
-            observed = math.log(previous["bound"] / measured["bound"]) / math.log(previous["dt"] / dt)
-            order = min(max(observed, ORDER_RANGE[0]), ORDER_RANGE[1])
-        full = predicted_error(measured, options.t_end, romberg_factor(model))
-        predicted = 8.0 * dt if full <= 0.0 else dt * (TARGET * accuracy / full) ** (1.0 / order)
-        predicted = min(predicted, 8.0 * dt, options.output_dt)
-        previous = measured
-        measured["order"] = order
-        measured["pilot_steps"] = spent
-        if 0.5 * dt <= predicted <= 2.0 * dt or (predicted > dt and dt >= options.output_dt / 2):
-            return predicted, measured
-        dt = predicted
-    return min(dt, 2.0 * previous["dt"]), previous
+def effective_step(dt: float, output_dt: float) -> float:
+    """The step the plan takes for dt: output_dt split into ceil(output_dt/dt) equal steps."""
+    return output_dt / max(1, math.ceil(output_dt / dt * (1 - 1e-10)))
 
 
-def _check_budget(options: StepperOptions, accuracy: float, dt: float, measured: dict | None) -> None:
-    """Refuse (exit 3) a step whose production triple would exceed MAX_STEPS."""
-    if 7.0 * options.t_end / dt <= MAX_STEPS:
+def _check_budget(options: StepperOptions, accuracy: float, dt: float, seen: str = "") -> None:
+    """Refuse (exit 3) a step whose production runs would exceed MAX_STEPS."""
+    if COST_UNITS * options.t_end / dt <= MAX_STEPS:
         return
-    seen = "" if measured is None else (
-        f": the pilot on [0, {measured['span']:.6g}] s estimates an angle error of {measured['bound']:.3g} rad"
-        f" at dt = {measured['dt']:.3g} s")
     raise NumericalError(
         f"solve.accuracy = {accuracy:.3g} rad cannot be met within {MAX_STEPS:.0e} steps{seen}, which predicts"
         f" dt = {dt:.3g} s; ask for less accuracy or a shorter t_end")
 
 
-def romberg_chunks(model: Model, options: StepperOptions, counters: dict, progress: Progress | None,
-                   compiled: bool = True):
-    """Runs at D, D/2, D/4 on nested grids: yields ``(t, R2, v_R2)`` with ``R2 = (4 q_{D/4} - q_{D/2})/3``
-    and the Romberg difference ``max |R2 - R1|`` per row (``R1 = (4 q_{D/2} - q_D)/3``)."""
+def pair_chunks(model: Model, options: StepperOptions, counters: dict, progress: Progress | None,
+                compiled: bool = True, chunk_rows: int = 4096
+                ) -> Iterator[tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray]]:
+    """Runs at 2D (= options.dt), D and D/2 on nested grids (every step of the 2D plan bisected, so
+    the three grids are similar, graded layer included): yields ``((t, P, v_P), |P_c - P|)`` per
+    chunk, P the pair of D and D/2, P_c that of 2D and D. ``counters['steps']`` stays current (all
+    three runs), so an abandoned run is counted."""
     level_counters: list[dict] = [{}, {}, {}]
     sources = [run_chunks(model, replace(options, refine=k), level_counters[i], progress if k == 4 else None,
-                          4096, compiled) for i, k in enumerate((1, 2, 4))]
+                          chunk_rows, compiled) for i, k in enumerate((1, 2, 4))]
     buffers: list[list] = [[], [], []]
     done = [False, False, False]
 
@@ -155,14 +121,38 @@ def romberg_chunks(model: Model, options: StepperOptions, counters: dict, progre
         count = min(rows(k) for k in range(3))
         if count == 0:
             break
-        (t1, q1, v1), (t2, q2, v2), (t4, q4, v4) = (_take(buffers[k], count) for k in range(3))
+        (t1, q1, _), (_, q2, v2), (t4, q4, v4) = (_take(buffers[k], count) for k in range(3))
         if np.any(np.abs(t1 - t4) > 1e-9 * max(1.0, options.t_end)):
-            raise RuntimeError("Romberg runs are not on common output times")
-        r1 = (4.0 * q2 - q1) / 3.0
-        r2 = (4.0 * q4 - q2) / 3.0
-        yield (t4, r2, (4.0 * v4 - v2) / 3.0), np.max(np.abs(r2 - r1), axis=1)
+            raise RuntimeError("the runs of the accuracy controller are not on common output times")
+        pair = (4.0 * q4 - q2) / 3.0
+        counters["steps"] = sum(c.get("steps", 0.0) for c in level_counters)
+        yield (t4, pair, (4.0 * v4 - v2) / 3.0), np.max(np.abs((4.0 * q2 - q1) / 3.0 - pair), axis=1)
     counters.update(steps=sum(c.get("steps", 0.0) for c in level_counters),
                     min_step=level_counters[2].get("min_step", 0.0))
+
+
+def predicted_error(times: np.ndarray, estimates: np.ndarray, span: float, t_end: float) -> float:
+    """The estimate at t_end from the rows up to ``span``: the largest so far, grown by the ratio of
+    the second half's largest to the first half's (an exponent of t clipped to GROWTH_RANGE)."""
+    if not len(estimates):
+        return 0.0
+    worst = float(np.max(estimates))
+    early = estimates[times <= 0.5 * span]
+    late = estimates[times > 0.5 * span]
+    if not len(early) or not len(late) or worst <= 0.0:
+        return worst
+    first, second = float(np.max(early)), float(np.max(late))
+    growth = 1.0 if first <= 0.0 else math.log(max(second, 1e-300) / first) / math.log(2.0)
+    growth = min(max(growth, GROWTH_RANGE[0]), GROWTH_RANGE[1])
+    return max(worst, second * (t_end / span) ** growth)
+
+
+def predicted_step(dt: float, error: float, accuracy: float, order: float, output_dt: float) -> float:
+    """The step whose error is TARGET * accuracy if the error scales like dt^order (at most 8 dt
+    and output_dt)."""
+    if error <= 0.0:
+        return min(8.0 * dt, output_dt)
+    return min(dt * (TARGET * accuracy / error) ** (1.0 / order), 8.0 * dt, output_dt)
 
 
 def controlled_integrate(
@@ -173,49 +163,95 @@ def controlled_integrate(
     restart: Callable[[], None] | None = None,
     compiled: bool = True,
 ) -> dict[str, float]:
-    """Integrate to ``options.accuracy`` (rad): pilots, then Romberg triple(s); returns counters
-    with ``estimated_error``, ``dt_used``, ``accuracy`` and steps (pilots included)."""
+    """Integrate to ``options.accuracy`` (rad); returns counters with ``estimated_error``,
+    ``dt_used``, ``accuracy``, the steps of every run (pilot starts and repeats included),
+    ``pilot_steps`` (those of the restarted starts) and ``attempts``."""
     accuracy = float(options.accuracy)
-    dt, measured = choose_step(model, options, accuracy, first_guess(model, options, options.dt_given), compiled)
-    steps = measured["pilot_steps"]
-    factor = romberg_factor(model)
+    factor = estimate_factor(model)
+    order_low = leading_order(model)
     kernel_share = options.tolerance if model.creep else 0.0
-    amplitude = 0.0
-    for attempt in range(RETRIES + 1):
-        _check_budget(options, accuracy, dt, measured)
+    span = min(options.t_end, max(PILOT_FRACTION * options.t_end, 2.0 * options.output_dt))
+    # dt is the base step 2D of the three runs; D = dt/2 is the pair's coarse step (reported)
+    dt = effective_step(min(options.output_dt, 2.0 * first_guess(model, options, options.dt_given)), options.output_dt)
+    steps = pilot_steps = 0.0
+    pilots = retries = runs = 0
+    probes: list[tuple[float, float]] = []  # (dt, predicted error at t_end) of each pilot
+    while True:
+        _check_budget(options, accuracy, 0.5 * dt)
+        piloting = pilots < PILOTS
         counters: dict = {}
-        worst, first_bad, projected = 0.0, None, 0.0
+        held: list = []  # rows of the pilot span, handed on once the step is kept
+        times: list[np.ndarray] = []
+        estimates: list[np.ndarray] = []
+        worst, first_bad, amplitude, outcome = 0.0, None, 0.0, "done"
         base = replace(options, dt=dt, extrapolate="none", accuracy=None)
-        for (t, q, v), difference in romberg_chunks(model, base, counters, progress, compiled):
+        # chunks small enough that the pilot span ends near a chunk's end
+        rows = max(16, math.ceil(span / options.output_dt / 4)) if piloting else 4096
+        for (t, q, v), difference in pair_chunks(model, base, counters, progress, compiled, rows):
+            amplitude = max(amplitude, float(np.max(np.abs(q))))
             # the memory kernel's error is common to the three runs, so not in their difference:
             # added as tolerance (its relative accuracy) times the amplitude so far
-            amplitude = max(amplitude, float(np.max(np.abs(q))))
             row_estimate = factor * difference + kernel_share * amplitude
             worst = max(worst, float(np.max(row_estimate)))
             if first_bad is None and np.any(row_estimate > accuracy):
                 first_bad = float(t[int(np.argmax(row_estimate > accuracy))])
-            sink(t, q, v)
             t_now = float(t[-1])
-            # abandon early when the error so far, grown linearly, would end far above the bound
-            if restart is not None and attempt < RETRIES and t_now >= 2.0 * measured["span"] and t_now < options.t_end:
-                projected = worst * options.t_end / t_now
-                if worst > accuracy * min(1.0, ABANDON * t_now / options.t_end):
+            if piloting:
+                held.append((t, q, v))
+                times.append(t)
+                estimates.append(row_estimate)
+                if t_now < span - 1e-12 * options.t_end and t_now < options.t_end:
+                    continue
+                piloting = False
+                predicted = predicted_error(np.concatenate(times), np.concatenate(estimates), t_now, options.t_end)
+                probes.append((dt, predicted))
+                order = FIRST_JUMP_ORDER
+                if len(probes) > 1 and probes[-2][1] > 0.0 and predicted > 0.0 and probes[-2][0] != dt:
+                    observed = math.log(probes[-2][1] / predicted) / math.log(probes[-2][0] / dt)
+                    order = min(max(observed, order_low, ORDER_RANGE[0]), ORDER_RANGE[1])
+                proposal = effective_step(predicted_step(dt, predicted, accuracy, order, options.output_dt),
+                                          options.output_dt)
+                if DEBUG:
+                    print(f"pilot dt={dt:.4g} t={t_now:.3g} predicted={predicted:.3g} order={order:.2f} -> {proposal:.4g}")
+                if predicted > ACCEPT * accuracy or proposal > STEP_SLACK * dt:
+                    outcome = "pilot"
+                    pilots += 1
+                    dt = proposal
                     break
-        else:
-            projected = worst
+                for chunk in held:
+                    sink(*chunk)
+                held = []
+                continue
+            sink(t, q, v)
+            # abandon as soon as the bound is certainly missed
+            if restart is not None and retries < RETRIES and t_now < options.t_end and worst > accuracy:
+                outcome = "abandoned"
+                break
         steps += counters.get("steps", 0.0)
-        if worst <= accuracy and projected == worst:
+        runs += 1
+        if DEBUG:
+            print(f"run dt={dt:.4g} outcome={outcome} worst={worst:.3g} steps={counters.get('steps', 0.0):.0f}")
+        if outcome == "pilot":
+            pilot_steps += counters.get("steps", 0.0)
+            continue
+        if held:  # the whole run fitted in the pilot span
+            for chunk in held:
+                sink(*chunk)
+        if outcome == "done" and worst <= accuracy:
             return {"steps": steps, "min_step": counters.get("min_step", 0.0), "estimated_error": worst,
-                    "accuracy": accuracy, "dt_used": dt,
-                    "pilot_steps": measured["pilot_steps"], "attempts": float(attempt + 1)}
-        if attempt == RETRIES or restart is None:
+                    "accuracy": accuracy, "dt_used": 0.5 * dt, "pilot_steps": pilot_steps,
+                    "attempts": float(runs)}
+        if retries == RETRIES or restart is None:
             break
         restart()
-        # the weakest order 2: a retry must not fall short again
-        dt = dt * (TARGET * accuracy / max(projected, worst)) ** 0.5
+        retries += 1
+        # the estimate so far grown linearly to t_end, and the leading order of the error
+        projected = worst * options.t_end / max(float(t_now), span) if outcome == "abandoned" else worst
+        dt = effective_step(dt * (TARGET * accuracy / projected) ** (1.0 / order_low), options.output_dt)
+        pilots = PILOTS  # no more pilots: the step is now set from a full run
     raise NumericalError(
         f"solve.accuracy = {accuracy:.3g} rad not reached: the estimated angle error exceeds it from t = "
-        f"{first_bad:.6g} s (max {worst:.3g} rad at dt = {dt:.3g} s); ask for less accuracy or a shorter t_end"
+        f"{first_bad:.6g} s (max {worst:.3g} rad at dt = {0.5 * dt:.3g} s); ask for less accuracy or a shorter t_end"
     )
 
 

@@ -15,8 +15,8 @@ from scipy.special import gamma as gamma_fn
 from ..errors import NumericalError
 from ..model import Model
 from . import kernel
-from .grid import step_segments
 from .linsolve import to_symmetric_banded
+from .grid import step_segments
 from .timestep import NEWTON_MAX_ITERATIONS, NEWTON_TOLERANCE, Chunk, Progress, StepperOptions, TimeStepper, plan_steps
 
 
@@ -187,6 +187,7 @@ def compiled_chunks(
                 "(an unstable configuration with a large step: try a smaller solve.dt)"
             )
         steps += int(seg_count.sum())
+        counters["steps"] = float(steps)  # kept current: an abandoned run's steps are still counted
         return seg_t[seg_output], out_q[:rows].copy(), out_v[:rows].copy()
 
     for segment in step_segments(options.t_end, options.dt, outputs, layer, options.refine):

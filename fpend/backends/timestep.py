@@ -383,6 +383,7 @@ def python_chunks(
         if is_output:
             rows.append((t_new, state(), stepper.v.copy()))
             if len(rows) == chunk_rows:
+                counters["steps"] = float(steps)  # kept current: an abandoned run's steps are still counted
                 yield _stack(rows)
                 rows = []
         if progress is not None and steps % report_every == 0:
