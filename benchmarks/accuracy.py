@@ -97,12 +97,15 @@ def cases(quick: bool, only: list[str] | None):
         chains = [n for n in chains + case_names(("A", "AC", "B", "C", "D", "CH")) if n in only]
         chains = list(dict.fromkeys(chains))
         thermo = [n for n in thermo_names() if n in only]
+    if only is None or "double_pendulum" in only:
+        yield ("double_pendulum", *double_pendulum_case())
     for name in chains:
         yield (name, *chain_case(name))
     for name in thermo:
         yield (name, *thermo_case(name))
-    if only is not None and "double_pendulum" not in only:
-        return
+
+
+def double_pendulum_case():
     reference = solve(double_pendulum(DOUBLE_PENDULUM_T_END, "dt = 1e-5\n"), extrapolate="richardson")
 
     def text(accuracy=None, dt=None):
@@ -112,7 +115,7 @@ def cases(quick: bool, only: list[str] | None):
     def error(t, q):
         return float(np.max(np.abs(q - reference.q)))
 
-    yield "double_pendulum", text, error, 0.01
+    return text, error, 0.01
 
 
 def main() -> int:

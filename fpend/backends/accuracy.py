@@ -96,39 +96,87 @@ def _check_budget(options: StepperOptions, accuracy: float, dt: float, seen: str
 
 def pair_chunks(model: Model, options: StepperOptions, counters: dict, progress: Progress | None,
                 compiled: bool = True, chunk_rows: int = 4096
-                ) -> Iterator[tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray]]:
+                ) -> Iterator[tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray, np.ndarray]]:
     """Runs at 2D (= options.dt), D and D/2 on nested grids (every step of the 2D plan bisected, so
-    the three grids are similar, graded layer included): yields ``((t, P, v_P), |P_c - P|)`` per
-    chunk, P the pair of D and D/2, P_c that of 2D and D. ``counters['steps']`` stays current (all
-    three runs), so an abandoned run is counted."""
+    the three grids are similar, graded layer included): yields ``((t, P, v_P), t_c, |P_c - P|)``
+    per chunk, P the pair of D and D/2 on every output row, P_c that of 2D and D on the rows t_c.
+    Without creep (no graded layer) 2D may be 2 output_dt: the 2D run then outputs every other
+    row (:func:`coarse_runs`). ``counters['steps']`` stays current, so an abandoned run is counted."""
     level_counters: list[dict] = [{}, {}, {}]
-    sources = [run_chunks(model, replace(options, refine=k), level_counters[i], progress if k == 4 else None,
-                          chunk_rows, compiled) for i, k in enumerate((1, 2, 4))]
+    sources = [run_chunks(model, run_options, level_counters[i], progress if i == 2 else None, chunk_rows, compiled)
+               for i, run_options in enumerate(coarse_runs(options))]
     buffers: list[list] = [[], [], []]
     done = [False, False, False]
+    tolerance = 1e-9 * max(1.0, options.t_end)
 
     def rows(which: int) -> int:
         return sum(len(c[0]) for c in buffers[which])
 
+    def pull(which: int) -> None:
+        try:
+            buffers[which].append(next(sources[which]))
+        except StopIteration:
+            done[which] = True
+
+    def last_time(which: int) -> float:
+        return float(buffers[which][-1][0][-1]) if buffers[which] else -math.inf
+
     while True:
-        target = max(1, max(rows(k) for k in range(3)))
-        for which in range(3):
+        target = max(1, rows(1), rows(2))
+        for which in (1, 2):
             while not done[which] and rows(which) < target:
-                try:
-                    buffers[which].append(next(sources[which]))
-                except StopIteration:
-                    done[which] = True
-        count = min(rows(k) for k in range(3))
+                pull(which)
+        count = min(rows(1), rows(2))
         if count == 0:
             break
-        (t1, q1, _), (_, q2, v2), (t4, q4, v4) = (_take(buffers[k], count) for k in range(3))
-        if np.any(np.abs(t1 - t4) > 1e-9 * max(1.0, options.t_end)):
+        (t2, q2, v2), (t4, q4, v4) = (_take(buffers[k], count) for k in (1, 2))
+        if np.any(np.abs(t2 - t4) > tolerance):
             raise RuntimeError("the runs of the accuracy controller are not on common output times")
+        while not done[0] and last_time(0) < t4[-1] - tolerance:
+            pull(0)
+        coarse_count = 0  # the coarse rows up to this chunk's last time
+        for chunk in buffers[0]:
+            inside = int(np.searchsorted(chunk[0], t4[-1] + tolerance))
+            coarse_count += inside
+            if inside < len(chunk[0]):
+                break
         pair = (4.0 * q4 - q2) / 3.0
+        tc, difference = np.zeros(0), np.zeros(0)
+        if coarse_count:
+            tc, q1, _ = _take(buffers[0], coarse_count)
+            where = np.minimum(np.searchsorted(t4, tc - tolerance), len(t4) - 1)
+            if np.any(np.abs(t4[where] - tc) > tolerance):
+                raise RuntimeError("the coarse run is not on the output times of the pair")
+            difference = np.max(np.abs((4.0 * q2[where] - q1) / 3.0 - pair[where]), axis=1)
         counters["steps"] = sum(c.get("steps", 0.0) for c in level_counters)
-        yield (t4, pair, (4.0 * v4 - v2) / 3.0), np.max(np.abs((4.0 * q2 - q1) / 3.0 - pair), axis=1)
+        yield (t4, pair, (4.0 * v4 - v2) / 3.0), tc, difference
     counters.update(steps=sum(c.get("steps", 0.0) for c in level_counters),
                     min_step=level_counters[2].get("min_step", 0.0))
+
+
+def coarse_runs(options: StepperOptions) -> tuple[StepperOptions, StepperOptions, StepperOptions]:
+    """The options of the runs at 2D (= options.dt), D and D/2: refinements 1, 2, 4 of the 2D plan;
+    when 2D exceeds output_dt (models without creep only: :func:`largest_base`), runs at D and D/2
+    of output_dt and a 2D run on every other output time (all uniform grids, so still similar)."""
+    if options.dt <= options.output_dt * (1 + 1e-12):
+        return tuple(replace(options, refine=k) for k in (1, 2, 4))  # type: ignore[return-value]
+    half = 0.5 * options.dt
+    return (replace(options, refine=1, output_dt=options.dt),
+            replace(options, dt=half, refine=1), replace(options, dt=half, refine=2))
+
+
+def largest_base(model: Model, output_dt: float) -> float:
+    """The largest base step 2D: 2 output_dt without creep, output_dt with creep (whose graded
+    layer is built with the output grid, so a 2D run on a coarser output grid would not be similar)."""
+    return output_dt if model.creep else 2.0 * output_dt
+
+
+def base_step(dt: float, output_dt: float, largest: float) -> float:
+    """The base step the plan takes for dt: output_dt split into ceil(output_dt/dt) equal steps,
+    or 2 output_dt when that is allowed and dt reaches it."""
+    if largest > output_dt and dt >= largest * (1 - 1e-10):
+        return largest
+    return effective_step(dt, output_dt)
 
 
 def predicted_error(times: np.ndarray, estimates: np.ndarray, span: float, t_end: float) -> float:
@@ -147,12 +195,12 @@ def predicted_error(times: np.ndarray, estimates: np.ndarray, span: float, t_end
     return max(worst, second * (t_end / span) ** growth)
 
 
-def predicted_step(dt: float, error: float, accuracy: float, order: float, output_dt: float) -> float:
+def predicted_step(dt: float, error: float, accuracy: float, order: float, largest: float) -> float:
     """The step whose error is TARGET * accuracy if the error scales like dt^order (at most 8 dt
-    and output_dt)."""
+    and ``largest``)."""
     if error <= 0.0:
-        return min(8.0 * dt, output_dt)
-    return min(dt * (TARGET * accuracy / error) ** (1.0 / order), 8.0 * dt, output_dt)
+        return min(8.0 * dt, largest)
+    return min(dt * (TARGET * accuracy / error) ** (1.0 / order), 8.0 * dt, largest)
 
 
 def controlled_integrate(
@@ -172,7 +220,8 @@ def controlled_integrate(
     kernel_share = options.tolerance if model.creep else 0.0
     span = min(options.t_end, max(PILOT_FRACTION * options.t_end, 2.0 * options.output_dt))
     # dt is the base step 2D of the three runs; D = dt/2 is the pair's coarse step (reported)
-    dt = effective_step(min(options.output_dt, 2.0 * first_guess(model, options, options.dt_given)), options.output_dt)
+    largest = largest_base(model, options.output_dt)
+    dt = base_step(min(largest, 2.0 * first_guess(model, options, options.dt_given)), options.output_dt, largest)
     steps = pilot_steps = 0.0
     pilots = retries = runs = 0
     probes: list[tuple[float, float]] = []  # (dt, predicted error at t_end) of each pilot
@@ -187,18 +236,19 @@ def controlled_integrate(
         base = replace(options, dt=dt, extrapolate="none", accuracy=None)
         # chunks small enough that the pilot span ends near a chunk's end
         rows = max(16, math.ceil(span / options.output_dt / 4)) if piloting else 4096
-        for (t, q, v), difference in pair_chunks(model, base, counters, progress, compiled, rows):
+        for (t, q, v), tc, difference in pair_chunks(model, base, counters, progress, compiled, rows):
             amplitude = max(amplitude, float(np.max(np.abs(q))))
             # the memory kernel's error is common to the three runs, so not in their difference:
             # added as tolerance (its relative accuracy) times the amplitude so far
             row_estimate = factor * difference + kernel_share * amplitude
-            worst = max(worst, float(np.max(row_estimate)))
-            if first_bad is None and np.any(row_estimate > accuracy):
-                first_bad = float(t[int(np.argmax(row_estimate > accuracy))])
+            if len(row_estimate):
+                worst = max(worst, float(np.max(row_estimate)))
+                if first_bad is None and np.any(row_estimate > accuracy):
+                    first_bad = float(tc[int(np.argmax(row_estimate > accuracy))])
             t_now = float(t[-1])
             if piloting:
                 held.append((t, q, v))
-                times.append(t)
+                times.append(tc)
                 estimates.append(row_estimate)
                 if t_now < span - 1e-12 * options.t_end and t_now < options.t_end:
                     continue
@@ -209,8 +259,8 @@ def controlled_integrate(
                 if len(probes) > 1 and probes[-2][1] > 0.0 and predicted > 0.0 and probes[-2][0] != dt:
                     observed = math.log(probes[-2][1] / predicted) / math.log(probes[-2][0] / dt)
                     order = min(max(observed, order_low, ORDER_RANGE[0]), ORDER_RANGE[1])
-                proposal = effective_step(predicted_step(dt, predicted, accuracy, order, options.output_dt),
-                                          options.output_dt)
+                proposal = base_step(predicted_step(dt, predicted, accuracy, order, largest),
+                                     options.output_dt, largest)
                 if DEBUG:
                     print(f"pilot dt={dt:.4g} t={t_now:.3g} predicted={predicted:.3g} order={order:.2f} -> {proposal:.4g}")
                 if predicted > ACCEPT * accuracy or proposal > STEP_SLACK * dt:
@@ -247,7 +297,7 @@ def controlled_integrate(
         retries += 1
         # the estimate so far grown linearly to t_end, and the leading order of the error
         projected = worst * options.t_end / max(float(t_now), span) if outcome == "abandoned" else worst
-        dt = effective_step(dt * (TARGET * accuracy / projected) ** (1.0 / order_low), options.output_dt)
+        dt = base_step(dt * (TARGET * accuracy / projected) ** (1.0 / order_low), options.output_dt, largest)
         pilots = PILOTS  # no more pilots: the step is now set from a full run
     raise NumericalError(
         f"solve.accuracy = {accuracy:.3g} rad not reached: the estimated angle error exceeds it from t = "
