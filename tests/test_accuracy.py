@@ -13,52 +13,18 @@ from typer.testing import CliRunner
 
 from fpend import api
 from fpend.backends import accuracy as acc_module
-from fpend.backends.timestep import integrate
 from fpend.cli import app
 from fpend.config import parse_config_text
 from fpend.errors import NumericalError
 from fpend.model import build_model
 
-from reference import Solution, case_config, load_case
+from accuracy_cases import double_pendulum, solve
+from reference import case_config, load_case
 
 # one case per family, the cheapest of each (the benchmark runs them all)
 SAMPLE = ["A_r1by16_al0.10", "AC_r1by16_al0.90", "B_2", "C_n3", "D_5_fast", "CH_n3"]
 
-DOUBLE_PENDULUM = """
-title = "large-swing double pendulum"
-[system]
-pendula = 2
-mass = 1.0
-length = 1.0
-gravity = 9.81
-gravity_model = "exact"
-ends = "free"
-
-[[element]]
-kind = "spring"
-arm = 0.5
-stiffness = 5.0
-
-[initial]
-angle = [2.0, -0.5]
-velocity = [0.0, 1.0]
-
-[solve]
-backend = "timestep"
-t_end = 10.0
-output_dt = 0.01
-"""
-
-
-def solve(text: str, **overrides) -> Solution:
-    """integrate() the config as the API configures it; a repeated run rewinds the rows."""
-    loaded = parse_config_text(text, "<test>")
-    model = build_model(loaded.config)
-    options = dataclasses.replace(api.stepper_options(api.Run(loaded, model)), **overrides)
-    chunks: list = []
-    counters = integrate(model, options, lambda t, q, v: chunks.append((t, q, v)), restart=chunks.clear)
-    t, q, v = (np.concatenate([c[i] for c in chunks]) for i in range(3))
-    return Solution(t, q, v, counters)
+DOUBLE_PENDULUM = double_pendulum(10.0)
 
 
 @pytest.mark.parametrize("name", SAMPLE)
@@ -92,10 +58,9 @@ def test_a_given_dt_is_honoured() -> None:
 
 
 def test_double_pendulum_against_a_fine_run() -> None:
-    reference = solve(DOUBLE_PENDULUM.replace('output_dt = 0.01', 'output_dt = 0.01\ndt = 1e-5\nt_end = 4.0')
-                      .replace("t_end = 10.0\n", ""), extrapolate="richardson")
+    reference = solve(double_pendulum(4.0, "dt = 1e-5\n"), extrapolate="richardson")
     for accuracy in (1e-6, 1e-8):
-        text = DOUBLE_PENDULUM.replace("t_end = 10.0", "t_end = 4.0") + f"accuracy = {accuracy}\n"
+        text = double_pendulum(4.0, f"accuracy = {accuracy}\n")
         solution = solve(text)
         error = float(np.max(np.abs(solution.q - reference.q)))
         assert error <= solution.counters["estimated_error"] <= accuracy
@@ -136,7 +101,7 @@ def test_no_warning_for_an_accurate_dt() -> None:
 
 def test_file_and_json_report_the_estimate(tmp_path) -> None:
     config = tmp_path / "dp.toml"
-    config.write_text(DOUBLE_PENDULUM.replace("t_end = 10.0", "t_end = 2.0"))
+    config.write_text(double_pendulum(2.0))
     out = tmp_path / "dp.h5"
     result = CliRunner().invoke(app, ["simulate", str(config), "-o", str(out), "--json"])
     assert result.exit_code == 0, result.output
@@ -149,3 +114,31 @@ def test_file_and_json_report_the_estimate(tmp_path) -> None:
         assert f.attrs["accuracy"] == acc_module.DEFAULT_ACCURACY
         assert f.attrs["estimated_error"] == pytest.approx(summary["estimated_error"])
         assert f.attrs["dt_used"] == pytest.approx(summary["dt_used"])
+
+
+def test_leading_order_of_the_pair_follows_the_model() -> None:
+    """4 without creep, 3 - alpha for Caputo creep, 2 - alpha for Riemann-Liouville creep."""
+    def order(name: str) -> float:
+        return acc_module.leading_order(build_model(parse_config_text(
+            case_config(load_case(name), dt=0.025), "<t>").config))
+
+    assert order("D_1") == 4.0
+    assert order("AC_r1by16_al0.90") == pytest.approx(3.0 - 0.9)
+    assert order("A_r9_al0.90") == pytest.approx(2.0 - 0.9)
+
+
+def test_coarse_run_on_every_other_output_gives_the_plain_pair() -> None:
+    """Without creep the base step may be 2 output_dt: the pair is then the Richardson pair at
+    dt = output_dt, row for row, and the coarse pair is compared on every other row only."""
+    text = case_config(load_case("D_1"), dt=0.025, t_end=5.0)
+    pair = solve(text, extrapolate="richardson")
+    loaded = parse_config_text(text, "<t>")
+    model = build_model(loaded.config)
+    options = api.stepper_options(api.Run(loaded, model))
+    base = dataclasses.replace(options, dt=0.05, extrapolate="none")
+    chunks = list(acc_module.pair_chunks(model, base, {}, None))
+    t = np.concatenate([c[0][0] for c in chunks])
+    q = np.concatenate([c[0][1] for c in chunks])
+    tc = np.concatenate([c[1] for c in chunks])
+    assert np.array_equal(t, pair.t) and np.array_equal(q, pair.q)
+    assert np.allclose(tc, pair.t[::2], rtol=0, atol=1e-12)
