@@ -35,6 +35,8 @@ PILOT_FRACTION = 0.2  # the step is predicted after this share of the span
 PILOTS = 4  # the runs restart at a predicted step at most this many times
 RETRIES = 2  # full runs repeated at most this many times after failing the bound
 TARGET = 0.7  # aim the predicted error at this share of the accuracy
+EXTEND = 2.0  # a pilot predicting at most this many times the accuracy runs on to twice its span ...
+EXTEND_WORST = 0.5  # ... if its estimate so far is at most this share of the accuracy
 ACCEPT = 0.9  # go on at the running D only if its predicted error is below this share of the accuracy
 GROWTH_RANGE = (0.25, 1.0)  # exponent of t by which the pilot's estimate is carried to t_end
 STEP_SLACK = 1.3  # go on at the running D unless the predicted D is larger by more than this
@@ -100,8 +102,8 @@ def pair_chunks(model: Model, options: StepperOptions, counters: dict, progress:
     """Runs at 2D (= options.dt), D and D/2 on nested grids (every step of the 2D plan bisected, so
     the three grids are similar, graded layer included): yields ``((t, P, v_P), t_c, |P_c - P|)``
     per chunk, P the pair of D and D/2 on every output row, P_c that of 2D and D on the rows t_c.
-    Without creep (no graded layer) 2D may be 2 output_dt: the 2D run then outputs every other
-    row (:func:`coarse_runs`). ``counters['steps']`` stays current, so an abandoned run is counted."""
+    The 2D run outputs every other row after the graded layer (:func:`coarse_runs`).
+    ``counters['steps']`` stays current, so an abandoned run is counted."""
     level_counters: list[dict] = [{}, {}, {}]
     sources = [run_chunks(model, run_options, level_counters[i], progress if i == 2 else None, chunk_rows, compiled)
                for i, run_options in enumerate(coarse_runs(options))]
@@ -155,28 +157,17 @@ def pair_chunks(model: Model, options: StepperOptions, counters: dict, progress:
 
 
 def coarse_runs(options: StepperOptions) -> tuple[StepperOptions, StepperOptions, StepperOptions]:
-    """The options of the runs at 2D (= options.dt), D and D/2: refinements 1, 2, 4 of the 2D plan;
-    when 2D exceeds output_dt (models without creep only: :func:`largest_base`), runs at D and D/2
-    of output_dt and a 2D run on every other output time (all uniform grids, so still similar)."""
-    if options.dt <= options.output_dt * (1 + 1e-12):
-        return tuple(replace(options, refine=k) for k in (1, 2, 4))  # type: ignore[return-value]
-    half = 0.5 * options.dt
-    return (replace(options, refine=1, output_dt=options.dt),
-            replace(options, dt=half, refine=1), replace(options, dt=half, refine=2))
+    """The options of the runs at 2D (= options.dt), D and D/2: refinements 1, 2, 4 of one plan on
+    a :class:`.grid.ThinnedOutputGrid` (every output up to the end of the graded layer, then every
+    other one), the two finer runs also stopping at the skipped outputs. With 2D = 2 output_dt / m
+    every D = output_dt / m is reachable, D = output_dt included."""
+    return (replace(options, refine=1, thinned="coarse"), replace(options, refine=2, thinned="refined"),
+            replace(options, refine=4, thinned="refined"))
 
 
-def largest_base(model: Model, output_dt: float) -> float:
-    """The largest base step 2D: 2 output_dt without creep, output_dt with creep (whose graded
-    layer is built with the output grid, so a 2D run on a coarser output grid would not be similar)."""
-    return output_dt if model.creep else 2.0 * output_dt
-
-
-def base_step(dt: float, output_dt: float, largest: float) -> float:
-    """The base step the plan takes for dt: output_dt split into ceil(output_dt/dt) equal steps,
-    or 2 output_dt when that is allowed and dt reaches it."""
-    if largest > output_dt and dt >= largest * (1 - 1e-10):
-        return largest
-    return effective_step(dt, output_dt)
+def base_step(dt: float, output_dt: float) -> float:
+    """The base step 2D the plan takes for dt: 2 output_dt / m, m = ceil(2 output_dt / dt)."""
+    return effective_step(dt, 2.0 * output_dt)
 
 
 def predicted_error(times: np.ndarray, estimates: np.ndarray, span: float, t_end: float) -> float:
@@ -220,8 +211,8 @@ def controlled_integrate(
     kernel_share = options.tolerance if model.creep else 0.0
     span = min(options.t_end, max(PILOT_FRACTION * options.t_end, 2.0 * options.output_dt))
     # dt is the base step 2D of the three runs; D = dt/2 is the pair's coarse step (reported)
-    largest = largest_base(model, options.output_dt)
-    dt = base_step(min(largest, 2.0 * first_guess(model, options, options.dt_given)), options.output_dt, largest)
+    largest = 2.0 * options.output_dt
+    dt = base_step(2.0 * first_guess(model, options, options.dt_given), options.output_dt)
     steps = pilot_steps = 0.0
     pilots = retries = runs = 0
     probes: list[tuple[float, float]] = []  # (dt, predicted error at t_end) of each pilot
@@ -230,6 +221,8 @@ def controlled_integrate(
         piloting = pilots < PILOTS
         counters: dict = {}
         held: list = []  # rows of the pilot span, handed on once the step is kept
+        holding = True
+        check_at = span
         times: list[np.ndarray] = []
         estimates: list[np.ndarray] = []
         worst, first_bad, amplitude, outcome = 0.0, None, 0.0, "done"
@@ -246,33 +239,44 @@ def controlled_integrate(
                 if first_bad is None and np.any(row_estimate > accuracy):
                     first_bad = float(tc[int(np.argmax(row_estimate > accuracy))])
             t_now = float(t[-1])
-            if piloting:
+            if holding:
                 held.append((t, q, v))
+            else:
+                sink(t, q, v)
+            if piloting:
                 times.append(tc)
                 estimates.append(row_estimate)
-                if t_now < span - 1e-12 * options.t_end and t_now < options.t_end:
+                if t_now < check_at - 1e-12 * options.t_end and t_now < options.t_end and worst <= accuracy:
                     continue
-                piloting = False
                 predicted = predicted_error(np.concatenate(times), np.concatenate(estimates), t_now, options.t_end)
-                probes.append((dt, predicted))
+                first_check = check_at == span
+                if first_check:
+                    probes.append((dt, predicted))
                 order = FIRST_JUMP_ORDER
                 if len(probes) > 1 and probes[-2][1] > 0.0 and predicted > 0.0 and probes[-2][0] != dt:
                     observed = math.log(probes[-2][1] / predicted) / math.log(probes[-2][0] / dt)
                     order = min(max(observed, order_low, ORDER_RANGE[0]), ORDER_RANGE[1])
-                proposal = base_step(predicted_step(dt, predicted, accuracy, order, largest),
-                                     options.output_dt, largest)
+                proposal = base_step(predicted_step(dt, predicted, accuracy, order, largest), options.output_dt)
                 if DEBUG:
-                    print(f"pilot dt={dt:.4g} t={t_now:.3g} predicted={predicted:.3g} order={order:.2f} -> {proposal:.4g}")
-                if predicted > ACCEPT * accuracy or proposal > STEP_SLACK * dt:
+                    print(f"check dt={dt:.4g} t={t_now:.3g} predicted={predicted:.3g} order={order:.2f} -> {proposal:.4g}")
+                fits = predicted <= ACCEPT * accuracy
+                if fits and (proposal <= STEP_SLACK * dt or not first_check):
+                    piloting = False  # the step is kept: the pilot is the start of the run
+                elif (predicted <= EXTEND * accuracy and worst <= EXTEND_WORST * accuracy and restart is not None
+                      and proposal < dt):
+                    # a near miss: run on and look again at twice the span (errors often saturate)
+                    check_at *= 2.0
+                    piloting = check_at < options.t_end
+                else:
                     outcome = "pilot"
                     pilots += 1
                     dt = proposal
                     break
-                for chunk in held:
-                    sink(*chunk)
-                held = []
+                if holding and (not piloting or check_at > span):
+                    for chunk in held:
+                        sink(*chunk)
+                    held, holding = [], False
                 continue
-            sink(t, q, v)
             # abandon as soon as the bound is certainly missed
             if restart is not None and retries < RETRIES and t_now < options.t_end and worst > accuracy:
                 outcome = "abandoned"
@@ -283,6 +287,8 @@ def controlled_integrate(
             print(f"run dt={dt:.4g} outcome={outcome} worst={worst:.3g} steps={counters.get('steps', 0.0):.0f}")
         if outcome == "pilot":
             pilot_steps += counters.get("steps", 0.0)
+            if not holding:
+                restart()
             continue
         if held:  # the whole run fitted in the pilot span
             for chunk in held:
@@ -297,7 +303,7 @@ def controlled_integrate(
         retries += 1
         # the estimate so far grown linearly to t_end, and the leading order of the error
         projected = worst * options.t_end / max(float(t_now), span) if outcome == "abandoned" else worst
-        dt = base_step(dt * (TARGET * accuracy / projected) ** (1.0 / order_low), options.output_dt, largest)
+        dt = base_step(dt * (TARGET * accuracy / projected) ** (1.0 / order_low), options.output_dt)
         pilots = PILOTS  # no more pilots: the step is now set from a full run
     raise NumericalError(
         f"solve.accuracy = {accuracy:.3g} rad not reached: the estimated angle error exceeds it from t = "

@@ -16,8 +16,16 @@ from ..errors import NumericalError
 from ..model import Model
 from . import kernel
 from .linsolve import to_symmetric_banded
-from .grid import step_segments
-from .timestep import NEWTON_MAX_ITERATIONS, NEWTON_TOLERANCE, Chunk, Progress, StepperOptions, TimeStepper, plan_steps
+from .timestep import (
+    NEWTON_MAX_ITERATIONS,
+    NEWTON_TOLERANCE,
+    Chunk,
+    Progress,
+    StepperOptions,
+    TimeStepper,
+    plan_segments,
+    plan_steps,
+)
 
 
 def ghost_indices(n: int, links: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
@@ -190,7 +198,7 @@ def compiled_chunks(
         counters["steps"] = float(steps)  # kept current: an abandoned run's steps are still counted
         return seg_t[seg_output], out_q[:rows].copy(), out_v[:rows].copy()
 
-    for segment in step_segments(options.t_end, options.dt, outputs, layer, options.refine):
+    for segment in plan_segments(options, outputs, layer):
         pending.append(segment)
         batch_steps += segment[2]
         batch_outputs += segment[3]

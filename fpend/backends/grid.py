@@ -156,3 +156,55 @@ def _breakpoint_chunks(outputs: np.ndarray | OutputGrid, layer: np.ndarray | Non
             yield chunk, np.ones(chunk.shape, dtype=bool)
         previous = float(chunk[-1])
         chunk = following
+
+
+class ThinnedOutputGrid(OutputGrid):
+    """The output times up to index ``keep_until`` (even), then every other one (even indices), and
+    t_end: the plan of the accuracy controller's runs at 2D, D, D/2 (docs/NUMERICS.md, "Accuracy on
+    request"). The graded layer lies before ``keep_until``, so all three runs merge it alike."""
+
+    def __init__(self, t_end: float, output_dt: float, keep_until: int, rows: int = 65536) -> None:
+        super().__init__(t_end, output_dt, rows)
+        self.keep_until = keep_until + keep_until % 2
+        self.total = output_count(t_end, output_dt)
+
+    def _kept(self, index: np.ndarray) -> np.ndarray:
+        return (index <= self.keep_until) | (index % 2 == 0) | (index == self.total - 1)
+
+    def __len__(self) -> int:
+        return int(np.count_nonzero(self._kept(np.arange(self.total))))
+
+    def chunks(self) -> Iterator[np.ndarray]:
+        start = 0
+        for chunk in output_time_chunks(self.t_end, self.output_dt, self.rows):
+            index = np.arange(start, start + len(chunk))
+            start += len(chunk)
+            kept = chunk[self._kept(index)]
+            if len(kept):
+                yield kept
+
+    def skipped(self, t_segment_end: float, count: int, h: float) -> float | None:
+        """The skipped output time in the middle of a segment of ``count`` steps of h ending on a
+        kept output (None if there is none there or the midpoint is not a step point)."""
+        index = round(t_segment_end / self.output_dt)
+        middle = index - 1
+        if middle <= self.keep_until or middle % 2 == 0 or middle >= self.total - 1 or count % 2:
+            return None
+        if (abs(t_segment_end - self.output_dt * index) > 1e-9 * self.output_dt
+                or abs(count * h - 2.0 * self.output_dt) > 1e-9 * self.output_dt):
+            return None
+        return self.output_dt * middle
+
+
+def with_skipped_outputs(
+    segments: Iterator[tuple[float, float, int, bool]], grid: ThinnedOutputGrid
+) -> Iterator[tuple[float, float, int, bool]]:
+    """A plan on a :class:`ThinnedOutputGrid`, refined at least twice, handing on the skipped
+    output times too: each is the midpoint of a segment, which is split there."""
+    for t_end, h, count, is_output in segments:
+        middle = grid.skipped(t_end, count, h) if is_output else None
+        if middle is None:
+            yield t_end, h, count, is_output
+        else:
+            yield middle, h, count // 2, True
+            yield t_end, h, count // 2, True

@@ -15,6 +15,7 @@ take one solve with a factorization reused while the step size repeats.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 
@@ -25,7 +26,7 @@ import scipy.sparse as sp
 from ..errors import NumericalError
 from ..model import Model
 from ..network import creep_orders_loaded_at_start
-from .grid import OutputGrid, _split, graded_layer, step_points, step_segments
+from .grid import OutputGrid, ThinnedOutputGrid, _split, graded_layer, step_segments, with_skipped_outputs
 from .linsolve import Factorization
 from .memory_terms import CreepTerm, HereditaryTerm
 
@@ -51,6 +52,8 @@ class StepperOptions:
     grading: float | None = None  # exponent r of the graded start; None: 2/(2 - alpha) * 1.25
     extrapolate: str = "none"  # "richardson": combine runs at dt and dt/2 on nested grids
     refine: int = 1  # internal: every step of the dt grid split into this many
+    thinned: str = ""  # internal (accuracy controller): "coarse" plans on every other output after the
+    # graded layer (grid.ThinnedOutputGrid); "refined" plans so too but hands on every output
     accuracy: float | None = None  # rad: choose the step for this bound (backends/accuracy.py); dt is the first guess
     memory_horizon: float | None = None  # span the SOE kernel is built for (None: t_end); pilots use the run's
     dt_given: bool = True  # with accuracy: whether dt was given (then it is the first guess)
@@ -327,8 +330,12 @@ Chunk = tuple[np.ndarray, np.ndarray, np.ndarray]
 
 def plan_steps(model: Model, options: StepperOptions):
     """The output times, the graded layer (creep models only) and the smallest step."""
-    outputs = OutputGrid(options.t_end, options.output_dt)  # chunked: the plan does not grow with rows
     layer_end = options.layer_end if options.layer_end is not None else default_layer_end(model, options.t_end)
+    if options.thinned:
+        layer_outputs = math.ceil(layer_end / options.output_dt) + 1 if model.creep and layer_end > 0 else 0
+        outputs: OutputGrid = ThinnedOutputGrid(options.t_end, options.output_dt, layer_outputs)
+    else:
+        outputs = OutputGrid(options.t_end, options.output_dt)  # chunked: the plan does not grow with rows
     grading = options.grading if options.grading is not None else default_grading(model)
     layer = None
     if model.creep and layer_end > 0:
@@ -351,6 +358,25 @@ def plan_steps(model: Model, options: StepperOptions):
         _, h, last = _split(float(tail[1] - tail[0]), options.dt, options.refine)
         taken = min(taken, h, last)
     return outputs, layer, taken
+
+
+def plan_segments(options: StepperOptions, outputs: OutputGrid, layer: np.ndarray | None):
+    """The run-length encoded steps of a run (:func:`.grid.step_segments`); a "refined" thinned
+    plan also stops at the output times its grid skipped (:func:`.grid.with_skipped_outputs`)."""
+    segments = step_segments(options.t_end, options.dt, outputs, layer, options.refine)
+    if options.thinned == "refined" and isinstance(outputs, ThinnedOutputGrid):
+        return with_skipped_outputs(segments, outputs)
+    return segments
+
+
+def _expand(segments) -> Iterator[tuple[float, float, bool]]:
+    """``(t_new, h, is_output)`` for every step of a segment plan (as :func:`.grid.step_points`)."""
+    t = 0.0
+    for t_segment_end, h, count, is_output in segments:
+        for k in range(1, count):
+            yield t + k * h, h, False
+        yield t_segment_end, h, is_output
+        t = t_segment_end
 
 
 def python_chunks(
@@ -376,7 +402,7 @@ def python_chunks(
     rows: list[tuple[float, np.ndarray, np.ndarray]] = [(0.0, state(), stepper.v.copy())]
     steps = 0
     report_every = max(1, int(2e-2 * options.t_end / options.dt))
-    for t_new, h, is_output in step_points(options.t_end, options.dt, outputs, layer, options.refine):
+    for t_new, h, is_output in _expand(plan_segments(options, outputs, layer)):
         stepper.step(h)
         stepper.t = t_new  # exact breakpoints, no drift
         steps += 1
