@@ -23,6 +23,7 @@ import os
 for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_name] = "1"
 
+import math  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -66,15 +67,15 @@ def smallest_m(meets, upper: int) -> int | None:
     return high
 
 
-def cheapest_fixed(text_of, error_of, accuracy: float, output_dt: float, controlled_steps: float):
+def cheapest_fixed(text_of, error_of, accuracy: float, output_dt: float, t_end: float, controlled_steps: float):
     """(dt, steps, seconds, kind) of the cheapest fixed dt meeting the bound: the pair and the plain
     scheme, each at the smallest m = output_dt/dt that meets it."""
     def error(m: int, kind: str) -> float:
         solution = solve(text_of(dt=output_dt / m), extrapolate=kind)
         return error_of(solution.t, solution.q)
 
-    # the pair: searched up to the steps of the controlled run x 4 (beyond, the ratio is < 1/4 anyway)
-    pair_cap = int(min(MAX_M, max(2, controlled_steps * output_dt / 50.0)))
+    # the pair (3 t_end m / output_dt steps): searched up to 4x the controlled run's steps
+    pair_cap = int(min(MAX_M, max(2, math.ceil(4.0 * controlled_steps * output_dt / (3.0 * t_end)))))
     m_pair = smallest_m(lambda m: error(m, "richardson") <= accuracy, pair_cap)
     best = None
     if m_pair is not None:
@@ -140,11 +141,11 @@ def main() -> int:
                 continue
             counters = solution.counters
             error = error_of(solution.t, solution.q)
-            fixed = cheapest_fixed(text_of, error_of, accuracy, output_dt, counters["steps"])
+            fixed = cheapest_fixed(text_of, error_of, accuracy, output_dt, float(solution.t[-1]), counters["steps"])
             if fixed is None:
                 print(f"{name:18s} {accuracy:8.0e} {counters['dt_used']:9.3g} {counters['steps']:9.0f}"
                       f" {counters['estimated_error']:9.2e} {error:9.2e} {seconds:7.2f} | no fixed dt up to"
-                      f" output_dt/{MAX_M} meets the bound", flush=True)
+                      " 4x its steps meets the bound", flush=True)
                 failures += error > accuracy
                 continue
             dt, steps, fixed_seconds, kind = fixed

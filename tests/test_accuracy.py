@@ -142,3 +142,29 @@ def test_coarse_run_on_every_other_output_gives_the_plain_pair() -> None:
     tc = np.concatenate([c[1] for c in chunks])
     assert np.array_equal(t, pair.t) and np.array_equal(q, pair.q)
     assert np.allclose(tc, pair.t[::2], rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("base, t_end, layer_end", [(0.05, 1.0, 0.3), (0.05 / 3, 1.0, 0.3), (0.0125, 1.0, 0.0),
+                                                    (0.02, 0.97, 0.3), (0.05 / 397, 2.0, 0.3)])
+def test_thinned_plans_are_nested_and_hand_on_every_output(base: float, t_end: float, layer_end: float) -> None:
+    """The controller's runs at 2D, D, D/2 (grid.ThinnedOutputGrid): each an exact bisection of the
+    one before, the two finer ones landing on every output time, the coarse one on a subset."""
+    from fpend.backends.grid import ThinnedOutputGrid, graded_layer, output_times, step_segments, with_skipped_outputs
+    from fpend.backends.timestep import _expand
+
+    output_dt = 0.025
+    layer = graded_layer(layer_end, base, 2.5) if layer_end else None
+    grid = ThinnedOutputGrid(t_end, output_dt, int(np.ceil(layer_end / output_dt)) + 1 if layer_end else 0)
+    points, outputs = {}, {}
+    for refine in (1, 2, 4):
+        segments = step_segments(t_end, base, grid, layer, refine)
+        steps = list(_expand(with_skipped_outputs(segments, grid) if refine > 1 else segments))
+        points[refine] = np.array([s[0] for s in steps])
+        outputs[refine] = np.array([s[0] for s in steps if s[2]])
+    every = output_times(t_end, output_dt)[1:]
+    for refine in (2, 4):
+        assert len(outputs[refine]) == len(every) and np.allclose(outputs[refine], every, rtol=0, atol=1e-12)
+    assert np.allclose(points[2][1::2], points[1], rtol=0, atol=1e-12)
+    assert np.allclose(points[4][1::2], points[2], rtol=0, atol=1e-12)
+    assert set(np.round(outputs[1] / output_dt).astype(int)) <= set(np.round(every / output_dt).astype(int))
+    assert len(outputs[1]) < len(every)

@@ -3,19 +3,21 @@ error of a user's fixed dt (docs/NUMERICS.md, "Accuracy on request"; the scheme 
 
 The output is the Richardson pair at D: ``P = (4 q_{D/2} - q_D)/3`` from runs at D and D/2 on
 nested grids (what ``extrapolate = "richardson"`` gives at dt = D). Its error is estimated from one
-more run at 2D, every other point of the D run's grid (:func:`.grid.coarsened_segments`): the
-coarse pair ``P_c = (4 q_D - q_2D)/3`` and, if the pair's error expands like ``e D^p``,
-``err(P) = |P_c - P| / (2^p - 1)`` (:func:`leading_order`: p = 4 for smooth models, 3 - alpha for
-Caputo creep, 2 - alpha for Riemann-Liouville creep, the largest alpha of the model), times a
-margin. The coarse run costs half a run at D: 3.5 units of t_end/D against 3 for the bare pair.
+more run at 2D, of which the D and D/2 runs are exact bisections (:func:`coarse_runs`): the coarse
+pair ``P_c = (4 q_D - q_2D)/3`` and, if the pair's error is ``e D^p``, ``err(P) = |P_c - P| / (2^p - 1)``
+(:func:`leading_order`: p = 4 for smooth models, 3 - alpha for Caputo creep, 2 - alpha for
+Riemann-Liouville creep, the largest alpha of the model), times a margin. The 2D run hands on every
+other output after the graded layer, so D may be any output_dt / m; it costs half a run at D:
+3.5 units of t_end/D against 3 for the bare pair.
 
-The step: the production runs start at a first guess; at a tenth of the span (the pilot span) the
-estimate so far, carried to t_end by the growth seen between the two halves of that span, predicts
-the D whose error is TARGET of the accuracy. If the prediction is within STEP_SLACK of the running
-D the runs go on (the pilot is the start of the production run); else they restart at the
-predicted D, at most PILOTS times. A run whose estimate passes the accuracy (or, part way,
-``accuracy * ABANDON t / t_end``) is abandoned and repeated, the sink rewound, at most RETRIES
-times; after that it fails (exit 3) naming the first time the estimate exceeded the accuracy.
+The step: the runs start at a first guess; at PILOT_FRACTION of the span the estimate so far,
+carried to t_end by the growth seen between the two halves of that span, predicts the D whose
+error is TARGET of the accuracy. If the running D is predicted to pass and not to be wastefully
+small the runs go on (the pilot is the start of the production run); a near miss runs on and is
+looked at again at twice the span; else the runs restart at the predicted D, at most PILOTS times.
+A run whose estimate passes the accuracy is abandoned and repeated, the sink rewound, at most
+RETRIES times; after that it fails (exit 3) naming the first time the estimate exceeded the
+accuracy.
 """
 
 from __future__ import annotations
@@ -34,12 +36,12 @@ DEFAULT_ACCURACY = 1e-6  # rad: what a run that sets neither dt nor accuracy is 
 PILOT_FRACTION = 0.2  # the step is predicted after this share of the span
 PILOTS = 4  # the runs restart at a predicted step at most this many times
 RETRIES = 2  # full runs repeated at most this many times after failing the bound
-TARGET = 0.7  # aim the predicted error at this share of the accuracy
-EXTEND = 2.0  # a pilot predicting at most this many times the accuracy runs on to twice its span ...
-EXTEND_WORST = 0.5  # ... if its estimate so far is at most this share of the accuracy
+TARGET = 0.8  # aim the predicted error at this share of the accuracy
+EXTEND = 4.0  # a pilot predicting at most this many times the accuracy runs on to twice its span ...
+EXTEND_WORST = 0.7  # ... if its estimate so far is at most this share of the accuracy
 ACCEPT = 0.9  # go on at the running D only if its predicted error is below this share of the accuracy
 GROWTH_RANGE = (0.25, 1.0)  # exponent of t by which the pilot's estimate is carried to t_end
-STEP_SLACK = 1.3  # go on at the running D unless the predicted D is larger by more than this
+STEP_SLACK = 1.5  # go on at the running D unless the predicted D is larger by more than this
 MARGIN = 1.2  # safety factor on |P_c - P| / (2^p - 1) (measured ratios up to 1.07 of 1/(2^p - 1))
 FIRST_JUMP_ORDER = 4.0  # order assumed for the first prediction (too coarse a step costs least)
 ORDER_RANGE = (1.0, 5.0)  # orders observed between pilots are clipped to [leading order, 5]
@@ -248,7 +250,10 @@ def controlled_integrate(
                 estimates.append(row_estimate)
                 if t_now < check_at - 1e-12 * options.t_end and t_now < options.t_end and worst <= accuracy:
                     continue
-                predicted = predicted_error(np.concatenate(times), np.concatenate(estimates), t_now, options.t_end)
+                if t_now < check_at - 1e-12 * options.t_end and t_now < options.t_end:
+                    predicted = worst  # over the bound before the pilot span: the least it will be
+                else:
+                    predicted = predicted_error(np.concatenate(times), np.concatenate(estimates), t_now, options.t_end)
                 first_check = check_at == span
                 if first_check:
                     probes.append((dt, predicted))

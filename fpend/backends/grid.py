@@ -183,15 +183,15 @@ class ThinnedOutputGrid(OutputGrid):
             if len(kept):
                 yield kept
 
-    def skipped(self, t_segment_end: float, count: int, h: float) -> float | None:
-        """The skipped output time in the middle of a segment of ``count`` steps of h ending on a
-        kept output (None if there is none there or the midpoint is not a step point)."""
-        index = round(t_segment_end / self.output_dt)
+    def skipped(self, start: float, end: float, count: int) -> float | None:
+        """The output time this grid skipped between two kept ones, ``start`` and ``end``, when the
+        ``count`` steps between them put a step point there (count even); None otherwise."""
+        index = round(end / self.output_dt)
         middle = index - 1
         if middle <= self.keep_until or middle % 2 == 0 or middle >= self.total - 1 or count % 2:
             return None
-        if (abs(t_segment_end - self.output_dt * index) > 1e-9 * self.output_dt
-                or abs(count * h - 2.0 * self.output_dt) > 1e-9 * self.output_dt):
+        tolerance = 1e-9 * self.output_dt
+        if abs(end - self.output_dt * index) > tolerance or abs(start - self.output_dt * (index - 2)) > tolerance:
             return None
         return self.output_dt * middle
 
@@ -200,11 +200,29 @@ def with_skipped_outputs(
     segments: Iterator[tuple[float, float, int, bool]], grid: ThinnedOutputGrid
 ) -> Iterator[tuple[float, float, int, bool]]:
     """A plan on a :class:`ThinnedOutputGrid`, refined at least twice, handing on the skipped
-    output times too: each is the midpoint of a segment, which is split there."""
-    for t_end, h, count, is_output in segments:
-        middle = grid.skipped(t_end, count, h) if is_output else None
+    output times too: each is the middle step point between two kept outputs, where the segment
+    holding it is split."""
+    buffer: list[tuple[float, float, int, bool]] = []
+    start = 0.0
+    for segment in segments:
+        buffer.append(segment)
+        if not segment[3]:
+            continue
+        total = sum(c for _, _, c, _ in buffer)
+        middle = grid.skipped(start, segment[0], total)
         if middle is None:
-            yield t_end, h, count, is_output
+            yield from buffer
         else:
-            yield middle, h, count // 2, True
-            yield t_end, h, count // 2, True
+            half, walked = total // 2, 0
+            for t_end, h, count, is_output in buffer:
+                if walked < half < walked + count:
+                    yield middle, h, half - walked, True
+                    yield t_end, h, walked + count - half, is_output
+                elif walked + count == half:
+                    yield middle, h, count, True
+                else:
+                    yield t_end, h, count, is_output
+                walked += count
+        buffer = []
+        start = segment[0]
+    yield from buffer
