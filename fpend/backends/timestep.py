@@ -26,7 +26,14 @@ import scipy.sparse as sp
 from ..errors import NumericalError
 from ..model import Model
 from ..network import creep_orders_loaded_at_start
-from .grid import OutputGrid, ThinnedOutputGrid, _split, graded_layer, step_segments, with_skipped_outputs
+from .grid import (
+    OutputGrid,
+    ThinnedOutputGrid,
+    _split,
+    graded_layer,
+    step_segments,
+    with_skipped_outputs,
+)
 from .linsolve import Factorization
 from .memory_terms import CreepTerm, HereditaryTerm
 
