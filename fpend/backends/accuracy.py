@@ -40,7 +40,7 @@ TARGET = 0.8  # aim the predicted error at this share of the accuracy
 EXTEND = 4.0  # a pilot predicting at most this many times the accuracy runs on to twice its span ...
 EXTEND_WORST = 0.7  # ... if its estimate so far is at most this share of the accuracy
 ACCEPT = 0.9  # go on at the running D only if its predicted error is below this share of the accuracy
-GROWTH_RANGE = (0.25, 1.0)  # exponent of t by which the pilot's estimate is carried to t_end
+GROWTH_RANGE = (0.25, 2.0)  # exponent of t by which the pilot's estimate is carried to t_end
 STEP_SLACK = 1.5  # go on at the running D unless the predicted D is larger by more than this
 MARGIN = 1.2  # safety factor on |P_c - P| / (2^p - 1) (measured ratios up to 1.07 of 1/(2^p - 1))
 FIRST_JUMP_ORDER = 4.0  # order assumed for the first prediction (too coarse a step costs least)
@@ -228,6 +228,7 @@ def controlled_integrate(
         times: list[np.ndarray] = []
         estimates: list[np.ndarray] = []
         worst, first_bad, amplitude, outcome = 0.0, None, 0.0, "done"
+        seen = (0.0, 0.0)  # (t, worst) when the step was kept: the growth after it sets a retry's step
         base = replace(options, dt=dt, extrapolate="none", accuracy=None)
         # chunks small enough that the pilot span ends near a chunk's end
         rows = max(16, math.ceil(span / options.output_dt / 4)) if piloting else 4096
@@ -267,6 +268,7 @@ def controlled_integrate(
                 fits = predicted <= ACCEPT * accuracy
                 if fits and (proposal <= STEP_SLACK * dt or not first_check):
                     piloting = False  # the step is kept: the pilot is the start of the run
+                    seen = (t_now, worst)
                 elif (predicted <= EXTEND * accuracy and worst <= EXTEND_WORST * accuracy and restart is not None
                       and proposal < dt):
                     # a near miss: run on and look again at twice the span (errors often saturate)
@@ -306,8 +308,13 @@ def controlled_integrate(
             break
         restart()
         retries += 1
-        # the estimate so far grown linearly to t_end, and the leading order of the error
-        projected = worst * options.t_end / max(float(t_now), span) if outcome == "abandoned" else worst
+        # the estimate so far grown to t_end as it grew since the step was kept (at least linearly)
+        projected = worst
+        if outcome == "abandoned":
+            growth = 1.0
+            if 0.0 < seen[0] < t_now and 0.0 < seen[1] < worst:
+                growth = max(1.0, math.log(worst / seen[1]) / math.log(t_now / seen[0]))
+            projected = worst * (options.t_end / max(float(t_now), span)) ** min(growth, GROWTH_RANGE[1])
         dt = base_step(dt * (TARGET * accuracy / projected) ** (1.0 / order_low), options.output_dt)
         pilots = PILOTS  # no more pilots: the step is now set from a full run
     raise NumericalError(
