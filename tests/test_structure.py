@@ -132,7 +132,7 @@ def test_the_graph_sees_imports() -> None:
     """The reader finds imports of every form (so that the checks below can fail)."""
     graph = import_graph()
     assert "fpend.config" in graph["fpend.api"]  # from .config import ...
-    assert "fpend.backends.grid" in graph["fpend.backends.timestep"]  # from .grid import ...
+    assert "fpend.backends.grid" in graph["fpend.backends.step_plan"]  # from .grid import (...)
     assert "fpend.outputs" in graph["fpend.hdf5.output_file"]  # from fpend import outputs
     assert "fpend.backends.kernel" in graph["fpend.backends.compiled"]  # from . import kernel
     assert "fpend.backends" in graph["fpend.api"]  # the package of fpend.backends.timestep runs too

@@ -16,7 +16,6 @@ from ..errors import NumericalError
 from ..model import Model
 from . import kernel
 from .excitation import Excitation
-from .grid import step_segments
 from .linsolve import to_symmetric_banded
 from .memory_terms import CreepTerm
 from .step_plan import (
@@ -26,6 +25,7 @@ from .step_plan import (
     Progress,
     StepperOptions,
     creep_terms,
+    plan_segments,
     plan_steps,
 )
 
@@ -198,9 +198,10 @@ def compiled_chunks(
                 "(an unstable configuration with a large step: try a smaller solve.dt)"
             )
         steps += int(seg_count.sum())
+        counters["steps"] = float(steps)  # kept current: an abandoned run's steps are still counted
         return seg_t[seg_output], out_q[:rows].copy(), out_v[:rows].copy()
 
-    for segment in step_segments(options.t_end, options.dt, outputs, layer, options.refine):
+    for segment in plan_segments(options, outputs, layer):
         pending.append(segment)
         batch_steps += segment[2]
         batch_outputs += segment[3]

@@ -25,7 +25,6 @@ import scipy.sparse as sp
 from ..errors import NumericalError
 from ..model import Model
 from .excitation import Excitation
-from .grid import step_points
 from .linsolve import Factorization
 from .memory_terms import HereditaryTerm
 from .step_plan import (  # re-exported: the names this module has always offered
@@ -43,6 +42,8 @@ from .step_plan import (  # re-exported: the names this module has always offere
     creep_terms,
     default_grading,
     default_layer_end,
+    expand_segments,
+    plan_segments,
     plan_steps,
 )
 
@@ -64,6 +65,7 @@ __all__ = [
     "default_grading",
     "default_layer_end",
     "integrate",
+    "plan_segments",
     "plan_steps",
     "python_chunks",
     "richardson_chunks",
@@ -249,13 +251,14 @@ def python_chunks(
     rows: list[tuple[float, np.ndarray, np.ndarray]] = [(0.0, state(), stepper.v.copy())]
     steps = 0
     report_every = max(1, int(2e-2 * options.t_end / options.dt))
-    for t_new, h, is_output in step_points(options.t_end, options.dt, outputs, layer, options.refine):
+    for t_new, h, is_output in expand_segments(plan_segments(options, outputs, layer)):
         stepper.step(h)
         stepper.t = t_new  # exact breakpoints, no drift
         steps += 1
         if is_output:
             rows.append((t_new, state(), stepper.v.copy()))
             if len(rows) == chunk_rows:
+                counters["steps"] = float(steps)  # kept current: an abandoned run's steps are still counted
                 yield _stack(rows)
                 rows = []
         if progress is not None and steps % report_every == 0:
