@@ -124,7 +124,7 @@ class ModalBackend(Backend):
 
         system = laplace.linear_system(self.model)
         load = laplace.static_load(self.model)
-        static = np.zeros(self.model.n)
+        static = np.zeros(system.n)  # angles, then node displacements (docs/MODEL.md §5)
         if np.any(load != 0.0):
             # constant temperature / moment on a memory-free model: q = q_s + (free motion from q0 - q_s),
             # K q_s = F (docs/NUMERICS.md)

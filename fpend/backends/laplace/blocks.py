@@ -15,6 +15,7 @@ import scipy.linalg as la
 from scipy.linalg import lapack
 from scipy.sparse.csgraph import connected_components
 
+from ...errors import NumericalError
 from .system import BANDED_MIN, CAPUTO, DENSE_STACK, LinearSystem
 
 # ---- blocks -------------------------------------------------------------------------------------
@@ -111,8 +112,14 @@ class _Block:
         self.b_p = bt @ (system.mass @ system.q0)
         self.b_0 = bt @ (system.mass @ system.v0 + system.damping @ system.q0)
         self.caputo = caputo
-        self.xi0 = np.linalg.solve(mass, bt @ (system.mass @ system.q0))
-        self.eta0 = np.linalg.solve(mass, bt @ (system.mass @ system.v0))
+        # massless coordinates (nodes): the block basis is a selection of coordinates
+        self.massless = np.flatnonzero(np.all(mass == 0.0, axis=1))
+        self.massive = np.flatnonzero(~np.all(mass == 0.0, axis=1))
+        if self.massless.size:
+            self.xi0, self.eta0 = bt @ system.q0, bt @ system.v0
+        else:
+            self.xi0 = np.linalg.solve(mass, bt @ (system.mass @ system.q0))
+            self.eta0 = np.linalg.solve(mass, bt @ (system.mass @ system.v0))
         pattern = np.any(self.X != 0.0, axis=0)
         bw = _bandwidth(pattern)
         self.bw = bw
@@ -262,10 +269,41 @@ class _Block:
         return _Pole(complex(p), U, Ginv, amplitude, 1.0 if real else 2.0, defective)
 
     def relative_eigenvalues(self, x: np.ndarray) -> np.ndarray:
-        """Eigenvalues of (x, M)."""
+        """Eigenvalues of (x, M); with massless nodes, of the massive coordinates' part of x."""
+        if self.massless.size:
+            keep = np.ix_(self.massive, self.massive)
+            return la.eigvalsh(x[keep], self.mass[keep])
         if self.nb == 1:
             return np.array([x[0, 0] / self.mass[0, 0]])
         return la.eigvalsh(x, self.mass)
+
+    def scale_eigenvalues(self, x: np.ndarray) -> np.ndarray:
+        """Magnitudes that set where the cut integrand changes character: the eigenvalues of
+        (x, M) and, with massless nodes, also those of x's node part (where the terms of
+        elements in series trade places, e.g. k = ca r^alpha)."""
+        values = self.relative_eigenvalues(x)
+        if self.massless.size:
+            values = np.concatenate([values, np.linalg.eigvalsh(x[np.ix_(self.massless, self.massless)])])
+        return values
+
+    def elastic_start(self, start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Eigenvalues omega^2 and vectors of (start, M): the homotopy's elastic roots p = i omega.
+        Massless coordinates are condensed out statically (their rows carry no inertia), and the
+        vectors are extended by the node displacements that balance them."""
+        if not self.massless.size:
+            return la.eigh(start, self.mass)
+        a, u = self.massive, self.massless
+        k_au = start[np.ix_(a, u)]
+        try:
+            tie = np.linalg.solve(start[np.ix_(u, u)], k_au.T)
+        except np.linalg.LinAlgError:
+            tie = np.linalg.pinv(start[np.ix_(u, u)]) @ k_au.T
+        condensed = start[np.ix_(a, a)] - k_au @ tie
+        w2, vecs_a = la.eigh(0.5 * (condensed + condensed.T), self.mass[np.ix_(a, a)])
+        vecs = np.zeros((self.nb, a.size))
+        vecs[a] = vecs_a
+        vecs[u] = -tie @ vecs_a
+        return w2, vecs
 
     def elastic_frequency_bound(self) -> float:
         """A radius R beyond which Z(p) has no root (Rayleigh-quotient bound)."""
@@ -282,6 +320,10 @@ class _Block:
             rhs += sum(v * x**par for (k, par), v in gam.items() if k == "a")
             x = math.sqrt(max(rhs, 0.0))
         radius = 1.25 * x + 1e-3
+        if self.massless.size:
+            # elements in series through nodes are softer than their pendulum-side parts, whose
+            # Rayleigh quotients bound them; a margin for the phase of p^alpha terms in series
+            radius *= 2.0
         if self.times:
             radius = max(radius, 2.02 / min(self.times))
         return radius
@@ -305,10 +347,15 @@ def _decompose(system: LinearSystem, decouple: bool = True) -> tuple[list[_Block
     blocks: list[_Block] = []
     rigid = []
     all_modes = True
+    massless = set(system.massless.tolist())
     for c in range(count):
         index = np.flatnonzero(labels == c)
         sub = np.ix_(index, index)
         mass = system.mass[sub]
+        if massless.intersection(index.tolist()):
+            blocks.append(_node_block(system, index, matrices))
+            all_modes = False
+            continue
         chol = np.linalg.cholesky(mass)  # mass = L L^T
         linv = la.solve_triangular(chol, np.eye(len(index)), lower=True)
         tilde = [linv @ x[sub] @ linv.T for x in matrices]
@@ -341,6 +388,21 @@ def _decompose(system: LinearSystem, decouple: bool = True) -> tuple[list[_Block
         else:
             blocks.append(_Block(system, embed, "coupled"))
     return blocks, rigid, all_modes
+
+
+def _node_block(system: LinearSystem, index: np.ndarray, matrices: list[np.ndarray]) -> "_Block":
+    """A component with massless nodes (docs/MODEL.md §5), solved whole in its own coordinates
+    (the bordered matrix Z(p) with zero node rows in M). Its static stiffness must hold every
+    coordinate: a free rigid motion through a node is refused."""
+    sub = np.ix_(index, index)
+    total = np.sum([x[sub] for x in matrices], axis=0)
+    ev = np.linalg.eigvalsh(0.5 * (total + total.T))
+    if ev.size == 0 or np.min(np.abs(ev)) <= 1e-12 * max(float(np.max(np.abs(ev))), 1e-300):
+        raise NumericalError("a system with massless nodes has a free rigid motion (a coordinate held by no element); "
+                             "the exact Laplace back end cannot take it, use backend = \"timestep\"")
+    embed = np.zeros((system.n, len(index)))
+    embed[index, :] = np.eye(len(index))
+    return _Block(system, embed, "coupled")
 
 
 def _common_eigenvectors(matrices: list[np.ndarray]) -> np.ndarray | None:

@@ -41,7 +41,7 @@ def _creep_poles(block: _Block) -> list[_Pole]:
     for (kind, _), x in zip(block.kinds, block.X):
         if kind in ("k", "a", "h"):
             start = start + x
-    w2, vecs = la.eigh(start, block.mass)
+    w2, vecs = block.elastic_start(start)
     if np.min(w2) <= 1e-14 * max(np.max(np.abs(w2)), 1e-300):
         raise NumericalError(
             "a creep block has a static mode held by no stiffness or creep element (a pole at the branch point "
@@ -57,7 +57,7 @@ def _creep_poles(block: _Block) -> list[_Pole]:
     near: list[tuple[complex, np.ndarray]] = []
     origin: list[int] = []
     retry: set[int] = set()
-    for s in range(nb):
+    for s in range(w2.size):
         result = _track(block, 1j * math.sqrt(w2[s]), vecs[:, s])
         if isinstance(result, tuple):
             if in_sector(result[0]):

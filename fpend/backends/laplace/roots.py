@@ -49,10 +49,17 @@ def _rational_poles(block: _Block) -> list[_Pole]:
         A[at : at + r, at : at + r] = -np.eye(r) / time
         at += r
     values, vectors = la.eig(A, E)
-    scale = max(float(np.max(np.abs(values))), 1e-300)
+    if block.massless.size:
+        # massless nodes make E singular: its infinite eigenvalues (QZ returns them huge or inf)
+        # are no roots of det Z
+        limit = 1e6 * block.elastic_frequency_bound()
+        values = np.where(np.isfinite(values) & (np.abs(values) < limit), values, np.nan)
+    scale = max(float(np.nanmax(np.abs(values))), 1e-300)
     poles = []
     for i in np.argsort(-values.imag):
         lam = values[i]
+        if not np.isfinite(lam):
+            continue
         real = abs(lam.imag) <= 1e-13 * abs(lam) + 1e-15 * scale
         if lam.imag < 0 and not real:
             continue  # the conjugate of an upper root

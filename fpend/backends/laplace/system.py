@@ -72,6 +72,11 @@ class LinearSystem:
     def n(self) -> int:
         return self.mass.shape[0]
 
+    @property
+    def massless(self) -> np.ndarray:
+        """Indices of the coordinates without inertia (massless nodes, docs/MODEL.md §5)."""
+        return np.flatnonzero(np.all(self.mass == 0.0, axis=0) & np.all(self.mass == 0.0, axis=1))
+
 
 def refusal(model) -> str | None:
     """Why the exact Laplace back end cannot solve ``model`` (None when it can)."""
@@ -89,8 +94,10 @@ def refusal(model) -> str | None:
         reasons.append("a static thermal load or constant moment together with memory elements")
     if getattr(model, "geometry", "small") == "exact":
         reasons.append('exact element geometry (geometry = "exact" is nonlinear)')
-    if getattr(model, "nodes", ()):
-        reasons.append("massless nodes (the time stepper solves their force balance)")
+    if getattr(model, "motion", "planar") == "spherical":
+        reasons.append('spherical pendula (motion = "spherical" is nonlinear)')
+    if getattr(model, "nodes", ()) and (model.thermo.count or model.has_excitation):
+        reasons.append("massless nodes together with thermo elements or loads")
     if not reasons and not model.is_linear:
         reasons.append("the model is not linear")
     if reasons:
@@ -111,7 +118,9 @@ def linear_system(model) -> LinearSystem:
     reason = refusal(model)
     if reason is not None:
         raise ValueError(reason)
-    n = model.n
+    # with massless nodes the coordinates are the n angles and one displacement per node, the
+    # node rows of the mass matrix are zero (the bordered system of docs/MODEL.md §5)
+    n = model.dof
 
     def dense(matrix) -> np.ndarray:
         return np.asarray(matrix.toarray(), dtype=float).reshape(n, n)
@@ -121,7 +130,9 @@ def linear_system(model) -> LinearSystem:
             return np.zeros((n, n))
         return dense(elements.stiffness_matrix(np.asarray(values, dtype=float)))
 
-    stiffness = np.diag(np.asarray(model.gravity_stiffness(), dtype=float) * (model.gravity != 0.0))
+    gravity = np.zeros(n)
+    gravity[: model.n] = np.asarray(model.gravity_stiffness(), dtype=float) * (model.gravity != 0.0)
+    stiffness = np.diag(gravity)
     stiffness = stiffness + element_matrix(model.springs, model.springs.params.get("stiffness", []))
     if model.thermo.count:
         # constant temperatures: the thermo elements are springs cT (1 + alphaT T)
@@ -147,13 +158,13 @@ def linear_system(model) -> LinearSystem:
                 prony.append((time, element_matrix(hereditary, per_instance)))
     damping = element_matrix(model.dampers, model.dampers.params.get("coefficient", [])) if model.dampers.count else np.zeros((n, n))
     return LinearSystem(
-        mass=np.diag(np.asarray(model.inertia, dtype=float)),
+        mass=np.diag(np.asarray(model.coordinate_inertia, dtype=float)),
         damping=damping,
         stiffness=stiffness,
         creep=creep,
         prony=prony,
-        q0=np.asarray(model.initial_angle, dtype=float),
-        v0=np.asarray(model.initial_velocity, dtype=float),
+        q0=np.asarray(model.initial_coordinates, dtype=float),
+        v0=np.asarray(model.initial_rates, dtype=float),
     )
 
 
