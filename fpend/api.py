@@ -338,7 +338,7 @@ def _modes_and_relaxation(run: Run) -> tuple[Modes, np.ndarray]:
     from .model import frozen
 
     model = frozen(run.model)  # temperatures at their means, loads off
-    if is_dissipative(model) and not model.nodes:
+    if is_dissipative(model):
         return dissipative_modes(model, run.config.solve.tolerance)
     return elastic_modes(model), np.zeros(0)
 

@@ -18,9 +18,9 @@ from .linsolve import BANDED_LIMIT, to_symmetric_banded
 
 def elastic_eigenproblem(model: Model) -> tuple[np.ndarray, np.ndarray]:
     """Eigenvalues omega^2 (ascending) and M-orthonormal eigenvectors (columns) of (K, M)."""
-    stiffness = model.momentary_stiffness_matrix()
     if model.nodes:
-        return _condensed_eigenproblem(model, stiffness.toarray())
+        return _condensed_eigenproblem(model)
+    stiffness = model.momentary_stiffness_matrix()
     scale = 1.0 / np.sqrt(model.inertia)
     standard = stiffness.multiply(np.outer(scale, scale)).tocsr()
     bandwidth = model.bandwidth()
@@ -31,12 +31,46 @@ def elastic_eigenproblem(model: Model) -> tuple[np.ndarray, np.ndarray]:
     return values, scale[:, None] * vectors
 
 
-def _condensed_eigenproblem(model: Model, stiffness: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Massless nodes (docs/MODEL.md §5) condensed out statically: the angles see
-    ``K_pp - K_pu K_uu^+ K_up`` (the series stiffness of the elements through each node)."""
-    n = model.n
-    k_pp, k_pu, k_uu = stiffness[:n, :n], stiffness[:n, n:], stiffness[n:, n:]
-    condensed = k_pp - k_pu @ np.linalg.pinv(k_uu) @ k_pu.T
+def _condensed_eigenproblem(model: Model) -> tuple[np.ndarray, np.ndarray]:
+    """Massless nodes (docs/MODEL.md §5) condensed out with the elements as they act at t = 0+,
+    as in the consistent start (:func:`fpend.network.consistent_node_start`): Riemann-Liouville
+    creep elements and dampers that touch a node are rigid (they tie the node to what they hang
+    on), springs, hereditary elements (momentary c) and Caputo creep elements (c0) are compliant.
+    The angles then see the stiffness of the compliant elements with the nodes at their balance.
+    (Creep elements between two pendula keep c0, the chain's convention of docs/MODEL.md §3.)
+    Where the rigid elements cannot all stay unstretched, the nodes take the weighted
+    least-squares positions of the start."""
+    from ..network import _compliant_rows, _rigid_rows
+
+    n, dof = model.n, model.dof
+    rigid, weights = _rigid_rows(model)
+    at_node = np.any(rigid[:, n:] != 0.0, axis=1) if rigid.size else np.zeros(0, dtype=bool)
+    tied, tied_weights = rigid[at_node], weights[at_node]
+    rows, compliant, _ = _compliant_rows(model)
+    matrix = rows.T @ (compliant[:, None] * rows) if rows.size else np.zeros((dof, dof))
+    for group in model.creep:  # RL creep between pendula: c0, as without nodes
+        if group.derivative != "caputo":
+            incidence = group.elements.incidence.toarray()
+            free = ~np.any(incidence[:, n:] != 0.0, axis=1)
+            matrix = matrix + incidence[free].T @ (group.elements.params["c0"][free, None] * incidence[free])
+    matrix[:n, :n] += np.diag(model.gravity_stiffness())
+    # u = tie x + null y: the rigid elements at nodes unstretched (weighted least squares)
+    if tied.size:
+        root = np.sqrt(tied_weights)[:, None]
+        pinv = np.linalg.pinv(root * tied[:, n:], rcond=1e-12)
+        tie = -pinv @ (root * tied[:, :n])
+        _, sing, right_t = np.linalg.svd(root * tied[:, n:])
+        rank = int(np.sum(sing > 1e-12 * max(float(sing.max()), 1e-300)))
+        null = right_t[rank:].T
+    else:
+        tie, null = np.zeros((dof - n, n)), np.eye(dof - n)
+    transform = np.zeros((dof, n + null.shape[1]))
+    transform[:n, :n] = np.eye(n)
+    transform[n:, :n] = tie
+    transform[n:, n:] = null
+    reduced = transform.T @ matrix @ transform
+    k_xx, k_xy, k_yy = reduced[:n, :n], reduced[:n, n:], reduced[n:, n:]
+    condensed = k_xx - k_xy @ np.linalg.pinv(k_yy) @ k_xy.T if k_yy.size else k_xx
     scale = 1.0 / np.sqrt(model.inertia)
     values, vectors = la.eigh(0.5 * (condensed + condensed.T) * np.outer(scale, scale))
     return values, scale[:, None] * vectors
@@ -82,7 +116,7 @@ def dissipative_modes(model: Model, tolerance: float = 1e-10) -> tuple[Modes, np
     columns = {name: np.full(n_modes, np.nan) for name in ("damped_frequency", "decay_rate", "damping_ratio", "log_decrement")}
     overlaps = []
     for index, root in enumerate(spectrum.oscillating):
-        u = np.asarray(root.shape[:, 0], dtype=complex)
+        u = np.asarray(root.shape[: model.n, 0], dtype=complex)  # angles (node displacements follow)
         u = np.real(u * np.exp(-1j * np.angle(u[np.argmax(np.abs(u))])))  # rotate to (nearly) real
         weights = np.abs(shapes @ (inertia * u)) / (np.sqrt(np.sum(inertia * shapes**2, axis=1)) * np.sqrt(np.sum(inertia * u**2)))
         for s in range(n_modes):
@@ -100,7 +134,7 @@ def dissipative_modes(model: Model, tolerance: float = 1e-10) -> tuple[Modes, np
         columns["log_decrement"][s] = root.log_decrement
         taken_roots.add(index)
         taken_modes.add(s)
-    creep = np.asarray(spectrum.creep_at_0, dtype=float).reshape(-1)
+    creep = np.asarray(spectrum.creep_at_0, dtype=float).reshape(-1)[: model.n]
     creep_modal = (shapes @ (inertia * creep)) / np.sum(inertia * shapes**2, axis=1)
     described = {
         "damped_frequency": ("rad/s", "Im p of the principal-sheet root p = -sigma + i omega_d (NaN: overdamped)"),
