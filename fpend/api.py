@@ -19,6 +19,7 @@ import numpy as np
 from .backends import REGISTRY, choose_backend
 from .errors import FpendError, NumericalError, UsageError
 from .backends.modal import dissipative_modes, elastic_modes, is_dissipative
+from .element_output import element_table
 from .backends.accuracy import DEFAULT_ACCURACY, fixed_dt_warning, memory_tolerance
 from .backends.timestep import StepperOptions
 from .config import LoadedConfig, load_config, parse_config_data, parse_config_text
@@ -165,8 +166,17 @@ def stepper_options(run: Run) -> StepperOptions:
         accuracy=accuracy,
         dt_given=solve.dt_given,
         energy=run.config.output.energy,
+        elements=_stepper_elements(run),
         seed=solve.seed,
     )
+
+
+def _stepper_elements(run: Run) -> bool:
+    """`[output] elements` on a model whose element forces need the stepper's history (memory
+    elements, dampers at nodes); other models are sampled from the solution (fpend.element_output)."""
+    from .element_output import has_sampled_forces
+
+    return run.config.output.elements and not has_sampled_forces(run.model)
 
 
 def step_warnings(run: Run, backend_name: str) -> tuple[list[str], dict[str, float]]:
@@ -186,6 +196,11 @@ def _backend_for(run: Run):
         if name not in ("auto", "timestep"):
             raise run.loaded.error("output.energy", f'the energy output needs backend = "timestep" (or "auto"), not "{name}"')
         return REGISTRY["timestep"], "timestep (output.energy integrates the absorbed work along the steps)"
+    if _stepper_elements(run) and name != "timestep":
+        if name != "auto":
+            raise run.loaded.error("output.elements", "the forces of memory elements (and of dampers at nodes) need "
+                                   f'backend = "timestep" (or "auto"), not "{name}"')
+        return REGISTRY["timestep"], "auto chose timestep because output.elements takes memory-element forces from the steps"
     return choose_backend(name, run.model)
 
 
@@ -220,21 +235,23 @@ def simulate(
         spatial = SphericalSamples(n) if run.model.spherical is not None else None
         with_energy = run.config.output.energy
 
+        table = element_table(run.model) if run.config.output.elements else None
+
         def sink(t: np.ndarray, q: np.ndarray, v: np.ndarray) -> None:
             nonlocal io_seconds, writer
             start = time.perf_counter()
             if writer is None:
-                writer = out.trajectory_writer(n, nodes=run.model.nodes, spherical=spatial is not None, energy=with_energy)
-            energy = None
-            if with_energy:  # the stepper's last column is the absorbed work
-                energy = energy_parts(run.model, q[:, :-1], v, q[:, -1])
-                q = q[:, :-1]
+                writer = out.trajectory_writer(n, nodes=run.model.nodes, spherical=spatial is not None, energy=with_energy,
+                                               elements=table)
+            q, energy, elements = _split_columns(run, t, q, v)
             if spatial is not None:  # rows hold the directions u and rates u' (docs/MODEL.md §5)
                 samples = spatial(q, v)
-                writer.append(t, samples["angle"], samples["angular_velocity"], spherical=samples, energy=energy)
+                writer.append(t, samples["angle"], samples["angular_velocity"], spherical=samples, energy=energy,
+                              elements=elements)
             else:
                 # columns past n are massless-node displacements (their rates are not state)
-                writer.append(t, q[:, :n], v[:, :n], q[:, n:] if run.model.nodes else None, energy=energy)
+                writer.append(t, q[:, :n], v[:, :n], q[:, n:] if run.model.nodes else None, energy=energy,
+                              elements=elements)
             io_seconds += time.perf_counter() - start
 
         def restart() -> None:
@@ -313,16 +330,44 @@ def solve_trajectory(run: Run, progress: Callable[[float], None] | None = None) 
     _run_backend(run, lambda t, q, v: chunks.append((t, q, v)), progress, restart=chunks.clear)
     t, q, v = (np.concatenate([c[i] for c in chunks]) for i in range(3))
     n = run.model.n
-    energy = None
-    if run.config.output.energy:  # the stepper's last column is the absorbed work
-        energy = energy_parts(run.model, q[:, :-1], v, q[:, -1])
-        q = q[:, :-1]
+    q, energy, elements = _split_columns(run, t, q, v)
+    table = element_table(run.model) if elements is not None else None
     if run.model.spherical is not None:
         samples = SphericalSamples(n)(q, v)
-        return Trajectory(t, samples["angle"], samples["angular_velocity"], spherical=samples, energy=energy)
-    if run.model.nodes:
-        return Trajectory(t, q[:, :n], v[:, :n], q[:, n:], run.model.nodes, energy=energy)
-    return Trajectory(t, q, v, energy=energy)
+        traj = Trajectory(t, samples["angle"], samples["angular_velocity"], spherical=samples, energy=energy)
+    elif run.model.nodes:
+        traj = Trajectory(t, q[:, :n], v[:, :n], q[:, n:], run.model.nodes, energy=energy)
+    else:
+        traj = Trajectory(t, q, v, energy=energy)
+    if elements is not None:
+        traj.elongation, traj.force = elements
+        traj.element_kind, traj.element_link, traj.element_table = table.kind, table.link, table.table
+    return traj
+
+
+def _split_columns(run: Run, t: np.ndarray, q: np.ndarray, v: np.ndarray):
+    """A back end's rows -> (coordinates, energy parts or None, (elongation, force) or None).
+
+    The stepper appends the absorbed work (`[output] energy`) and, for models with memory
+    elements, the elongations and tensions of every element instance; other models' element
+    columns are sampled here from the solution (:mod:`fpend.element_output`)."""
+    from .element_output import sample_memory_free
+
+    width = run.model.dof if run.model.spherical is None else 3 * run.model.n
+    coordinates = q[:, :width]
+    energy = None
+    at = width
+    if run.config.output.energy:
+        energy = energy_parts(run.model, coordinates, v, q[:, at])
+        at += 1
+    elements = None
+    if run.config.output.elements:
+        if q.shape[1] > at:
+            k = (q.shape[1] - at) // 2
+            elements = (q[:, at : at + k], q[:, at + k : at + 2 * k])
+        else:
+            elements = sample_memory_free(run.model, t, coordinates, v)
+    return coordinates, energy, elements
 
 
 def compute_modes(run: Run) -> Modes:

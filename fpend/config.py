@@ -571,6 +571,8 @@ class OutputConfig(_Table):
     file: Annotated[Text, Field(min_length=1)] | None = None
     # /trajectory/energy (kinetic, gravitational, elastic, absorbed work); runs the Python stepper
     energy: Annotated[bool, Strict()] = False
+    # /trajectory/elongation, /trajectory/force (time, element): per element instance (fpend.element_output)
+    elements: Annotated[bool, Strict()] = False
 
     @model_validator(mode="after")
     def _check_name(self) -> OutputConfig:
@@ -722,6 +724,8 @@ class Config(_Table):
             _fail("load", f"loads with {which} are not implemented yet")
         if self.output.energy and (self.load or any(isinstance(e, ThermoElement) for e in self.element)):
             _fail("output.energy", "the energy balance holds no work of loads or thermo elements (not implemented yet)")
+        if self.output.elements and (self.is_random or self.ensemble is not None):
+            _fail("output.elements", "element forces of random temperatures or ensembles are not implemented yet")
         return self
 
     def _check_nodes_held(self) -> None:

@@ -93,12 +93,43 @@ def _data_array(name: str, values: Any) -> np.ndarray:
 # --------------------------------------------------------------------------- writing
 
 
+def _element_datasets(group: h5py.Group, table: Any, time: h5py.Dataset, rows: int) -> list[h5py.Dataset]:
+    """`[output] elements`: coordinate ``element`` (1..K) with ``element_kind``, ``element_link``,
+    ``element_table`` over it, and the resizable ``elongation`` (m) and ``force`` (N) (time, element)."""
+    count = int(table.count)
+    element = group.create_dataset("element", data=np.arange(1, count + 1, dtype=np.int64))
+    element.attrs["units"] = "1"
+    element.attrs["long_name"] = "element instance (an [[element]] table placed on one link), in config order"
+    element.make_scale("element")
+    for name, data, long_name in (
+        ("element_kind", np.array(list(table.kind), dtype=h5py.string_dtype()), "element kind"),
+        ("element_link", np.array(list(table.link), dtype=h5py.string_dtype()), "link i-j (pendula 1..n, wall 0, node names)"),
+        ("element_table", np.asarray(table.table, dtype=np.int64), "index of its [[element]] table (1 = first)"),
+    ):
+        ds = group.create_dataset(name, data=data)
+        ds.attrs["units"], ds.attrs["long_name"] = "1", long_name
+        ds.dims[0].attach_scale(element)
+    out = []
+    width = max(count, 1)
+    for name, units, long_name in (
+        ("elongation", "m", "elongation x of the element (h (phi_j - phi_i) in small geometry)"),
+        ("force", "N", "tension -P of the element (positive pulling its ends together; spring: c (x + cubic x^3))"),
+    ):
+        ds = group.create_dataset(name, shape=(0, count), maxshape=(None, count),
+                                  chunks=(max(1, min(rows, _CHUNK_BYTES // (8 * width))), width), dtype="f8")
+        ds.attrs["units"], ds.attrs["long_name"] = units, long_name
+        ds.dims[0].attach_scale(time)
+        ds.dims[1].attach_scale(element)
+        out.append(ds)
+    return out
+
+
 class TrajectoryWriter:
     """Appends rows to ``/trajectory`` (datasets resizable and chunked along time)."""
 
     def __init__(
         self, group: h5py.Group, n_pendula: int, chunk_rows: int = 4096, nodes: Sequence[str] = (),
-        spherical: bool = False, energy: bool = False,
+        spherical: bool = False, energy: bool = False, elements: Any = None,
     ) -> None:
         if n_pendula < 1:
             raise ValueError(f"n_pendula must be >= 1, got {n_pendula}")
@@ -160,6 +191,7 @@ class TrajectoryWriter:
             ds.dims[0].attach_scale(self._time)
             ds.dims[1].attach_scale(term)
             self._energy = ds
+        self._elements = _element_datasets(group, elements, self._time, rows) if elements is not None else []
         self._spherical: dict[str, h5py.Dataset] = {}
         if spherical:
             # pendula in space (docs/MODEL.md §5): azimuth psi unwrapped, and the unit directions
@@ -194,17 +226,17 @@ class TrajectoryWriter:
         self._time.resize((0,))
         for ds in self._vars:
             ds.resize((0, self.n_pendula))
-        for ds in [self._nodes, self._energy, *self._spherical.values()]:
+        for ds in [self._nodes, self._energy, *self._elements, *self._spherical.values()]:
             if ds is not None:
                 ds.resize((0, *ds.shape[1:]))
 
     def append(
         self, time: np.ndarray, angle: np.ndarray, angular_velocity: np.ndarray,
         node_displacement: np.ndarray | None = None, spherical: Mapping[str, np.ndarray] | None = None,
-        energy: np.ndarray | None = None,
+        energy: np.ndarray | None = None, elements: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> None:
         """Append k rows: ``time`` (k,), ``angle`` and ``angular_velocity`` (k, n), and for a writer
-        made with nodes ``node_displacement`` (k, nodes)."""
+        made with nodes ``node_displacement`` (k, nodes); with elements (elongation, force) (k, K) each."""
         t = np.asarray(time, dtype=float).reshape(-1)
         k = t.shape[0]
         blocks = []
@@ -243,6 +275,12 @@ class TrajectoryWriter:
                 raise ValueError("energy: required (the writer was made with energy)")
             self._energy.resize((start + k, self._energy.shape[1]))
             self._energy[start:] = np.asarray(energy, dtype=float).reshape(k, -1)
+        if self._elements:
+            if elements is None:
+                raise ValueError("elements: required (the writer was made with elements)")
+            for ds, values in zip(self._elements, elements):
+                ds.resize((start + k, ds.shape[1]))
+                ds[start:] = np.asarray(values, dtype=float).reshape(k, ds.shape[1])
         for name, ds in self._spherical.items():
             if spherical is None or name not in spherical:
                 raise ValueError(f"{name}: required (the writer was made for spherical motion)")
@@ -420,14 +458,14 @@ class OutputFile:
 
     def trajectory_writer(
         self, n_pendula: int, chunk_rows: int = 4096, nodes: Sequence[str] = (), spherical: bool = False,
-        energy: bool = False,
+        energy: bool = False, elements: Any = None,
     ) -> TrajectoryWriter:
         """Create ``/trajectory`` and return a writer that appends rows to it (with
         ``node_displacement`` when ``nodes`` names massless nodes)."""
         if TRAJECTORY in self.h5:
             raise ValueError("the file already holds /trajectory")
         group = self.h5.create_group(TRAJECTORY, track_order=True)
-        return TrajectoryWriter(group, n_pendula, chunk_rows, nodes, spherical, energy)
+        return TrajectoryWriter(group, n_pendula, chunk_rows, nodes, spherical, energy, elements)
 
     def write_trajectory(self, traj: Trajectory) -> None:
         """Write a whole in-memory trajectory."""
@@ -766,6 +804,12 @@ def _read_trajectory(
         traj.nodes = tuple(str(x) for x in _read_array(group["node"]))
     if isinstance(group.get("energy"), h5py.Dataset):
         traj.energy = np.asarray(group["energy"][sel], dtype=float)
+    if isinstance(group.get("force"), h5py.Dataset) and isinstance(group.get("elongation"), h5py.Dataset):
+        traj.elongation = np.asarray(group["elongation"][sel], dtype=float)
+        traj.force = np.asarray(group["force"][sel], dtype=float)
+        traj.element_kind = tuple(str(x) for x in _read_array(group["element_kind"]))
+        traj.element_link = tuple(str(x) for x in _read_array(group["element_link"]))
+        traj.element_table = np.asarray(group["element_table"][()], dtype=np.int64)
     if all(isinstance(group.get(name), h5py.Dataset) for name in ("azimuth", "azimuth_velocity", "direction")):
         traj.spherical = {name: np.asarray(group[name][sel], dtype=float) for name in ("azimuth", "azimuth_velocity", "direction")}
     return traj

@@ -21,6 +21,12 @@ class Trajectory:
     spherical: dict[str, np.ndarray] | None = None
     # [output] energy: (nt, 5) kinetic, gravitational, elastic, absorbed, total (J), fpend.energy
     energy: np.ndarray | None = None
+    # [output] elements: (nt, K) elongation (m) and tension (N) per element instance, fpend.element_output
+    elongation: np.ndarray | None = None
+    force: np.ndarray | None = None
+    element_kind: tuple[str, ...] = ()
+    element_link: tuple[str, ...] = ()
+    element_table: np.ndarray | None = None
 
     @property
     def n_pendula(self) -> int:

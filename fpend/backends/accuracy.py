@@ -61,7 +61,7 @@ def pilot(model: Model, options: StepperOptions, dt: float, compiled: bool = Tru
     span = min(options.t_end, max(PILOT_FRACTION * options.t_end, 2.0 * options.output_dt))
     # the same graded layer and memory kernel as the full run: only the span is shorter
     base = replace(options, t_end=span, dt=dt, layer_end=layer_end, accuracy=None, extrapolate="none",
-                   memory_horizon=options.t_end)
+                   memory_horizon=options.t_end, energy=False, elements=False)
     runs = [_collect(model, replace(base, refine=k), compiled) for k in (1, 2, 4)]
     (t, q1, s1), (_, q2, s2), (_, q4, s4) = runs
     bound = BOUND_FACTOR * np.max(np.abs((4.0 * q4 - q2) / 3.0 - (4.0 * q2 - q1) / 3.0), axis=1)
@@ -135,6 +135,9 @@ def romberg_chunks(model: Model, options: StepperOptions, counters: dict, progre
                    compiled: bool = True):
     """Runs at D, D/2, D/4 on nested grids: yields ``(t, R2, v_R2)`` with ``R2 = (4 q_{D/4} - q_{D/2})/3``
     and the Romberg difference ``max |R2 - R1|`` per row (``R1 = (4 q_{D/2} - q_D)/3``)."""
+    from .timestep import extra_columns
+
+    extra = extra_columns(model, options)
     level_counters: list[dict] = [{}, {}, {}]
     sources = [run_chunks(model, replace(options, refine=k), level_counters[i], progress if k == 4 else None,
                           4096, compiled) for i, k in enumerate((1, 2, 4))]
@@ -160,7 +163,8 @@ def romberg_chunks(model: Model, options: StepperOptions, counters: dict, progre
             raise RuntimeError("Romberg runs are not on common output times")
         r1 = (4.0 * q2 - q1) / 3.0
         r2 = (4.0 * q4 - q2) / 3.0
-        yield (t4, r2, (4.0 * v4 - v2) / 3.0), np.max(np.abs(r2 - r1), axis=1)
+        width = r2.shape[1] - extra  # the estimate is of the coordinates (not energy, element columns)
+        yield (t4, r2, (4.0 * v4 - v2) / 3.0), np.max(np.abs(r2[:, :width] - r1[:, :width]), axis=1)
     counters.update(steps=sum(c.get("steps", 0.0) for c in level_counters),
                     min_step=level_counters[2].get("min_step", 0.0))
 
@@ -181,6 +185,9 @@ def controlled_integrate(
     factor = romberg_factor(model)
     kernel_share = options.tolerance if model.creep else 0.0
     amplitude = 0.0
+    from .timestep import extra_columns
+
+    extra = extra_columns(model, options)
     for attempt in range(RETRIES + 1):
         _check_budget(options, accuracy, dt, measured)
         counters: dict = {}
@@ -189,7 +196,7 @@ def controlled_integrate(
         for (t, q, v), difference in romberg_chunks(model, base, counters, progress, compiled):
             # the memory kernel's error is common to the three runs, so not in their difference:
             # added as tolerance (its relative accuracy) times the amplitude so far
-            amplitude = max(amplitude, float(np.max(np.abs(q))))
+            amplitude = max(amplitude, float(np.max(np.abs(q[:, : q.shape[1] - extra]))))
             row_estimate = factor * difference + kernel_share * amplitude
             worst = max(worst, float(np.max(row_estimate)))
             if first_bad is None and np.any(row_estimate > accuracy):

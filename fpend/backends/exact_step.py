@@ -61,6 +61,9 @@ class ExactGeometryStepper:
         ]
         self.absorbed = 0.0  # work absorbed so far by dampers and memory elements (fpend.energy)
         self._f_old = self.conservative(self.q)
+        from .timestep import _RecentStates
+
+        self.recent = _RecentStates(self, getattr(options, "elements", False))  # [output] elements
 
     # ---- forces ------------------------------------------------------------------------------
     def conservative(self, q: np.ndarray, band: np.ndarray | None = None, factor: float = 0.0) -> np.ndarray:
@@ -149,6 +152,37 @@ class ExactGeometryStepper:
         self.q = q1
         self._f_old = self.conservative(q1)
         self.t += h
+        self.recent.push(self.t)
+
+    def element_columns(self) -> np.ndarray:
+        """Elongations along the true lines, then tensions, in set order (as
+        :meth:`.timestep.TimeStepper.element_columns`; damper rates ``b(q) v``)."""
+        from ..element_output import spring_tension, thermo_tension
+
+        model, q = self.model, self.q
+        xs, fs = [], []
+        if model.springs.count:
+            x = model.springs.geometry.elongation(q)
+            xs.append(x)
+            fs.append(spring_tension(model, x))
+        if model.dampers.count:
+            geometry = model.dampers.geometry
+            x, pairs, _ = geometry.evaluate(q)
+            xs.append(x)
+            fs.append(model.dampers.params["coefficient"] * (geometry.jacobian(pairs, dense=True) @ self.v))
+        if self.hereditary is not None:
+            x = model.hereditary.geometry.elongation(q)
+            xs.append(x)
+            fs.append(-self.hereditary.forces(x))
+        for k, term in enumerate(self.creep):
+            x = term.group.elements.geometry.elongation(q)
+            xs.append(x)
+            fs.append(term.c0 * x + term.c_alpha * self.recent.creep_rate(k, term))
+        if model.thermo.count:
+            x = model.thermo.elongation(q)
+            xs.append(x)
+            fs.append(thermo_tension(model, self.t, x))
+        return np.concatenate(xs + fs) if xs else np.zeros(0)
 
 
 def _solve_band(band: np.ndarray, rhs: np.ndarray) -> np.ndarray:

@@ -55,6 +55,7 @@ class StepperOptions:
     memory_horizon: float | None = None  # span the SOE kernel is built for (None: t_end); pilots use the run's
     dt_given: bool = True  # with accuracy: whether dt was given (then it is the first guess)
     energy: bool = False  # also hand on the absorbed work W as a last column of q (fpend.energy)
+    elements: bool = False  # also hand on per-element elongations and tensions (fpend.element_output)
     seed: int = 0  # random temperatures and loads draw from it
 
 
@@ -191,6 +192,8 @@ class TimeStepper:
         self._constant_tangent = self._tangent(self.q) if self.linear else None
         self._factor_cache: dict[float, Factorization] = {}
         self.absorbed = 0.0  # work absorbed so far by dampers and memory elements (fpend.energy)
+        # [output] elements: the last three step ends (t, q, creep J) for backward-difference rates
+        self.recent = _RecentStates(self, options.elements)
         # thermo elements and loads: time functions evaluated at both ends of every step
         self.excitation = Excitation(model, options.seed) if model.has_excitation else None
         self._varying = model.is_time_varying or model.is_random
@@ -284,6 +287,38 @@ class TimeStepper:
         self.q = q1
         self._f_old = model.conservative_moments(q1)
         self.t += h
+        self.recent.push(self.t)
+
+    def element_columns(self) -> np.ndarray:
+        """Elongations then tensions of every element instance at the current step end, in set
+        order (:mod:`fpend.element_output`): springs and thermo from their laws, hereditary
+        elements from the exact history, creep elements ``c0 x + ca J'`` and dampers ``b x'``
+        with ``J = I^(1-alpha)[x]`` and node displacements differentiated backward over the last
+        three step ends (second order; the pendula's rates are the scheme's)."""
+        from ..element_output import spring_tension, thermo_tension
+
+        model, q = self.model, self.q
+        xs, fs = [], []
+        if model.springs.count:
+            x = model.springs.elongation(q)
+            xs.append(x)
+            fs.append(spring_tension(model, x))
+        if model.dampers.count:
+            xs.append(model.dampers.elongation(q))
+            fs.append(model.dampers.params["coefficient"] * model.dampers.elongation(self.recent.rates()))
+        if self.hereditary is not None:
+            x = model.hereditary.elongation(q)
+            xs.append(x)
+            fs.append(-self.hereditary.forces(x))
+        for k, term in enumerate(self.creep):
+            x = term.group.elements.elongation(q)
+            xs.append(x)
+            fs.append(term.c0 * x + term.c_alpha * self.recent.creep_rate(k, term))
+        if model.thermo.count:
+            x = model.thermo.elongation(q[: model.n])
+            xs.append(x)
+            fs.append(thermo_tension(model, self.t, x))
+        return np.concatenate(xs + fs) if xs else np.zeros(0)
 
     def _newton(
         self, guess: np.ndarray, h: float, constant: np.ndarray, base_matrix: sp.csr_matrix,
@@ -312,6 +347,51 @@ class TimeStepper:
         )
 
 
+class _RecentStates:
+    """The last three step ends (t, q, creep J values) of a stepper, kept for the backward
+    differences of :meth:`TimeStepper.element_columns` (only with ``[output] elements``)."""
+
+    def __init__(self, stepper, active: bool) -> None:
+        self.stepper = stepper
+        self.active = active
+        self.times: list[float] = []
+        self.states: list[np.ndarray] = []
+        self.creep: list[list[np.ndarray]] = []
+        if active:
+            self.push(0.0)
+
+    def push(self, t: float) -> None:
+        if not self.active:
+            return
+        self.times = (self.times + [t])[-3:]
+        self.states = (self.states + [self.stepper.q.copy()])[-3:]
+        self.creep = (self.creep + [[term.integral.value.copy() for term in self.stepper.creep]])[-3:]
+
+    def rates(self) -> np.ndarray:
+        """Rates of the coordinates: the scheme's for the pendula, backward differences for the
+        massless nodes (their rates are not state)."""
+        from ..element_output import backward_rate
+
+        n = self.stepper.model.n
+        rate = np.array(self.stepper.v, dtype=float)
+        if rate.size > n:
+            if len(self.states) < 2:
+                rate[n:] = np.nan  # a node's rate at t = 0+ follows from no state
+            else:
+                rate[n:] = backward_rate(self.times, [s[n:] for s in self.states])
+        return rate
+
+    def creep_rate(self, k: int, term) -> np.ndarray:
+        """J' of creep group k (D^alpha of the elongation); at t = 0 NaN for Riemann-Liouville,
+        whose force at 0+ is singular or set by a node's balance, 0 for Caputo."""
+        from ..element_output import backward_rate
+
+        if len(self.creep) < 2:
+            value = np.zeros(term.group.elements.count)
+            return value if term.group.derivative == "caputo" else np.full_like(value, np.nan)
+        return backward_rate(self.times, [c[k] for c in self.creep])
+
+
 class _DenseFactorization:
     """LU of a small dense step matrix (models with massless nodes)."""
 
@@ -323,6 +403,17 @@ class _DenseFactorization:
 
 
 Chunk = tuple[np.ndarray, np.ndarray, np.ndarray]
+
+
+def extra_columns(model: Model, options: StepperOptions) -> int:
+    """Columns a stepper's output rows carry after the coordinates: the absorbed work
+    (``energy``) and two per element instance (``elements``: elongations, tensions)."""
+    count = 1 if options.energy else 0
+    if options.elements:
+        from ..element_output import element_table
+
+        count += 2 * element_table(model).count
+    return count
 
 
 def plan_steps(model: Model, options: StepperOptions):
@@ -368,10 +459,21 @@ def python_chunks(
         stepper = ExactGeometryStepper(model, options, min_step=min_step)
     else:
         stepper = TimeStepper(model, options, min_step=min_step)
+    table = None
+    if options.elements:
+        from ..element_output import element_table
+
+        table = element_table(model)
+
     def state() -> np.ndarray:
+        columns = [stepper.q]
         if options.energy:
-            return np.append(stepper.q, stepper.absorbed)
-        return stepper.q.copy()
+            columns.append([stepper.absorbed])
+        if table is not None:  # elongations then tensions, in config order
+            values = stepper.element_columns()
+            k = table.count
+            columns += [values[:k][table.order], values[k:][table.order]]
+        return np.concatenate(columns) if len(columns) > 1 else stepper.q.copy()
 
     rows: list[tuple[float, np.ndarray, np.ndarray]] = [(0.0, state(), stepper.v.copy())]
     steps = 0
@@ -521,5 +623,5 @@ def compiled_applies(model: Model, options: StepperOptions) -> bool:
 
     return (
         options.history == "soe" and model.bandwidth() <= BANDED_LIMIT and not model.nodes and model.geometry == "small"
-        and model.motion == "planar" and not options.energy
+        and model.motion == "planar" and not options.energy and not options.elements
     )
