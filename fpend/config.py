@@ -706,14 +706,16 @@ class Config(_Table):
                     _fail(f"element.{k}.{name}", 'applies with system.geometry = "exact"')
         if self.system.motion == "spherical":
             for k, element in enumerate(self.element):
-                if element.kind != "spring":
-                    _fail(f"element.{k}.kind", f'{element.kind} elements on spherical pendula are not implemented yet (springs only)')
+                if element.kind not in ("spring", "damper"):
+                    _fail(f"element.{k}.kind", f'{element.kind} elements on spherical pendula are not implemented yet '
+                          '(springs and dampers only: a memory force would make the RATTLE step implicit in the history)')
         else:
             for name in ("azimuth", "azimuth_velocity"):
                 if getattr(self.initial, name) is not None:
                     _fail(f"initial.{name}", 'applies with system.motion = "spherical"')
         if self.node and self.system.geometry == "exact":
-            _fail("system.geometry", 'massless nodes with geometry = "exact" are not implemented yet (use "small")')
+            _fail("system.geometry", 'massless nodes with geometry = "exact" are not implemented yet (use "small"): a node in '
+                  'the plane has two coordinates, and one held only by elements in line has no stiffness across them')
         for k, element in enumerate(self.element):
             if isinstance(element, ThermoElement) and self.node:
                 _fail(f"element.{k}.kind", "thermo elements on models with massless nodes are not implemented yet")

@@ -43,9 +43,9 @@ class ElementTable:
 
 
 def element_sets(model: Model) -> list[tuple[str, object]]:
-    """(kind, ElementSet) in set order; spherical models: their spatial springs."""
+    """(kind, ElementSet) in set order; spherical models: springs and dampers (in space)."""
     if model.spherical is not None:
-        return [("spring", model.springs)]
+        return [("spring", model.springs), ("damper", model.dampers)]
     sets = [("spring", model.springs), ("damper", model.dampers), ("hereditary", model.hereditary)]
     sets += [("creep", group.elements) for group in model.creep]
     sets.append(("thermo", model.thermo))
@@ -101,9 +101,15 @@ def sample_memory_free(model: Model, t: np.ndarray, q: np.ndarray, v: np.ndarray
             continue
         if model.spherical is not None:
             system = model.spherical
-            x = np.array([system.springs.elongation(system.pivots, row.reshape(-1, 3))[0] for row in q])
+            spatial = system.springs if kind == "spring" else system.dampers
+            x = np.array([spatial.elongation(system.pivots, row.reshape(-1, 3))[0] for row in q])
             x_cols.append(x)
-            f_cols.append(system.springs.stiffness * (x + system.springs.cubic * x**3))
+            if kind == "spring":
+                f_cols.append(spatial.stiffness * (x + spatial.cubic * x**3))
+            else:
+                rate = np.array([spatial.elongation_rate(system.pivots, a.reshape(-1, 3), b.reshape(-1, 3))[0]
+                                 for a, b in zip(q, v)])
+                f_cols.append(spatial.stiffness * rate)
             continue
         if elements.geometry is not None:
             evaluated = [elements.geometry.evaluate(row[: model.n]) for row in q]

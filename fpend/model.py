@@ -440,7 +440,7 @@ def build_model(config: Config) -> Model:
         CreepGroup(alpha, derivative, _element_set(n, items, ["c0", "c_alpha"], nodes))
         for (alpha, derivative), items in sorted(creep.items())
     ]
-    spherical = _spherical_system(config, springs) if system.motion == "spherical" else None
+    spherical = _spherical_system(config, springs, dampers) if system.motion == "spherical" else None
     if system.geometry == "exact" and spherical is None:
         sets = [springs, dampers, hereditary, *[group.elements for group in groups]]
         exact = [_with_exact_geometry(config, elements) for elements in sets]
@@ -503,29 +503,36 @@ def _with_exact_geometry(config: Config, elements: ElementSet) -> ElementSet:
     return replace(elements, incidence=incidence, geometry=geometry)
 
 
-def _spherical_system(config: Config, springs: ElementSet) -> SphericalSystem:
-    """Pendula in space coupled by springs along the true line (docs/MODEL.md §5)."""
+def _spherical_system(config: Config, springs: ElementSet, dampers: ElementSet) -> SphericalSystem:
+    """Pendula in space coupled by springs and dampers along the true line (docs/MODEL.md §5)."""
     system, initial = config.system, config.initial
     n = system.pendula
-    picked = [config.element[k] for k in springs.config_index]
-    anchors = [None if e.anchor is None else np.asarray(e.anchor, dtype=float) for e in picked]
     pivots = system.pivot_points()
-    try:
-        spatial = spatial_springs(
-            springs.links, springs.arms, springs.params["stiffness"], springs.params["cubic"], pivots,
-            system.wall_spacing(), [e.rest_length for e in picked], anchors,
-        )
-    except ValueError as err:
-        raise ModelError(str(err), f"element.{int(springs.config_index[0])}") from None
+
+    def spatial(elements: ElementSet, strength: np.ndarray, cubic: np.ndarray):
+        picked = [config.element[k] for k in elements.config_index]
+        anchors = [None if e.anchor is None else np.asarray(e.anchor, dtype=float) for e in picked]
+        try:
+            return spatial_springs(elements.links, elements.arms, strength, cubic, pivots, system.wall_spacing(),
+                                   [e.rest_length for e in picked], anchors)
+        except ValueError as err:
+            raise ModelError(str(err), f"element.{int(elements.config_index[0])}") from None
+
+    spatial_spring_set = spatial(springs, springs.params["stiffness"], springs.params["cubic"])
+    spatial_dampers = None
+    if dampers.count:
+        coefficient = dampers.params["coefficient"]
+        spatial_dampers = spatial(dampers, coefficient, np.zeros_like(coefficient))
     theta, psi = initial.angles(n), initial.azimuths(n)
     return SphericalSystem(
         pivots=pivots,
         masses=system.masses(),
         lengths=system.lengths(),
         gravity=system.gravity,
-        springs=spatial,
+        springs=spatial_spring_set,
         initial_direction=direction(theta, psi),
         initial_direction_rate=direction_rate(theta, psi, initial.velocities(n), initial.azimuth_velocities(n)),
+        dampers=spatial_dampers,
     )
 
 

@@ -1,4 +1,4 @@
-"""Pendula in space (docs/MODEL.md §5): spherical pendula coupled by springs along the true line.
+"""Pendula in space (docs/MODEL.md §5): spherical pendula coupled by springs and dampers along the true line.
 
 Physics only. Pendulum k is a point mass m_k on a rod of length l_k from its pivot P_k; its state
 is the unit vector u_k (pivot -> bob, z up), free of the pole singularity of the angles, and its
@@ -98,6 +98,25 @@ class SpatialSprings:
         x, _ = self.elongation(pivots, u)
         return float(np.sum(self.stiffness * (0.5 * x**2 + 0.25 * self.cubic * x**4)))
 
+    def elongation_rate(self, pivots: np.ndarray, u: np.ndarray, du: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """x' = n . (a_j' - a_i') (K,) with a' = h u' (wall anchors fixed), and n (K, 3)."""
+        _, unit = self.elongation(pivots, u)
+        zero = np.zeros((len(self.i), 3))
+        rate_i = np.where((self.i < 0)[:, None], zero, self.arm[:, None] * du[self.i])
+        rate_j = np.where((self.j < 0)[:, None], zero, self.arm[:, None] * du[self.j])
+        return np.einsum("kc,kc->k", unit, rate_j - rate_i), unit
+
+    def damping_forces(self, pivots: np.ndarray, u: np.ndarray, du: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Dampers (``stiffness`` holds the coefficient b): the force on each u (n, 3) of
+        ``P = -b x'`` (+h P n at end j, -h P n at end i), and the rates x' (K,)."""
+        rate, unit = self.elongation_rate(pivots, u, du)
+        push = (-self.stiffness * rate * self.arm)[:, None] * unit
+        out = np.zeros_like(u)
+        keep_j, keep_i = self.j >= 0, self.i >= 0
+        np.add.at(out, self.j[keep_j], push[keep_j])
+        np.subtract.at(out, self.i[keep_i], push[keep_i])
+        return out, rate
+
 
 @njit(cache=True)
 def _spring_forces(u, pivots, ends_i, ends_j, arm, anchor_i, anchor_j, rest, stiffness, cubic):
@@ -136,6 +155,7 @@ class SphericalSystem:
     springs: SpatialSprings
     initial_direction: np.ndarray  # (n, 3)
     initial_direction_rate: np.ndarray  # (n, 3)
+    dampers: SpatialSprings | None = None  # ``stiffness`` holds the damper coefficient b
 
     @property
     def inertia(self) -> np.ndarray:

@@ -151,7 +151,8 @@ def test_exact_geometry_is_second_order_with_memory_elements():
         ("pivot_spacing = 1.0", 'applies with geometry = "exact"'),
         ('geometry = "exact"\npivot_spacing = 1.0\npivots = [[0, 0, 0], [1, 0, 0], [2, 0, 0]]', "not both"),
         ('geometry = "exact"\npivots = [[0, 0, 0], [1, 0, 0]]', "expected 3 points"),
-        ('motion = "spherical"\npivot_spacing = 1.0', "damper elements on spherical pendula are not implemented yet"),
+        # dampers on spherical pendula are implemented (tests/test_spherical_dampers.py): the next kind is refused
+        ('motion = "spherical"\npivot_spacing = 1.0', "hereditary elements on spherical pendula are not implemented yet"),
         ('motion = "spherical"\ngeometry = "small"', 'couples pendula in exact geometry'),
     ],
 )
