@@ -30,7 +30,7 @@ import numpy as np
 
 from ..errors import NumericalError
 from ..model import Model
-from .timestep import Progress, Sink, StepperOptions, _take, run_chunks
+from .timestep import Progress, Sink, StepperOptions, _take, extra_columns, run_chunks
 
 DEFAULT_ACCURACY = 1e-6  # rad: what a run that sets neither dt nor accuracy is held to
 PILOT_FRACTION = 0.2  # the step is predicted after this share of the span
@@ -106,6 +106,8 @@ def pair_chunks(model: Model, options: StepperOptions, counters: dict, progress:
     per chunk, P the pair of D and D/2 on every output row, P_c that of 2D and D on the rows t_c.
     The 2D run outputs every other row after the graded layer (:func:`coarse_runs`).
     ``counters['steps']`` stays current, so an abandoned run is counted."""
+    # the estimate is of the coordinates, not the energy or element columns after them
+    extra = extra_columns(model, options)
     level_counters: list[dict] = [{}, {}, {}]
     sources = [run_chunks(model, run_options, level_counters[i], progress if i == 2 else None, chunk_rows, compiled)
                for i, run_options in enumerate(coarse_runs(options))]
@@ -151,7 +153,8 @@ def pair_chunks(model: Model, options: StepperOptions, counters: dict, progress:
             where = np.minimum(np.searchsorted(t4, tc - tolerance), len(t4) - 1)
             if np.any(np.abs(t4[where] - tc) > tolerance):
                 raise RuntimeError("the coarse run is not on the output times of the pair")
-            difference = np.max(np.abs((4.0 * q2[where] - q1) / 3.0 - pair[where]), axis=1)
+            width = q1.shape[1] - extra
+            difference = np.max(np.abs((4.0 * q2[where, :width] - q1[:, :width]) / 3.0 - pair[where, :width]), axis=1)
         counters["steps"] = sum(c.get("steps", 0.0) for c in level_counters)
         yield (t4, pair, (4.0 * v4 - v2) / 3.0), tc, difference
     counters.update(steps=sum(c.get("steps", 0.0) for c in level_counters),
@@ -230,10 +233,11 @@ def controlled_integrate(
         worst, first_bad, amplitude, outcome = 0.0, None, 0.0, "done"
         seen = (0.0, 0.0)  # (t, worst) when the step was kept: the growth after it sets a retry's step
         base = replace(options, dt=dt, extrapolate="none", accuracy=None)
+        extra = extra_columns(model, base)
         # chunks small enough that the pilot span ends near a chunk's end
         rows = max(16, math.ceil(span / options.output_dt / 4)) if piloting else 4096
         for (t, q, v), tc, difference in pair_chunks(model, base, counters, progress, compiled, rows):
-            amplitude = max(amplitude, float(np.max(np.abs(q))))
+            amplitude = max(amplitude, float(np.max(np.abs(q[:, : q.shape[1] - extra]))))
             # the memory kernel's error is common to the three runs, so not in their difference:
             # added as tolerance (its relative accuracy) times the amplitude so far
             row_estimate = factor * difference + kernel_share * amplitude

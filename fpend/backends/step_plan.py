@@ -51,6 +51,7 @@ class StepperOptions:
     memory_horizon: float | None = None  # span the SOE kernel is built for (None: t_end); pilots use the run's
     dt_given: bool = True  # with accuracy: whether dt was given (then it is the first guess)
     energy: bool = False  # also hand on the absorbed work W as a last column of q (fpend.energy)
+    elements: bool = False  # also hand on per-element elongations and tensions (fpend.element_output)
     seed: int = 0  # random temperatures and loads draw from it
 
 
@@ -113,6 +114,17 @@ def default_layer_end(model: Model, t_end: float) -> float:
     return min(t_end, 1.0 / max(rate, 1e-300)) if rate > 0 else min(t_end, 1.0)
 
 
+def extra_columns(model: Model, options: StepperOptions) -> int:
+    """Columns a stepper's output rows carry after the coordinates: the absorbed work
+    (``energy``) and two per element instance (``elements``: elongations, tensions)."""
+    count = 1 if options.energy else 0
+    if options.elements:
+        from ..element_output import element_table
+
+        count += 2 * element_table(model).count
+    return count
+
+
 def plan_steps(model: Model, options: StepperOptions):
     """The output times, the graded layer (creep models only) and the smallest step."""
     layer_end = options.layer_end if options.layer_end is not None else default_layer_end(model, options.t_end)
@@ -171,5 +183,5 @@ def compiled_applies(model: Model, options: StepperOptions) -> bool:
 
     return (
         options.history == "soe" and model.bandwidth() <= BANDED_LIMIT and not model.nodes and model.geometry == "small"
-        and model.motion == "planar" and not options.energy
+        and model.motion == "planar" and not options.energy and not options.elements
     )

@@ -207,6 +207,8 @@ class OutputConfig(_Table):
     file: Annotated[Text, Field(min_length=1)] | None = None
     # /trajectory/energy (kinetic, gravitational, elastic, absorbed work); runs the Python stepper
     energy: Annotated[bool, Strict()] = False
+    # /trajectory/elongation, /trajectory/force (time, element): per element instance (fpend.element_output)
+    elements: Annotated[bool, Strict()] = False
 
     @model_validator(mode="after")
     def _check_name(self) -> OutputConfig:

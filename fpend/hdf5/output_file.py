@@ -193,14 +193,14 @@ class OutputFile(GroupWriters):
 
     def trajectory_writer(
         self, n_pendula: int, chunk_rows: int = 4096, nodes: Sequence[str] = (), spherical: bool = False,
-        energy: bool = False,
+        energy: bool = False, elements: Any = None,
     ) -> TrajectoryWriter:
         """Create ``/trajectory`` and return a writer that appends rows to it (with
         ``node_displacement`` when ``nodes`` names massless nodes)."""
         if TRAJECTORY in self.h5:
             raise ValueError("the file already holds /trajectory")
         group = self.h5.create_group(TRAJECTORY, track_order=True)
-        return TrajectoryWriter(group, n_pendula, chunk_rows, nodes, spherical, energy)
+        return TrajectoryWriter(group, n_pendula, chunk_rows, nodes, spherical, energy, elements)
 
     def write_trajectory(self, traj: Trajectory) -> None:
         """Write a whole in-memory trajectory."""

@@ -104,6 +104,12 @@ def _read_trajectory(
         traj.nodes = tuple(str(x) for x in _read_array(group["node"]))
     if isinstance(group.get("energy"), h5py.Dataset):
         traj.energy = np.asarray(group["energy"][sel], dtype=float)
+    if isinstance(group.get("force"), h5py.Dataset) and isinstance(group.get("elongation"), h5py.Dataset):
+        traj.elongation = np.asarray(group["elongation"][sel], dtype=float)
+        traj.force = np.asarray(group["force"][sel], dtype=float)
+        traj.element_kind = tuple(str(x) for x in _read_array(group["element_kind"]))
+        traj.element_link = tuple(str(x) for x in _read_array(group["element_link"]))
+        traj.element_table = np.asarray(group["element_table"][()], dtype=np.int64)
     if all(isinstance(group.get(name), h5py.Dataset) for name in ("azimuth", "azimuth_velocity", "direction")):
         traj.spherical = {name: np.asarray(group[name][sel], dtype=float) for name in ("azimuth", "azimuth_velocity", "direction")}
     return traj

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import h5py
 import numpy as np
@@ -10,12 +11,43 @@ import numpy as np
 from .values import _CHUNK_BYTES, _refuse_non_finite
 
 
+def _element_datasets(group: h5py.Group, table: Any, time: h5py.Dataset, rows: int) -> list[h5py.Dataset]:
+    """`[output] elements`: coordinate ``element`` (1..K) with ``element_kind``, ``element_link``,
+    ``element_table`` over it, and the resizable ``elongation`` (m) and ``force`` (N) (time, element)."""
+    count = int(table.count)
+    element = group.create_dataset("element", data=np.arange(1, count + 1, dtype=np.int64))
+    element.attrs["units"] = "1"
+    element.attrs["long_name"] = "element instance (an [[element]] table placed on one link), in config order"
+    element.make_scale("element")
+    for name, data, long_name in (
+        ("element_kind", np.array(list(table.kind), dtype=h5py.string_dtype()), "element kind"),
+        ("element_link", np.array(list(table.link), dtype=h5py.string_dtype()), "link i-j (pendula 1..n, wall 0, node names)"),
+        ("element_table", np.asarray(table.table, dtype=np.int64), "index of its [[element]] table (1 = first)"),
+    ):
+        ds = group.create_dataset(name, data=data)
+        ds.attrs["units"], ds.attrs["long_name"] = "1", long_name
+        ds.dims[0].attach_scale(element)
+    out = []
+    width = max(count, 1)
+    for name, units, long_name in (
+        ("elongation", "m", "elongation x of the element (h (phi_j - phi_i) in small geometry)"),
+        ("force", "N", "tension -P of the element (positive pulling its ends together; spring: c (x + cubic x^3))"),
+    ):
+        ds = group.create_dataset(name, shape=(0, count), maxshape=(None, count),
+                                  chunks=(max(1, min(rows, _CHUNK_BYTES // (8 * width))), width), dtype="f8")
+        ds.attrs["units"], ds.attrs["long_name"] = units, long_name
+        ds.dims[0].attach_scale(time)
+        ds.dims[1].attach_scale(element)
+        out.append(ds)
+    return out
+
+
 class TrajectoryWriter:
     """Appends rows to ``/trajectory`` (datasets resizable and chunked along time)."""
 
     def __init__(
         self, group: h5py.Group, n_pendula: int, chunk_rows: int = 4096, nodes: Sequence[str] = (),
-        spherical: bool = False, energy: bool = False,
+        spherical: bool = False, energy: bool = False, elements: Any = None,
     ) -> None:
         if n_pendula < 1:
             raise ValueError(f"n_pendula must be >= 1, got {n_pendula}")
@@ -77,6 +109,7 @@ class TrajectoryWriter:
             ds.dims[0].attach_scale(self._time)
             ds.dims[1].attach_scale(term)
             self._energy = ds
+        self._elements = _element_datasets(group, elements, self._time, rows) if elements is not None else []
         self._spherical: dict[str, h5py.Dataset] = {}
         if spherical:
             # pendula in space (docs/MODEL.md §5): azimuth psi unwrapped, and the unit directions
@@ -111,17 +144,17 @@ class TrajectoryWriter:
         self._time.resize((0,))
         for ds in self._vars:
             ds.resize((0, self.n_pendula))
-        for ds in [self._nodes, self._energy, *self._spherical.values()]:
+        for ds in [self._nodes, self._energy, *self._elements, *self._spherical.values()]:
             if ds is not None:
                 ds.resize((0, *ds.shape[1:]))
 
     def append(
         self, time: np.ndarray, angle: np.ndarray, angular_velocity: np.ndarray,
         node_displacement: np.ndarray | None = None, spherical: Mapping[str, np.ndarray] | None = None,
-        energy: np.ndarray | None = None,
+        energy: np.ndarray | None = None, elements: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> None:
         """Append k rows: ``time`` (k,), ``angle`` and ``angular_velocity`` (k, n), and for a writer
-        made with nodes ``node_displacement`` (k, nodes)."""
+        made with nodes ``node_displacement`` (k, nodes); with elements (elongation, force) (k, K) each."""
         t = np.asarray(time, dtype=float).reshape(-1)
         k = t.shape[0]
         blocks = []
@@ -160,6 +193,12 @@ class TrajectoryWriter:
                 raise ValueError("energy: required (the writer was made with energy)")
             self._energy.resize((start + k, self._energy.shape[1]))
             self._energy[start:] = np.asarray(energy, dtype=float).reshape(k, -1)
+        if self._elements:
+            if elements is None:
+                raise ValueError("elements: required (the writer was made with elements)")
+            for ds, values in zip(self._elements, elements):
+                ds.resize((start + k, ds.shape[1]))
+                ds[start:] = np.asarray(values, dtype=float).reshape(k, ds.shape[1])
         for name, ds in self._spherical.items():
             if spherical is None or name not in spherical:
                 raise ValueError(f"{name}: required (the writer was made for spherical motion)")
