@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from numba import njit
+from .jit import lazy_njit
 
 WALL = 0
 
@@ -102,7 +102,7 @@ class ElementGeometry:
         return sp.csr_matrix((data, (rows, cols)), shape=(self.n, self.n))
 
 
-@njit(cache=True)
+@lazy_njit(cache=True)
 def _evaluate(phi, ends_i, ends_j, arm, pivots, anchor_i, anchor_j, rest):
     """Per element: x = |a_j - a_i| - rest, b pair, second derivatives; and the shortest |d|.
 
@@ -155,7 +155,7 @@ def _evaluate(phi, ends_i, ends_j, arm, pivots, anchor_i, anchor_j, rest):
     return x, pairs, second, shortest
 
 
-@njit(cache=True)
+@lazy_njit(cache=True)
 def _dense_b(n, ends_i, ends_j, pairs):
     b = np.zeros((ends_i.shape[0], n))
     for e in range(ends_i.shape[0]):
@@ -166,7 +166,7 @@ def _dense_b(n, ends_i, ends_j, pairs):
     return b
 
 
-@njit(cache=True)
+@lazy_njit(cache=True)
 def _dense_h(n, ends_i, ends_j, second, weights):
     out = np.zeros((n, n))
     for e in range(ends_i.shape[0]):
@@ -217,7 +217,7 @@ def element_geometry(
     return ElementGeometry(n, i, j, geometry.arm, pivots, anchor_i, anchor_j, rest)
 
 
-@njit(cache=True)
+@lazy_njit(cache=True)
 def add_to_band(band, ends_i, ends_j, pairs, second, slope, weight, factor):
     """band += factor (b^T diag(slope) b + sum_e weight_e d2x_e/dq2), in LAPACK upper banded
     storage ``band[w + i - j, j]`` (i <= j) of half bandwidth w = band.shape[0] - 1."""
@@ -234,7 +234,7 @@ def add_to_band(band, ends_i, ends_j, pairs, second, slope, weight, factor):
             band[w + lo - hi, hi] += factor * (slope[e] * bi * bj + weight[e] * second[e, 2])
 
 
-@njit(cache=True)
+@lazy_njit(cache=True)
 def add_transposed(out, ends_i, ends_j, pairs, values, factor):
     """out += factor b^T values (b from its derivative pairs; wall ends add nothing)."""
     for e in range(ends_i.shape[0]):

@@ -19,7 +19,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from .jit import lazy_njit
 
 WALL = 0
 
@@ -99,7 +99,7 @@ class SpatialSprings:
         return float(np.sum(self.stiffness * (0.5 * x**2 + 0.25 * self.cubic * x**4)))
 
 
-@njit(cache=True)
+@lazy_njit(cache=True)
 def _spring_forces(u, pivots, ends_i, ends_j, arm, anchor_i, anchor_j, rest, stiffness, cubic):
     """The loop of :meth:`SpatialSprings.forces` (and the shortest attachment distance)."""
     out = np.zeros_like(u)

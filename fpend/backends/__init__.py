@@ -54,9 +54,10 @@ class TimestepBackend(Backend):
         return None
 
     def prepare(self) -> None:
+        from .propagator import propagator_applies
         from .timestep import compiled_applies
 
-        if compiled_applies(self.model, self.options):
+        if compiled_applies(self.model, self.options) and not propagator_applies(self.model, self.options):
             from .compiled import warm_up
 
             warm_up(self.model, self.options)

@@ -28,6 +28,7 @@ from ..network import creep_orders_loaded_at_start
 from .grid import OutputGrid, _split, graded_layer, step_points, step_segments
 from .linsolve import Factorization
 from .memory_terms import CreepTerm, HereditaryTerm
+from .propagator import propagator_applies, propagator_chunks
 
 Sink = Callable[[np.ndarray, np.ndarray, np.ndarray], None]
 Progress = Callable[[float], None]
@@ -400,12 +401,15 @@ def run_chunks(
     model: Model, options: StepperOptions, counters: dict, progress: Progress | None = None,
     chunk_rows: int = 4096, compiled: bool = True,
 ) -> Iterator[Chunk]:
-    """Output rows of one run at options.dt: the compiled loop where it applies, else Python.
+    """Output rows of one run at options.dt: the step as a matrix for small linear memory-free
+    models (:mod:`.propagator`), else the compiled loop where it applies, else Python.
 
     Chunks hold at most ``chunk_rows`` rows and about 4 MiB per array, so memory stays flat
     however many rows a run writes.
     """
     chunk_rows = max(16, min(chunk_rows, CHUNK_BYTES // (8 * max(model.n, 1))))
+    if compiled and propagator_applies(model, options):  # small linear memory-free: no numba to load
+        return propagator_chunks(model, options, counters, progress, chunk_rows)
     if compiled and compiled_applies(model, options):
         from .compiled import compiled_chunks
 
