@@ -18,7 +18,6 @@ import numpy as np
 
 from .backends import REGISTRY, choose_backend
 from .errors import FpendError, NumericalError, UsageError
-from .backends.modal import dissipative_modes, elastic_modes, is_dissipative
 from .backends.accuracy import DEFAULT_ACCURACY, fixed_dt_warning, memory_tolerance
 from .backends.timestep import StepperOptions
 from .config import LoadedConfig, load_config, parse_config_data, parse_config_text
@@ -335,6 +334,7 @@ def compute_modes(run: Run) -> Modes:
 def _modes_and_relaxation(run: Run) -> tuple[Modes, np.ndarray]:
     if run.model.motion == "spherical":
         raise run.loaded.error("system.motion", 'modes of spherical pendula are not implemented (use motion = "planar")')
+    from .backends.modal import dissipative_modes, elastic_modes, is_dissipative  # scipy.linalg: not at import
     from .model import frozen
 
     model = frozen(run.model)  # temperatures at their means, loads off

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 
 from .backends import REGISTRY, choose_backend
-from .backends.modal import elastic_eigenproblem
 from .config import CreepElement, DamperElement, HereditaryElement, SpringElement, ThermoElement
 from .model import WALL, Model, default_links, frozen
 from .network import classify
@@ -214,6 +213,8 @@ def describe(config, model: Model) -> list[str]:
     if model.motion == "spherical":
         lines.append("elastic eigenfrequencies: not computed for spherical motion (fpend modes poses planar pendula)")
     else:
+        from .backends.modal import elastic_eigenproblem
+
         values, _ = elastic_eigenproblem(frozen(model))
         freqs = np.sqrt(np.clip(values, 0, None))
         shown = ", ".join(f"{w:.6g}" for w in freqs[:10]) + (" ..." if n > 10 else "")
@@ -269,6 +270,8 @@ def _thermo_mode_lines(model: Model) -> list[str]:
     """
     if not model.thermo.count:
         return []
+    from .backends.modal import elastic_eigenproblem
+
     reference = frozen(model)
     values, vectors = elastic_eigenproblem(reference)
     damping = model.damping_matrix().toarray()

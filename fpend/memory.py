@@ -26,7 +26,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import gamma as gamma_fn
 
 __all__ = [
     "ExponentialHistory",
@@ -38,6 +37,13 @@ __all__ = [
     "soe_kernel",
     "trapezoidal_soe",
 ]
+
+
+def gamma_fn(x):
+    """Euler's Gamma (scipy.special.gamma, imported at the first use: scipy.special costs start-up)."""
+    from scipy.special import gamma
+
+    return gamma(x)
 
 
 def exponential_step_weights(

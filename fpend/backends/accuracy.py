@@ -222,12 +222,27 @@ def controlled_integrate(
 # ---- fixed dt: a-priori estimate and warning --------------------------------------------------
 
 
+def _estimate_eigenproblem(model: Model) -> tuple[np.ndarray, np.ndarray]:
+    """(omega^2, M-orthonormal shapes) of the elastic modes for an estimate: numpy's dense
+    eigensolver for small models without nodes (no scipy.linalg to import at start-up), else
+    :func:`.modal.elastic_eigenproblem`."""
+    if model.nodes or model.n > SMALL_EIGENPROBLEM:
+        from .modal import elastic_eigenproblem
+
+        return elastic_eigenproblem(model)
+    scale = 1.0 / np.sqrt(model.inertia)
+    standard = model.momentary_stiffness_matrix().toarray() * np.outer(scale, scale)
+    values, vectors = np.linalg.eigh(0.5 * (standard + standard.T))
+    return values, scale[:, None] * vectors
+
+
+SMALL_EIGENPROBLEM = 64  # pendula: the a-priori estimate takes numpy's dense eigensolver up to here
+
+
 def a_priori_error(model: Model, dt: float, t_end: float) -> dict[str, float]:
     """The plain scheme's phase error ``omega^3 dt^2 t / 12`` times the amplitude, summed over the
     elastic modes (docs/NUMERICS.md, "Accuracy to expect"), and omega_max dt."""
-    from .modal import elastic_eigenproblem
-
-    values, vectors = elastic_eigenproblem(model)
+    values, vectors = _estimate_eigenproblem(model)
     omega = np.sqrt(np.abs(values))  # unstable equilibria: |omega^2| is the growth rate squared
     q0 = np.asarray(model.initial_angle, dtype=float)
     v0 = np.asarray(model.initial_velocity, dtype=float)

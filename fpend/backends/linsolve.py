@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg as la
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 BANDED_LIMIT = 64  # wider bands go to the sparse LU
 
@@ -26,6 +24,8 @@ class Factorization:
         self.n = matrix.shape[0]
         self._cholesky: np.ndarray | None = None
         self._lu = None
+        import scipy.linalg as la  # here, not at import: scipy.linalg costs start-up
+
         if bandwidth <= BANDED_LIMIT:
             try:
                 self._cholesky = la.cholesky_banded(to_symmetric_banded(matrix, bandwidth), lower=False)
@@ -34,12 +34,16 @@ class Factorization:
                 return
             except la.LinAlgError:
                 pass  # not positive definite (large angles past pi/2, big steps): use LU
+        import scipy.sparse.linalg as spla
+
         self._lu = spla.splu(sp.csc_matrix(matrix))
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         if self._cholesky is not None:
             x, info = self._pbtrs(self._cholesky, np.asarray(rhs, dtype=float), lower=0)
             if info != 0:
+                import scipy.linalg as la
+
                 raise la.LinAlgError(f"banded Cholesky solve failed (info = {info})")
             return x
         return self._lu.solve(rhs)

@@ -19,7 +19,6 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 
 import numpy as np
-import scipy.linalg as la
 import scipy.sparse as sp
 
 from ..errors import NumericalError
@@ -317,10 +316,13 @@ class _DenseFactorization:
     """LU of a small dense step matrix (models with massless nodes)."""
 
     def __init__(self, matrix: np.ndarray) -> None:
+        import scipy.linalg as la
+
+        self._la = la
         self._lu = la.lu_factor(matrix, check_finite=False)
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
-        return la.lu_solve(self._lu, rhs, check_finite=False)
+        return self._la.lu_solve(self._lu, rhs, check_finite=False)
 
 
 Chunk = tuple[np.ndarray, np.ndarray, np.ndarray]
