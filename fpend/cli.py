@@ -182,6 +182,9 @@ def simulate(configs: ConfigsArg, output: OutputOpt = None, set_: SetOpt = None,
     """Solve the motion; writes group /trajectory."""
     from . import api
 
+    def batch_prefix(config: Path) -> str:
+        return f"{config}: " if len(configs) > 1 else ""  # in a batch, say which config's result it is
+
     def one(config: Path) -> None:
         with _reported(json_output, quiet):
             run = api.load(config, set_ or ())
@@ -191,7 +194,7 @@ def simulate(configs: ConfigsArg, output: OutputOpt = None, set_: SetOpt = None,
             with _progress(run.config.solve.t_end, quiet or json_output) as progress:
                 summary = api.simulate(run, output, progress)
             for text in summary.warnings:  # shown even under --quiet and --json: the result may be wrong
-                print(f"fpend: warning: {text}", file=sys.stderr)
+                print(f"fpend: warning: {batch_prefix(config)}{text}", file=sys.stderr)
             steps = int(summary.counters.get("steps", 0))
             work = f"{_count(steps, 'step')}, " if steps else ""
             accuracy = _accuracy_text(summary.counters)
@@ -323,7 +326,7 @@ def sweep(
     resume: Annotated[bool, typer.Option("--resume", help="Finish only the points an interrupted sweep left.")] = False,
     reduce: Annotated[Optional[bool], typer.Option("--reduce/--no-reduce", help="Keep only final values and max |value| over time per point.")] = None,
     max_output: Annotated[Optional[str], typer.Option("--max-output", metavar="SIZE", help="Refuse a sweep whose output would exceed SIZE (default 4GiB).")] = None,
-    output: Annotated[Optional[Path], typer.Option("-o", "--output", help="Output HDF5 file (default: CONFIG.sweep.h5).")] = None,
+    output: Annotated[Optional[str], typer.Option("-o", "--output", help="Output HDF5 file (default: CONFIG.sweep.h5).")] = None,
     set_: SetOpt = None,
     quiet: QuietOpt = False,
     json_output: JsonOpt = False,
@@ -337,6 +340,11 @@ def sweep(
                                tuple(set_ or ()), reduce, max_output)
         with _points_progress(quiet or json_output) as progress:
             summary = run_sweep(request, progress)
+        for text in summary.warnings:  # shown even under --quiet and --json, as for a single run
+            print(f"fpend: warning: {text}", file=sys.stderr)
+        if summary.warnings_dropped:
+            print(f"fpend: warning: {summary.warnings_dropped} more warnings ({summary.warned_points} points with"
+                  f" warnings in all); each point's are in /sweep/warnings of {summary.output}", file=sys.stderr)
         if json_output:
             print(json.dumps(summary.as_dict()))
         else:

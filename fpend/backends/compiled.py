@@ -211,7 +211,11 @@ def compiled_chunks(
 
 def warm_up(model: Model, options: StepperOptions) -> None:
     """Load (or compile) the kernel for this model's argument types without stepping, so that a
-    timed solve measures the solve alone (numba loads its cache on the first call)."""
+    timed solve measures the solve alone (numba loads its cache on the first call). Once the
+    kernel is loaded in this process (a sweep worker's later points) there is nothing to do: the
+    argument types never change (float64, int64 and bool arrays), so nothing is built twice."""
+    if kernel.run_schedule.signatures:
+        return
     _, _, min_step = plan_steps(model, options)
     state = KernelState(model, options, min_step)
     empty = np.zeros(0)

@@ -10,6 +10,7 @@ runs only what is left (after SIGKILL too, from the file and the journal).
 
 from __future__ import annotations
 
+import os
 import re
 import signal
 import time
@@ -28,6 +29,7 @@ from .journal import Journal, fingerprint, journal_path
 from .worker import CheckTask, PointOutcome, PointTask, check_points
 
 DEFAULT_MAX_OUTPUT = 4 << 30  # bytes: a sweep estimated larger is refused unless --max-output says more
+_WARNINGS_KEPT = 20  # warnings listed in the summary (all are in /sweep/warnings)
 _FLUSH_SECONDS = 0.5  # the file is flushed at least this often while points stream in
 _UNITS = {"": 1, "b": 1, "kb": 10**3, "mb": 10**6, "gb": 10**9, "tb": 10**12,
           "kib": 1 << 10, "mib": 1 << 20, "gib": 1 << 30, "tib": 1 << 40}
@@ -70,6 +72,9 @@ class SweepSummary:
     dims: list[str] = field(default_factory=list)
     replayed: int = 0  # points finished before an interruption, taken from the journal on --resume
     timing: dict[str, float] = field(default_factory=dict)  # where the time went (see _Collector.timing)
+    warnings: list[str] = field(default_factory=list)  # "sweep point K of N (overrides): text", first ones
+    warned_points: int = 0  # points of this run whose result came with a warning
+    warnings_dropped: int = 0  # warnings past the first _WARNINGS_KEPT (in /sweep/warnings only)
 
     def as_dict(self) -> dict:
         return {
@@ -80,6 +85,7 @@ class SweepSummary:
             "wall_seconds": self.wall_seconds,
             "points_per_second": self.ran / self.wall_seconds if self.wall_seconds > 0 else 0.0,
             "executor": self.executor, "workers": self.workers, "timing": self.timing,
+            "warned_points": self.warned_points, "warnings": list(self.warnings),
         }
 
 
@@ -94,7 +100,7 @@ class SweepRequest:
     workers: int | None = None
     scheduler: str | None = None
     resume: bool = False
-    output: Path | None = None
+    output: str | os.PathLike | None = None  # the raw text: "out/" must stay a folder name (refused)
     overrides: Sequence[str] = ()
     reduce: bool | None = None
     max_output: str | None = None
@@ -206,6 +212,9 @@ class _Collector:
         self._flushed = time.monotonic()
         # seconds: in workers (first points apart: they carry start-up), and here writing
         self.timing = {"worker_seconds": 0.0, "worker_first_seconds": 0.0, "first_points": 0.0, "write_seconds": 0.0}
+        self.warnings: list[str] = []  # the first _WARNINGS_KEPT, in the order points finished
+        self.warned_points = 0
+        self.warnings_dropped = 0
 
     def add(self, outcome: PointOutcome, journalled: bool = False) -> None:
         start = time.perf_counter()
@@ -213,6 +222,14 @@ class _Collector:
             kind = "worker_first_seconds" if outcome.first_in_worker else "worker_seconds"
             self.timing[kind] += outcome.seconds
             self.timing["first_points"] += outcome.first_in_worker
+        if outcome.status == 0 and outcome.warnings and not self.done[outcome.point]:
+            self.warned_points += 1
+            where = f"sweep point {outcome.point + 1} of {self.grid.size} ({self.grid.describe(outcome.point)})"
+            for text in outcome.warnings:
+                if len(self.warnings) < _WARNINGS_KEPT:
+                    self.warnings.append(f"{where}: {text}")
+                else:
+                    self.warnings_dropped += 1
         with self.signals.critical():
             self._add(outcome, journalled)
         self.timing["write_seconds"] += time.perf_counter() - start
@@ -283,6 +300,7 @@ def run_sweep(request: SweepRequest, progress: Progress | None = None) -> SweepS
     limit_text = request.max_output or (table.max_output if table else None)
     limit = parse_size(limit_text) if limit_text else DEFAULT_MAX_OUTPUT
     grid = spec.make_grid(dims)
+    path = _output_path(request, config_path, base)
     executor = make_executor(request.executor, request.workers, request.scheduler)
     with ExitStack() as stack:
         started = grid.size > _IN_PROCESS_CHECKS  # workers are needed to validate, so start them now
@@ -294,13 +312,21 @@ def run_sweep(request: SweepRequest, progress: Progress | None = None) -> SweepS
             raise UsageError(f"the sweep's output would take about {human_size(estimate)} ({grid.size} points),"
                              f" over the limit of {human_size(limit)}: raise it with --max-output SIZE,"
                              " keep scalar summaries with --reduce, or sweep fewer points")
-        return _run(request, stack, executor, started, grid, text, source, command, reduce, base, config_path, start)
+        return _run(request, stack, executor, started, grid, text, source, command, reduce, base, path, start)
+
+
+def _output_path(request: SweepRequest, config_path: Path, base) -> Path:
+    """The sweep file, checked against the output policy (:func:`fpend.outputs.check_target`:
+    no folder, no trailing slash, not the config) before any point is validated or run."""
+    from fpend.outputs import check_target
+
+    raw = os.fspath(request.output) if request.output is not None else default_output(config_path, base.config.output.file)
+    return check_target(raw, [("the config", config_path)])
 
 
 def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid: spec.Grid, text: str, source: str,
-         command: str, reduce: bool, base, config_path: Path, start: float) -> SweepSummary:
+         command: str, reduce: bool, base, path: Path, start: float) -> SweepSummary:
     """The run phase of :func:`run_sweep`, once every point is valid."""
-    path = Path(request.output) if request.output is not None else default_output(config_path, base.config.output.file)
     key = fingerprint(text, *request.overrides, command, str(int(reduce)),
                       *(f"{d.key}={','.join(d.literals)}" for d in grid.dims))
     journal = Journal(journal_path(path), key)
@@ -346,7 +372,8 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
         journal.close()
     journal.remove()
     return SweepSummary(str(path), command, grid.size, already, ran, failures, time.perf_counter() - start,
-                        executor.name, executor.workers, [d.key for d in grid.dims], replayed, collector.timing)
+                        executor.name, executor.workers, [d.key for d in grid.dims], replayed, collector.timing,
+                        collector.warnings, collector.warned_points, collector.warnings_dropped)
 
 
 def _failures(status: np.ndarray) -> dict[int, int]:

@@ -44,6 +44,7 @@ class PointOutcome:
     snapshot: Any = None  # fpend.hdf5.Snapshot on success
     seconds: float = 0.0  # wall time of the point inside the worker
     first_in_worker: bool = False  # the worker's first point: its seconds include the imports and kernel load
+    warnings: tuple[str, ...] = ()  # the run's warnings (Summary.warnings): the result may be inaccurate
 
 
 _scratch: str | None = None
@@ -103,13 +104,16 @@ def run_point(task: PointTask) -> PointOutcome:
 
         loaded = parse_config_text(task.config_text, task.source, task.overrides)
         run = api.Run(loaded, build_model(loaded.config))
-        getattr(api, POINT_COMMANDS[task.command].api_function)(run, path)
+        summary = getattr(api, POINT_COMMANDS[task.command].api_function)(run, path)
         snapshot = read_snapshot(path)
+        # every point carries the attribute, so that /sweep/warnings exists whichever point lays out the file
+        snapshot.attrs.setdefault("warnings", "")
         if task.reduce:
             from .reduce import reduce_snapshot
 
             snapshot = reduce_snapshot(snapshot)
-        return PointOutcome(task.point, 0, "", snapshot, time.perf_counter() - start, first)
+        warnings = tuple(getattr(summary, "warnings", ()) or ())
+        return PointOutcome(task.point, 0, "", snapshot, time.perf_counter() - start, first, warnings)
     except FpendError as err:
         return PointOutcome(task.point, err.exit_code, str(err), None, time.perf_counter() - start, first)
     except Exception as err:  # a bug in one point must not stop the sweep

@@ -1,0 +1,145 @@
+"""Start-up (docs/ARCHITECTURE.md, "Start-up"): small memory-free linear models step by their step
+matrix (:mod:`fpend.backends.propagator`), and a command imports only what it runs."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fpend import api
+from fpend.backends import timestep as ts
+from fpend.backends.propagator import propagator_applies, propagator_chunks, step_matrix
+
+REPO = Path(__file__).resolve().parents[1]
+DEMO = REPO / "configs" / "three_pendula.toml"
+
+DAMPED_FIXED = """\
+[system]
+pendula = 4
+mass = [1.0, 2.0, 1.5, 1.0]
+length = [1.0, 0.8, 1.2, 1.0]
+gravity = 9.81
+gravity_model = "linear"
+ends = "fixed"
+
+[[element]]
+kind = "spring"
+arm = 0.5
+stiffness = 3.0
+
+[[element]]
+kind = "damper"
+arm = 0.4
+coefficient = 0.2
+
+[initial]
+angle = [0.1, -0.05, 0.0, 0.02]
+velocity = [0.0, 0.1, 0.0, 0.0]
+
+[solve]
+backend = "timestep"
+t_end = 7.003
+dt = 1e-3
+output_dt = 0.0137
+"""
+
+
+def _collect(chunks) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    parts = list(chunks)
+    return tuple(np.concatenate([p[i] for p in parts]) for i in range(3))  # type: ignore[return-value]
+
+
+@pytest.mark.parametrize("source", ["demo", "damped"])
+def test_the_step_matrix_runs_the_python_steppers_scheme(source, tmp_path):
+    """Same scheme, other order of operations: the Python reference stepper and the matrix route
+    agree to rounding at every output time (uneven last intervals included)."""
+    if source == "demo":
+        run = api.load(DEMO)
+    else:
+        (tmp_path / "d.toml").write_text(DAMPED_FIXED)
+        run = api.load(tmp_path / "d.toml")
+    options = api.stepper_options(run)
+    assert propagator_applies(run.model, options)
+    c_matrix: dict = {}
+    c_python: dict = {}
+    t_m, q_m, v_m = _collect(propagator_chunks(run.model, options, c_matrix))
+    t_p, q_p, v_p = _collect(ts.python_chunks(run.model, options, c_python, None, 4096))
+    assert np.array_equal(t_m, t_p)
+    assert c_matrix["steps"] == c_python["steps"] and c_matrix["min_step"] == c_python["min_step"]
+    assert np.max(np.abs(q_m - q_p)) <= 1e-11 * np.max(np.abs(q_p))
+    assert np.max(np.abs(v_m - v_p)) <= 1e-11 * np.max(np.abs(v_p))
+
+
+def test_one_step_matrix_is_the_steppers_step(tmp_path):
+    """P_h applied to a state is one TimeStepper.step of size h (docs/MODEL.md §3)."""
+    (tmp_path / "d.toml").write_text(DAMPED_FIXED)
+    run = api.load(tmp_path / "d.toml")
+    options = api.stepper_options(run)
+    stepper = ts.TimeStepper(run.model, options, min_step=options.dt)
+    state = np.concatenate((stepper.q, stepper.v))
+    h = 0.0173
+    stepper.step(h)
+    assert np.allclose(step_matrix(run.model, h) @ state, np.concatenate((stepper.q, stepper.v)), rtol=0, atol=1e-15)
+
+
+def test_the_undamped_step_keeps_the_energy(tmp_path):
+    """The trapezoidal rule conserves the energy of a linear spring chain exactly (docs/MODEL.md §3):
+    the matrix route keeps it to rounding: a few eps per step over its 20000 steps (a wrong term
+    in the step would change it by about dt^2, 1e-6 of it)."""
+    run = api.load(DEMO)
+    options = api.stepper_options(run)
+    counters: dict = {}
+    _, q, v = _collect(propagator_chunks(run.model, options, counters))
+    stiffness = run.model.momentary_stiffness_matrix().toarray()
+    energy = 0.5 * np.einsum("ti,i,ti->t", v, run.model.inertia, v) + 0.5 * np.einsum("ti,ij,tj->t", q, stiffness, q)
+    rounding = 4 * np.finfo(float).eps * counters["steps"]
+    assert np.max(np.abs(energy - energy[0])) <= rounding * energy[0]
+
+
+@pytest.mark.parametrize("override", ["system.gravity_model=\"exact\"", "solve.history=\"full\""])
+def test_the_step_matrix_is_only_for_linear_memory_free_models(override, tmp_path):
+    run = api.load(DEMO, [override])
+    options = api.stepper_options(run)
+    expected = override.startswith("solve.history")  # the history method is irrelevant without memory
+    assert propagator_applies(run.model, options) is expected
+
+
+def test_creep_models_keep_the_compiled_loop():
+    run = api.load(REPO / "configs" / "creep_double_pendulum.toml", ["solve.backend=\"timestep\""])
+    assert not propagator_applies(run.model, api.stepper_options(run))
+
+
+_PROBE = """
+import runpy, sys, json
+sys.argv = ["fpend"] + sys.argv[1:]
+try:
+    runpy.run_module("fpend", run_name="__main__")
+except SystemExit as stop:
+    code = stop.code
+heavy = ("numba", "scipy.linalg", "scipy.special", "matplotlib", "mpmath", "rich")
+print(json.dumps({"exit": code, "imported": [m for m in heavy if m in sys.modules]}))
+"""
+
+
+def _imports_of(*args: str, cwd: Path) -> dict:
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    proc = subprocess.run([sys.executable, "-c", _PROBE, *args], cwd=cwd, capture_output=True, text=True, env=env,
+                          timeout=300)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_simulate_of_the_demo_config_loads_no_compiler_and_no_heavy_scipy(tmp_path):
+    """The shipped three-pendulum config runs without numba, scipy.linalg, scipy.special, plotting or Rich."""
+    seen = _imports_of("simulate", str(DEMO), "-q", "-o", str(tmp_path / "s.h5"), cwd=tmp_path)
+    assert seen == {"exit": 0, "imported": []}
+
+
+def test_validate_loads_no_compiler(tmp_path):
+    seen = _imports_of("validate", str(DEMO), cwd=tmp_path)
+    assert seen["exit"] == 0 and "numba" not in seen["imported"]
