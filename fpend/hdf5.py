@@ -906,6 +906,7 @@ def read_time_table(path: str | os.PathLike[str], values_name: str = "temperatur
 _STATUS_UNDONE = -1
 _MESSAGE_BYTES = 240
 _TEXT_BYTES = 64
+_LONG_TEXT_ATTRS = {"warnings": 4 * _MESSAGE_BYTES}  # root attributes kept longer per point
 _PROVENANCE = ("fpend_version", "config", "created")
 _SCALE_ATTRS = ("CLASS", "NAME", "DIMENSION_LIST", "REFERENCE_LIST", "_Netcdf4Dimid", "_Netcdf4Coordinates")
 _SWEEP_LIBVER = ("v108", "v108")  # superblock v2: no write-in-progress flag to clear after a crash
@@ -1167,6 +1168,8 @@ class SweepFile:
             kind = _per_point_kind(value)
             if aname in _PROVENANCE or kind is None or aname in ("status", "message"):
                 continue
+            if aname in _LONG_TEXT_ATTRS and isinstance(value, str):
+                kind = (_text_dtype(_LONG_TEXT_ATTRS[aname]), b"")
             self._per_point_dataset(sweep, aname, aname, kind, sweep_scales, source_root=True)
         sweep.attrs["layout_point"] = int(point)
         self.h5.flush()
@@ -1222,8 +1225,9 @@ class SweepFile:
                         continue  # not in this point's output: the fill value stays
                     ds = self.h5[gname][vname]
                     if ds.dtype.kind in "SOU" or h5py.check_string_dtype(ds.dtype) is not None:
-                        value = _fixed_text(value, _TEXT_BYTES) if np.ndim(value) == 0 else np.array(
-                            [_fixed_text(v, _TEXT_BYTES) for v in np.ravel(value)], dtype=ds.dtype).reshape(np.shape(value))
+                        size = ds.dtype.itemsize or _TEXT_BYTES  # the dataset's own fixed length
+                        value = _fixed_text(value, size) if np.ndim(value) == 0 else np.array(
+                            [_fixed_text(v, size) for v in np.ravel(value)], dtype=ds.dtype).reshape(np.shape(value))
                     ds[index] = value
         sweep = self.h5[SWEEP]
         sweep["message"][index] = _fixed_text(message, _MESSAGE_BYTES)
