@@ -364,13 +364,18 @@ def modes(run: Run, output: str | os.PathLike | None = None) -> Summary:
     return Summary("modes", str(path), "modal", solve_seconds, note, {"modes": float(len(result.frequency))})
 
 
-def surface(run: Run, output: str | os.PathLike | None = None) -> Summary:
+def surface(run: Run, output: str | os.PathLike | None = None, workers: int | None = None) -> Summary:
     """Creep-mode surfaces T1(t, alpha), T1~(t, alpha) of one decoupled mode (docs/MODEL.md §4,
     [H1]'s Figs. 4-5), written to `/surface` with dims (alpha, time).
 
     The mode's coefficients a (creep) and b (elastic) come from the model, decoupled as the series
     back end does; alpha runs over `[surface]` (both ends allowed: alpha = 0 and 1 are the classical
     oscillators). The times are those of [solve].
+
+    Each alpha is one sweep point (README.md, "Sweeps"): the run with ``surface.alphas = [alpha]``,
+    on the sweep's executors (``workers`` None or 1: in this process, else a local pool), so that
+    `fpend surface` and `fpend sweep` share one mechanism; ``solve_seconds`` is the sum of the
+    rows' solve times.
     """
     from .backends import series
     from .backends.grid import output_times
@@ -398,11 +403,14 @@ def surface(run: Run, output: str | os.PathLike | None = None) -> Summary:
     a, b = float(plan.a[index]), float(plan.b[index])
     alphas = settings.alpha_values()
     times = output_times(run.config.solve.t_end, run.config.solve.output_step)
-    start = time.perf_counter()
-    t1, t1tilde = series.creep_mode_surface(
-        alphas, a / b, times, b, run.config.solve.tolerance, derivative=plan.derivative
-    )
-    solve_seconds = time.perf_counter() - start
+    if alphas.size == 1:  # one row: the sweep point itself
+        start = time.perf_counter()
+        t1, t1tilde = series.creep_mode_surface(
+            alphas, a / b, times, b, run.config.solve.tolerance, derivative=plan.derivative
+        )
+        solve_seconds = time.perf_counter() - start
+    else:
+        t1, t1tilde, solve_seconds = _surface_rows(run, alphas, times.size, workers)
     with _output_file(run, path) as out:
         out.write_group(
             "surface",
@@ -416,6 +424,30 @@ def surface(run: Run, output: str | os.PathLike | None = None) -> Summary:
         out.set_attrs(backend="series", solve_seconds=solve_seconds)
     note = f"mode {index + 1}: a = {a:.6g}, b = {b:.6g}, a/b = {a / b:.6g}"
     return Summary("surface", str(path), "series", solve_seconds, note, {"alphas": float(len(alphas))})
+
+
+def _surface_rows(run: Run, alphas: np.ndarray, samples: int, workers: int | None) -> tuple[np.ndarray, np.ndarray, float]:
+    """T1, T1~ of every alpha, one sweep point per alpha (:func:`fpend.sweep.executors.map_points`):
+    the config as run with ``surface.alphas = [alpha]``."""
+    from .sweep.executors import map_points
+    from .sweep.worker import PointTask
+
+    tasks = [PointTask(k, run.loaded.text, run.loaded.source, (f"surface.alphas=[{float(alpha)!r}]",), "surface")
+             for k, alpha in enumerate(alphas)]
+    t1 = np.empty((alphas.size, samples))
+    t1tilde = np.empty_like(t1)
+    solve_seconds = 0.0
+    for outcome in map_points(tasks, workers):
+        if outcome.status != 0:  # the message is already the one line of the error
+            message = f"{outcome.message} (surface alpha = {alphas[outcome.point]:g})"
+            if outcome.status == NumericalError.exit_code:
+                raise NumericalError(message)
+            raise UsageError(message) if outcome.status == UsageError.exit_code else FpendError(message)
+        group = outcome.snapshot.groups["surface"]
+        t1[outcome.point] = group.variables["T1"].values[0]
+        t1tilde[outcome.point] = group.variables["T1tilde"].values[0]
+        solve_seconds += float(outcome.snapshot.attrs.get("solve_seconds", 0.0))
+    return t1, t1tilde, solve_seconds
 
 
 def _nonlinear_surface_error(run: Run) -> Exception:

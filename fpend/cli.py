@@ -237,18 +237,22 @@ def modes(configs: ConfigsArg, output: OutputOpt = None, set_: SetOpt = None, qu
 
 @app.command()
 def surface(configs: ConfigsArg, output: OutputOpt = None, set_: SetOpt = None, quiet: QuietOpt = False,
-            json_output: JsonOpt = False) -> None:
+            json_output: JsonOpt = False,
+            workers: Annotated[Optional[int], typer.Option("--workers", help="Worker processes for the alphas (default 1: in this process).")] = None) -> None:
     """Creep-mode surfaces of one mode; writes group /surface.
 
     T1(t, alpha) and T1~(t, alpha) of one decoupled creep mode over the [surface] alphas,
-    at the [solve] times ([H1]'s Figs. 4-5, docs/MODEL.md §4).
+    at the [solve] times ([H1]'s Figs. 4-5, docs/MODEL.md §4). Each alpha is one point of the
+    sweep machinery (as `fpend sweep`), in this process or on --workers processes.
     """
     from . import api
 
     def one(config: Path) -> None:
         with _reported(json_output, quiet):
+            if workers is not None and workers < 1:
+                raise UsageError(f"--workers must be >= 1, got {workers}")
             run = api.load(config, set_ or ())
-            summary = api.surface(run, output)
+            summary = api.surface(run, output, workers)
             _finish(summary, json_output, quiet,
                     f"surface: {_count(int(summary.counters['alphas']), 'alpha')} to t = {run.config.solve.t_end:g} s"
                     f" for {summary.note}, solve {summary.solve_seconds:.3g} s; wrote {summary.output}")

@@ -55,7 +55,7 @@ def _modes_bytes(run) -> int:
     return 8 * (n * n + 8 * n)
 
 
-def _check_surface(run) -> None:
+def _check_surface(run) -> None:  # the full checks run in api.surface before its rows (points) start
     if run.config.surface is None:
         raise run.loaded.error("surface", "the config has no [surface] table (alpha_count = ..., mode = ...)")
 

@@ -134,7 +134,41 @@ class DaskExecutor:
                 futures.add(self._client.submit(function, task, pure=False))
 
 
+class InProcessExecutor:
+    """The points one after another in this process (no workers to start): for commands that
+    run a few points of their own, such as `fpend surface` (one point per alpha)."""
+
+    name = "in-process"
+    workers = 1
+
+    def __enter__(self) -> InProcessExecutor:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        return False
+
+    def run(self, tasks: Iterable[PointTask], window: int, function=run_point) -> Iterator[PointOutcome]:
+        for task in tasks:
+            yield function(task)
+
+
 EXECUTORS = {"local": LocalExecutor, "dask": DaskExecutor}
+
+
+def map_points(tasks: Iterable[PointTask], workers: int | None = None) -> Iterator[PointOutcome]:
+    """Run point tasks on the sweep's executors (``workers`` None or 1: in this process, else a
+    local pool of that many) and yield the outcomes in point order."""
+    executor = InProcessExecutor() if not workers or workers == 1 else LocalExecutor(workers)
+    with executor:
+        held: dict[int, PointOutcome] = {}
+        tasks = list(tasks)
+        order = iter(sorted(t.point for t in tasks))
+        wanted = next(order, None)
+        for outcome in executor.run(tasks, window=4 * executor.workers):
+            held[outcome.point] = outcome
+            while wanted is not None and wanted in held:
+                yield held.pop(wanted)
+                wanted = next(order, None)
 
 
 def make_executor(name: str, workers: int | None, scheduler: str | None):
