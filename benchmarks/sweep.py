@@ -3,17 +3,20 @@ solve, and what each command costs to start (beside `python -c pass`).
 
     python benchmarks/sweep.py [--quick | --full]
 
-1. Scaling: the same sweep (8 points of a 20-pendulum creep chain over 1e5 steps) on --workers 1 and 2, runs
-   interleaved, wall time of the whole `fpend sweep` process (pool start-up included); goal: the
-   2-worker time at most 0.6 x the 1-worker time on 2 cores.
+1. Scaling: the same sweep (--full: 200 points of a 20-pendulum creep chain over 5000 steps;
+   default 8 points over 1e5 steps; --quick 4) on --workers 1 and 2, runs interleaved, wall time
+   of the whole `fpend sweep` process (pool start-up included) and CPU time of its processes;
+   goal: the 2-worker time at most 0.6 x the 1-worker time on 2 idle cores (the load average is
+   printed beside: on a shared machine the second core may not be free).
 2. Per-point overhead: a 20-pendulum creep chain over 3e4 steps, swept over alpha on 1 worker.
    Overhead of a point = its wall time inside the worker minus its solve_seconds (parse, model,
    scratch file, read-back), plus the time the parent takes to journal and write it; the first
    point of each worker is left out (it carries the worker's start-up, paid once per worker); the
    parent's part includes creating the file's layout once (amortized over the points).
    Goal: below 5 % of the solve.
-3. Start-up: wall and CPU time of `python -m fpend CMD configs/three_pendula.toml` per command,
-   beside `python -c pass`, and per config in a batch run of 10 configs in one process.
+3. Start-up: wall and CPU time of `fpend CMD` per command (validate, modes, simulate, plot,
+   sweep --help) on configs/three_pendula.toml, beside `python -c pass` and as a multiple of it
+   (the ratio is what survives a loaded machine), and per config in a batch of 10 in one process.
 """
 
 from __future__ import annotations
@@ -81,22 +84,26 @@ def timed(args: list[str], cwd: Path) -> tuple[float, float, subprocess.Complete
     return wall, cpu, proc
 
 
-def scaling(folder: Path, repeats: int, points: int) -> bool:
+def scaling(folder: Path, repeats: int, points: int, t_end: float = 100.0) -> bool:
     (folder / "chain20.toml").write_text(CHAIN_20)
-    # ~0.5-1 s a point, so that the pool's start-up (one spawn per worker) is a small part
-    grid = ["--grid", f"element.1.alpha=0.2:0.8:{points}", "--set", "solve.t_end=100", "--set", "solve.output_dt=0.1"]
-    times: dict[int, list[float]] = {1: [], 2: []}
+    grid = ["--grid", f"element.1.alpha=0.2:0.8:{points}", "--set", f"solve.t_end={t_end}", "--set", "solve.output_dt=0.1"]
+    times: dict[int, list[tuple[float, float]]] = {1: [], 2: []}
+    loads = []
     for _ in range(repeats):
         for workers in (1, 2):
-            wall, _, _ = timed([PYTHON, "-m", "fpend", "sweep", "chain20.toml", *grid, "--workers", str(workers),
-                                "-q", "-o", f"w{workers}.h5"], folder)
-            times[workers].append(wall)
-    one, two = statistics.median(times[1]), statistics.median(times[2])
+            loads.append(os.getloadavg()[0])
+            wall, cpu, _ = timed([PYTHON, "-m", "fpend", "sweep", "chain20.toml", *grid, "--workers", str(workers),
+                                  "-q", "-o", f"w{workers}.h5"], folder)
+            times[workers].append((wall, cpu))
+    one, two = (statistics.median(w for w, _ in times[k]) for k in (1, 2))
+    cpu_one, cpu_two = (statistics.median(c for _, c in times[k]) for k in (1, 2))
     with h5py.File(folder / "w1.h5", "r") as f:
         solve = float(np.median(f["sweep/solve_seconds"][()]))
-    print(f"\n1. scaling: {points} points (20-pendulum creep chain over 1e5 steps, median solve {solve:.3g} s),"
-          f" median of {repeats}")
-    print(f"   --workers 1: {one:7.2f} s   --workers 2: {two:7.2f} s   ratio {two / one:.3f}  (goal <= 0.6)")
+    steps = round(t_end / 1e-3)
+    print(f"\n1. scaling: {points} points (20-pendulum creep chain over {steps} steps, median solve {solve:.3g} s),"
+          f" median of {repeats}; load average during the runs {min(loads):.1f}-{max(loads):.1f}")
+    print(f"   --workers 1: {one:7.2f} s wall, {cpu_one:7.2f} s CPU   --workers 2: {two:7.2f} s wall, {cpu_two:7.2f} s CPU"
+          f"   ratio {two / one:.3f}  (goal <= 0.6)")
     ok = two / one <= 0.6
     print(f"   {'PASS' if ok else 'FAIL'}: 2 workers / 1 worker = {two / one:.3f}")
     return ok
@@ -124,6 +131,15 @@ def overhead(folder: Path, points: int) -> bool:
     print(f"   solve {solve_counted / counted:.3f} s a point; overhead {1e3 * per_point:.1f} ms a point"
           f" (in the worker {1e3 * worker_extra / counted:.1f} ms, writing in the parent {1e3 * parent / counted:.1f} ms)")
     print(f"   whole sweep {wall:.2f} s for {summary['points']} points")
+    # the same from outside: marginal wall per point (the sweep of points + 1 minus a sweep of 1,
+    # which carries the start-ups) minus the point's solve
+    one_wall, _, _ = timed([PYTHON, "-m", "fpend", "sweep", "chain20.toml", "--values", "element.1.alpha=0.3",
+                            "--workers", "1", "-q", "-o", "one.h5"], folder)
+    marginal = (wall - one_wall) / points
+    median_solve = float(np.median(solve[1:]))
+    print(f"   from outside: marginal wall {marginal:.3f} s a point ({summary['points']}-point sweep {wall:.2f} s,"
+          f" 1-point sweep {one_wall:.2f} s) - median solve {median_solve:.3f} s = overhead"
+          f" {1e3 * (marginal - median_solve):.1f} ms ({100 * (marginal - median_solve) / median_solve:.1f} %)")
     ok = share < 0.05
     print(f"   {'PASS' if ok else 'FAIL'}: overhead / solve = {100 * share:.2f} %  (goal < 5 %)")
     return ok
@@ -131,12 +147,15 @@ def overhead(folder: Path, points: int) -> bool:
 
 def startup(folder: Path, repeats: int) -> bool:
     config = REPO / "configs" / "three_pendula.toml"
+    subprocess.run([PYTHON, "-m", "fpend", "simulate", str(config), "-q", "-o", "p.h5"], cwd=folder, check=True)
     cases = {
         "python -c pass": [PYTHON, "-c", "pass"],
         "fpend --help": [PYTHON, "-m", "fpend", "--help"],
         "fpend validate": [PYTHON, "-m", "fpend", "validate", str(config)],
         "fpend modes": [PYTHON, "-m", "fpend", "modes", str(config), "-q", "-o", "m.h5"],
         "fpend simulate": [PYTHON, "-m", "fpend", "simulate", str(config), "-q", "-o", "s.h5"],
+        "fpend plot": [PYTHON, "-m", "fpend", "plot", "p.h5", "-q", "-o", "p.png"],
+        "fpend sweep --help": [PYTHON, "-m", "fpend", "sweep", "--help"],
     }
     batch = [folder / f"b{i}.toml" for i in range(10)]
     for path in batch:
@@ -148,11 +167,12 @@ def startup(folder: Path, repeats: int) -> bool:
             wall, cpu, _ = timed(args, folder)
             results[name].append((wall, cpu))
     print(f"\n3. start-up: median of {repeats} (wall = elapsed, CPU = user + sys of the process)")
-    print(f"   {'command':30s} {'wall s':>8s} {'CPU s':>8s}")
+    base = statistics.median(r[0] for r in results["python -c pass"])
+    print(f"   {'command':30s} {'wall s':>8s} {'CPU s':>8s} {'x pass':>8s}")
     for name, runs in results.items():
         wall = statistics.median(r[0] for r in runs)
         cpu = statistics.median(r[1] for r in runs)
-        print(f"   {name:30s} {wall:8.3f} {cpu:8.3f}")
+        print(f"   {name:30s} {wall:8.3f} {cpu:8.3f} {wall / base:8.1f}")
     sim = statistics.median(r[0] for r in results["fpend simulate"])
     per_config = statistics.median(r[0] for r in results["fpend simulate x10 (batch)"]) / 10
     print(f"   batch: {per_config:.3f} s per config when 10 run in one process")
@@ -167,9 +187,11 @@ def main() -> None:
     print(f"fpend sweep benchmark ({mode}); cores {os.cpu_count()}; load average at start {load()}")
     with tempfile.TemporaryDirectory(prefix="fpend-bench-sweep-") as tmp:
         folder = Path(tmp)
-        ok = [scaling(folder, 1 if quick else 3, 4 if quick else 8),
-              overhead(folder, 2 if quick else 8),
-              startup(folder, 3 if quick else 5)]
+        if mode == "full":
+            scaling_ok = scaling(folder, 1, 200, t_end=5.0)
+        else:
+            scaling_ok = scaling(folder, 1 if quick else 3, 4 if quick else 8)
+        ok = [scaling_ok, overhead(folder, 2 if quick else 8), startup(folder, 3 if quick else 7)]
     print(f"\nload average at end {load()}; {sum(ok)} of {len(ok)} goals met")
 
 
