@@ -15,7 +15,7 @@ from collections.abc import Iterable, Iterator
 
 from fpend.errors import UsageError
 
-from .worker import PointOutcome, PointTask, initialize, run_point
+from .worker import PointOutcome, PointTask, initialize, run_point, warm_up
 
 
 def default_workers() -> int:
@@ -34,6 +34,7 @@ class LocalExecutor:
     def __init__(self, workers: int | None = None) -> None:
         self.workers = workers or default_workers()
         self._pool = None
+        self._warming: list = []
 
     def __enter__(self) -> LocalExecutor:
         import multiprocessing
@@ -41,6 +42,9 @@ class LocalExecutor:
 
         self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
                                          initializer=initialize)
+        # one warm-up task per worker: every process is spawned now and imports fpend while the
+        # parent validates the points (the futures are not waited for)
+        self._warming = [self._pool.submit(warm_up) for _ in range(self.workers)]
         return self
 
     def __exit__(self, exc_type, exc, tb) -> bool:

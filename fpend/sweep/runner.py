@@ -303,7 +303,9 @@ def run_sweep(request: SweepRequest, progress: Progress | None = None) -> SweepS
     path = _output_path(request, config_path, base)
     executor = make_executor(request.executor, request.workers, request.scheduler)
     with ExitStack() as stack:
-        started = grid.size > _IN_PROCESS_CHECKS  # workers are needed to validate, so start them now
+        # workers are needed to validate a large sweep; a local pool is started at once anyway, so
+        # that its workers start (spawn, imports) while this process validates the points
+        started = grid.size > _IN_PROCESS_CHECKS or executor.name == "local"
         if started:
             stack.enter_context(executor)
         estimate = validate_points(text, source, request.overrides, grid, command, reduce,

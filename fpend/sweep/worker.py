@@ -61,6 +61,14 @@ def initialize() -> None:
     _watch_parent()
 
 
+def warm_up() -> None:
+    """Import what every point needs (fpend's API, the HDF5 layer, numba's compiled-loop module),
+    so that a worker's first point does not pay it; submitted once per worker as the pool starts."""
+    import fpend.api  # noqa: F401
+    import fpend.backends.compiled  # noqa: F401  (numba and the kernel's dispatchers)
+    import fpend.hdf5  # noqa: F401
+
+
 def _watch_parent() -> None:
     """Exit when the parent dies (SIGKILL gives it no chance to stop the pool): a pool worker
     would otherwise wait on its task queue forever."""
