@@ -1023,6 +1023,9 @@ class SweepFile:
         self._coords = {name: group[name][()] for name in self.dims}
         self._layout: dict[str, dict[str, tuple[str, str]]] = {}  # group -> dataset -> (source, kind)
         self._own_coords: dict[str, dict[str, np.ndarray]] = {}
+        # open datasets of the layout, with their point shape and text length (None: numbers):
+        # a point's writes then cost one raw write per dataset, no lookup
+        self._open: dict[tuple[str, str], tuple[h5py.Dataset, tuple[int, ...], int | None]] = {}
         self._read_layout()
 
     # -- creating and opening
@@ -1116,7 +1119,12 @@ class SweepFile:
                 elif gname != SWEEP or key not in ("status", "message"):
                     entries[key] = (str(_decode(ds.attrs.get("fpend_source", key))),
                                     str(_decode(ds.attrs.get("fpend_kind", "data"))))
+                    text = ds.dtype.kind in "SOU" or h5py.check_string_dtype(ds.dtype) is not None
+                    self._open[(gname, key)] = (ds, tuple(ds.shape[len(self.shape):]),
+                                                (ds.dtype.itemsize or _TEXT_BYTES) if text else None)
             self._layout[gname] = entries
+        sweep = self.h5[SWEEP]
+        self._status, self._message = sweep["status"], sweep["message"]
 
     @staticmethod
     def layout_bytes(snapshot: Snapshot, points: int) -> int:
@@ -1175,6 +1183,7 @@ class SweepFile:
         self.h5.flush()
         self._layout.clear()
         self._own_coords.clear()
+        self._open.clear()
         self._read_layout()
 
     def _per_point_dataset(self, group: h5py.Group, name: str, attr: str, kind: tuple, scales: dict,
@@ -1201,7 +1210,7 @@ class SweepFile:
                             " output grid cannot be swept into one file")
             for vname, (source, kind) in self._layout.get(gname, {}).items():
                 var = group.variables.get(vname) if kind == "data" else None
-                if var is not None and var.values.shape != self.h5[gname][vname].shape[len(self.shape):]:
+                if var is not None and var.values.shape != self._open[(gname, vname)][1]:
                     return f"its /{gname}/{vname} has shape {var.values.shape}, unlike the sweep's"
         return None
 
@@ -1223,15 +1232,13 @@ class SweepFile:
                         value = None if var is None else var.values
                     if value is None:
                         continue  # not in this point's output: the fill value stays
-                    ds = self.h5[gname][vname]
-                    if ds.dtype.kind in "SOU" or h5py.check_string_dtype(ds.dtype) is not None:
-                        size = ds.dtype.itemsize or _TEXT_BYTES  # the dataset's own fixed length
+                    ds, _, size = self._open[(gname, vname)]
+                    if size is not None:  # text: cut to the dataset's own fixed length
                         value = _fixed_text(value, size) if np.ndim(value) == 0 else np.array(
                             [_fixed_text(v, size) for v in np.ravel(value)], dtype=ds.dtype).reshape(np.shape(value))
                     ds[index] = value
-        sweep = self.h5[SWEEP]
-        sweep["message"][index] = _fixed_text(message, _MESSAGE_BYTES)
-        sweep["status"][index] = int(status)
+        self._message[index] = _fixed_text(message, _MESSAGE_BYTES)
+        self._status[index] = int(status)
 
 
 def _swept_coords(group: h5py.Group, dims: Sequence[tuple[str, np.ndarray, str]]) -> dict[str, h5py.Dataset]:
