@@ -80,3 +80,24 @@ def test_a_failing_row_fails_the_surface_with_its_alpha(tmp_path, monkeypatch):
     with pytest.raises(api.NumericalError, match=r"did not converge \(surface alpha = 0\)"):
         api.surface(run, tmp_path / "s.h5")
     assert not (tmp_path / "s.h5").exists()
+
+
+def test_sweep_of_surfaces_over_the_kinetic_ratio_holds_each_surface(tmp_path):
+    """`fpend sweep --command surface`: every point is a whole surface (its alphas run as points
+    inside the worker), the same bits as `fpend surface` of that point alone."""
+    sets = [arg for item in SHORT for arg in ("--set", item)]
+    proc = subprocess.run([sys.executable, "-m", "fpend", "sweep", str(CONFIG), "--command", "surface",
+                           "--values", "element.0.c_alpha=0.0625,1.0", *sets, "--workers", "1", "-q", "-o", "sw.h5"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    single = subprocess.run([sys.executable, "-m", "fpend", "surface", str(CONFIG), *sets, "--set",
+                             "element.0.c_alpha=1.0", "-q", "-o", "one.h5"], cwd=tmp_path, capture_output=True,
+                            text=True, timeout=600)
+    assert single.returncode == 0, single.stderr
+    one = _read(tmp_path / "one.h5")
+    with h5py.File(tmp_path / "sw.h5", "r") as f:
+        assert list(f["sweep/status"][()]) == [0, 0]
+        assert f["surface/T1"].shape == (2, 4, one["time"].size)
+        assert f["surface/T1"][1].tobytes() == one["T1"].tobytes()
+        assert f["surface/T1tilde"][1].tobytes() == one["T1tilde"].tobytes()
+        assert list(f["surface/kinetic_ratio"][()]) == pytest.approx([1 / 16, 1.0], rel=1e-12)

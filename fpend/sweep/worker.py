@@ -101,7 +101,8 @@ def run_point(task: PointTask) -> PointOutcome:
     _points_run += 1
     from fpend.errors import EXIT_INTERNAL, FpendError
 
-    path = os.path.join(_scratch_folder(), f"point-{os.getpid()}-{task.point}.h5")
+    # the run count makes the name unique: a surface point runs its rows as points inside this call
+    path = os.path.join(_scratch_folder(), f"point-{os.getpid()}-{task.point}-{_points_run}.h5")
     try:
         from fpend import api
         from fpend.config import parse_config_text
