@@ -19,7 +19,6 @@ from collections.abc import Callable, Iterator
 from dataclasses import replace
 
 import numpy as np
-import scipy.linalg as la
 import scipy.sparse as sp
 
 from ..errors import NumericalError
@@ -47,6 +46,7 @@ from .step_plan import (  # re-exported: the names this module has always offere
     plan_segments,
     plan_steps,
 )
+from .propagator import propagator_applies, propagator_chunks
 
 __all__ = [
     "CHUNK_BYTES",
@@ -304,10 +304,13 @@ class _DenseFactorization:
     """LU of a small dense step matrix (models with massless nodes)."""
 
     def __init__(self, matrix: np.ndarray) -> None:
+        import scipy.linalg as la
+
+        self._la = la
         self._lu = la.lu_factor(matrix, check_finite=False)
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
-        return la.lu_solve(self._lu, rhs, check_finite=False)
+        return self._la.lu_solve(self._lu, rhs, check_finite=False)
 
 def python_chunks(
     model: Model, options: StepperOptions, counters: dict, progress: Progress | None, chunk_rows: int
@@ -366,12 +369,15 @@ def run_chunks(
     model: Model, options: StepperOptions, counters: dict, progress: Progress | None = None,
     chunk_rows: int = 4096, compiled: bool = True,
 ) -> Iterator[Chunk]:
-    """Output rows of one run at options.dt: the compiled loop where it applies, else Python.
+    """Output rows of one run at options.dt: the step as a matrix for small linear memory-free
+    models (:mod:`.propagator`), else the compiled loop where it applies, else Python.
 
     Chunks hold at most ``chunk_rows`` rows and about 4 MiB per array, so memory stays flat
     however many rows a run writes.
     """
     chunk_rows = max(16, min(chunk_rows, CHUNK_BYTES // (8 * max(model.n, 1))))
+    if compiled and propagator_applies(model, options):  # small linear memory-free: no numba to load
+        return propagator_chunks(model, options, counters, progress, chunk_rows)
     if compiled and compiled_applies(model, options):
         from .compiled import compiled_chunks
 

@@ -44,6 +44,7 @@ class PointOutcome:
     snapshot: Any = None  # fpend.hdf5.Snapshot on success
     seconds: float = 0.0  # wall time of the point inside the worker
     first_in_worker: bool = False  # the worker's first point: its seconds include the imports and kernel load
+    warnings: tuple[str, ...] = ()  # the run's warnings (Summary.warnings): the result may be inaccurate
 
 
 _scratch: str | None = None
@@ -58,6 +59,14 @@ def initialize() -> None:
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     _watch_parent()
+
+
+def warm_up() -> None:
+    """Import what every point needs (fpend's API, the HDF5 layer, numba's compiled-loop module),
+    so that a worker's first point does not pay it; submitted once per worker as the pool starts."""
+    import fpend.api  # noqa: F401
+    import fpend.backends.compiled  # noqa: F401  (numba and the kernel's dispatchers)
+    import fpend.hdf5  # noqa: F401
 
 
 def _watch_parent() -> None:
@@ -92,7 +101,8 @@ def run_point(task: PointTask) -> PointOutcome:
     _points_run += 1
     from fpend.errors import EXIT_INTERNAL, FpendError
 
-    path = os.path.join(_scratch_folder(), f"point-{os.getpid()}-{task.point}.h5")
+    # the run count makes the name unique: a surface point runs its rows as points inside this call
+    path = os.path.join(_scratch_folder(), f"point-{os.getpid()}-{task.point}-{_points_run}.h5")
     try:
         from fpend import api
         from fpend.config import parse_config_text
@@ -103,13 +113,16 @@ def run_point(task: PointTask) -> PointOutcome:
 
         loaded = parse_config_text(task.config_text, task.source, task.overrides)
         run = api.Run(loaded, build_model(loaded.config))
-        getattr(api, POINT_COMMANDS[task.command].api_function)(run, path)
+        summary = getattr(api, POINT_COMMANDS[task.command].api_function)(run, path)
         snapshot = read_snapshot(path)
+        # every point carries the attribute, so that /sweep/warnings exists whichever point lays out the file
+        snapshot.attrs.setdefault("warnings", "")
         if task.reduce:
             from .reduce import reduce_snapshot
 
             snapshot = reduce_snapshot(snapshot)
-        return PointOutcome(task.point, 0, "", snapshot, time.perf_counter() - start, first)
+        warnings = tuple(getattr(summary, "warnings", ()) or ())
+        return PointOutcome(task.point, 0, "", snapshot, time.perf_counter() - start, first, warnings)
     except FpendError as err:
         return PointOutcome(task.point, err.exit_code, str(err), None, time.perf_counter() - start, first)
     except Exception as err:  # a bug in one point must not stop the sweep
