@@ -27,7 +27,7 @@ from .hdf5 import OutputFile
 from .model import Model, ModelError, build_model
 from .outputs import check_target
 from .provenance import resolved_text, system_table
-from .result import Modes, Trajectory
+from .result import Modes, Streamed, Trajectory
 from .spherical import SphericalSamples
 from .energy import parts as energy_parts
 
@@ -69,6 +69,8 @@ class Summary:
             "warnings": list(self.warnings),
         }
 
+
+SURFACE_CHUNK_ROWS = 65536  # output times per streamed piece of a surface row
 
 _COUNTS = {"steps", "output_times", "modes", "alphas", "digits", "terms", "coefficients", "anchors",
            "newton_iterations", "jacobian_factorizations"}
@@ -241,7 +243,14 @@ def simulate(
             if writer is not None:
                 writer.rewind()
 
-        backend, counters, solve_seconds, note = _run_backend(run, sink, progress, restart)
+        def open_group(*args):
+            nonlocal io_seconds
+            start = time.perf_counter()
+            group = out.write_group(*args)
+            io_seconds += time.perf_counter() - start
+            return group
+
+        backend, counters, solve_seconds, note = _run_backend(run, sink, progress, restart, open_group)
         solve_seconds -= io_seconds
         for name, (coords, data_vars, attrs) in backend.groups.items():
             out.write_group(name, coords, data_vars, attrs)
@@ -258,7 +267,7 @@ def simulate(
     return Summary("simulate", str(path), backend.name, solve_seconds, note, counters, warnings)
 
 
-def _run_backend(run: Run, sink, progress, restart=None):
+def _run_backend(run: Run, sink, progress, restart=None, open_group=None):
     """Choose the back end of `solve.backend` and run it: (backend, counters, seconds, note).
 
     With `auto`, a NumericalError of the exact route (raised before any output) hands over to
@@ -275,7 +284,7 @@ def _run_backend(run: Run, sink, progress, restart=None):
         sink(t, q, v)
 
     try:
-        backend, counters, seconds = _solve(backend_class, run, counted, progress, restart)
+        backend, counters, seconds = _solve(backend_class, run, counted, progress, restart, open_group)
     except NumericalError as err:
         if backend_class.name == "timestep" or delivered:
             raise
@@ -284,15 +293,17 @@ def _run_backend(run: Run, sink, progress, restart=None):
                                  " (--set solve.backend=timestep)") from None
         note = (f"auto tried {backend_class.name}, which failed numerically: {err}; so auto fell back to timestep")
         resources.check(run.loaded, "simulate", "timestep")
-        backend, counters, seconds = _solve(REGISTRY["timestep"], run, sink, progress, restart)
+        backend, counters, seconds = _solve(REGISTRY["timestep"], run, sink, progress, restart, open_group)
     return backend, counters, seconds, note
 
 
-def _solve(backend_class, run: Run, sink, progress, restart=None):
+def _solve(backend_class, run: Run, sink, progress, restart=None, open_group=None):
     """Prepare (untimed) and run one back end: (backend, counters, seconds). ``restart`` clears
-    what the sink received when an accuracy-controlled run is repeated at a smaller step."""
+    what the sink received when an accuracy-controlled run is repeated at a smaller step;
+    ``open_group`` opens a streamed output group (None: the back end writes no extra group)."""
     backend = backend_class(run.model, stepper_options(run))
     backend.restart = restart
+    backend.open_group = open_group
     backend.prepare()
     start = time.perf_counter()
     try:
@@ -373,7 +384,7 @@ def surface(run: Run, output: str | os.PathLike | None = None) -> Summary:
     oscillators). The times are those of [solve].
     """
     from .backends import series
-    from .backends.grid import output_times
+    from .backends.grid import OutputGrid
 
     settings = run.config.surface
     if settings is None:
@@ -397,22 +408,33 @@ def surface(run: Run, output: str | os.PathLike | None = None) -> Summary:
                                                 + ", ".join(str(s + 1) for s in creeping) + ")")
     a, b = float(plan.a[index]), float(plan.b[index])
     alphas = settings.alpha_values()
-    times = output_times(run.config.solve.t_end, run.config.solve.output_step)
-    start = time.perf_counter()
-    t1, t1tilde = series.creep_mode_surface(
-        alphas, a / b, times, b, run.config.solve.tolerance, derivative=plan.derivative
-    )
-    solve_seconds = time.perf_counter() - start
+    # streamed (README.md, "Limits"): alpha by alpha, chunk by chunk of the output times
+    grid = OutputGrid(run.config.solve.t_end, run.config.solve.output_step, SURFACE_CHUNK_ROWS)
+    solve_seconds = 0.0
     with _output_file(run, path) as out:
-        out.write_group(
+        group = out.write_group(
             "surface",
-            {"alpha": (alphas, "1"), "time": (times, "s")},
+            {"alpha": (alphas, "1"), "time": (Streamed(len(grid)), "s")},
             {
-                "T1": (("alpha", "time"), t1, "1", {"long_name": "creeping mode T1(t, alpha): xi(0) = 1, xi'(0) = 0"}),
-                "T1tilde": (("alpha", "time"), t1tilde, "s", {"long_name": "creeping mode T1~(t, alpha): xi(0) = 0, xi'(0) = 1"}),
+                "T1": (("alpha", "time"), None, "1", {"long_name": "creeping mode T1(t, alpha): xi(0) = 1, xi'(0) = 0"}),
+                "T1tilde": (("alpha", "time"), None, "s", {"long_name": "creeping mode T1~(t, alpha): xi(0) = 0, xi'(0) = 1"}),
             },
             {"kinetic_ratio": a / b, "a": a, "b": b, "mode": index + 1, "derivative": plan.derivative},
         )
+        start = 0
+        for times in grid.chunks():
+            group.write("time", start, times)
+            start += times.size
+        rows = series.creep_mode_surface_rows(alphas, a / b, grid, b, run.config.solve.tolerance, derivative=plan.derivative)
+        while True:
+            clock = time.perf_counter()
+            piece = next(rows, None)
+            solve_seconds += time.perf_counter() - clock
+            if piece is None:
+                break
+            i, start, t1, t1tilde = piece
+            group.write("T1", start, t1, at=(i,))
+            group.write("T1tilde", start, t1tilde, at=(i,))
         out.set_attrs(backend="series", solve_seconds=solve_seconds)
     note = f"mode {index + 1}: a = {a:.6g}, b = {b:.6g}, a/b = {a / b:.6g}"
     return Summary("surface", str(path), "series", solve_seconds, note, {"alphas": float(len(alphas))})

@@ -23,13 +23,15 @@ import numpy as np
 import fpend
 from fpend import outputs
 from fpend.errors import NumericalError, UsageError
-from fpend.result import ModeQuantity, Modes, SystemTable, Trajectory, normalize_shapes
+from fpend.result import ModeQuantity, Modes, Streamed, SystemTable, Trajectory, normalize_shapes
 
 __all__ = [
     "FileContents",
     "GroupSnapshot",
     "OutputFile",
     "Snapshot",
+    "Streamed",
+    "StreamedGroup",
     "SweepFile",
     "TrajectoryWriter",
     "read_file",
@@ -589,20 +591,32 @@ class OutputFile:
         coords: Mapping[str, tuple],
         data_vars: Mapping[str, tuple],
         attrs: Mapping[str, Any] | None = None,
-    ) -> None:
+    ) -> StreamedGroup:
         """Write an xarray-style group.
 
         ``coords``: name -> ``(values, units)`` (1-D, the name is its dimension);
         ``data_vars``: name -> ``(dims, values, units)``; either may carry a 4th item, a dict of
         extra attributes (e.g. ``long_name``). Every dim of a data var must be a coord.
         Complex values are refused: store ``NAME_real`` and ``NAME_imag``.
+
+        Values that come in pieces (README.md, "Limits": output is streamed) are left out: a
+        coord given as :class:`Streamed` and a data var whose values are None (its last dim that
+        coord) are allocated here and filled through the returned :class:`StreamedGroup`.
         """
         if name in self.h5:
             raise ValueError(f"the file already holds /{name}")
         group = self.h5.create_group(name, track_order=True)
         scales: dict[str, h5py.Dataset] = {}
+        streamed: dict[str, h5py.Dataset] = {}
         for cname, spec in coords.items():
             values, units, extra = _unpack(cname, spec, 2)
+            if isinstance(values, Streamed):
+                ds = group.create_dataset(cname, shape=(values.length,), dtype="f8",
+                                          chunks=(max(1, min(values.length, STREAM_ROWS)),))
+                _set_attrs(ds, {"units": str(units), **extra})
+                ds.make_scale(cname)
+                scales[cname] = streamed[cname] = ds
+                continue
             arr = _data_array(cname, values)
             if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
                 raise NumericalError(f"/{name}/{cname}: coordinate values are not finite; nothing was written")
@@ -617,6 +631,17 @@ class OutputFile:
                 raise ValueError(f"{name}/{vname}: name used by a coord")
             dims, values, units, extra = _unpack(vname, spec, 3)
             dims = (dims,) if isinstance(dims, str) else tuple(dims)
+            if values is None:  # filled later, through StreamedGroup.write
+                if not dims or dims[-1] not in streamed or any(d not in scales for d in dims):
+                    raise ValueError(f"{name}/{vname}: a streamed variable needs coords, the last one streamed")
+                shape = tuple(scales[d].shape[0] for d in dims)
+                ds = group.create_dataset(vname, shape=shape, dtype="f8",
+                                          chunks=(*(1 for _ in shape[:-1]), max(1, min(shape[-1], STREAM_ROWS))))
+                _set_attrs(ds, {"units": str(units), **extra})
+                for axis, dim in enumerate(dims):
+                    ds.dims[axis].attach_scale(scales[dim])
+                streamed[vname] = ds
+                continue
             arr = _data_array(vname, values)
             if arr.ndim != len(dims):
                 raise ValueError(f"{name}/{vname}: {arr.ndim}-D values for dims {dims}")
@@ -637,6 +662,34 @@ class OutputFile:
                 ds.dims[axis].attach_scale(scales[dim])
         if attrs:
             _set_attrs(group, attrs)
+        return StreamedGroup(name, streamed)
+
+
+STREAM_ROWS = 8192  # entries along the streamed axis per HDF5 chunk (64 KiB: fits the chunk cache)
+
+
+class StreamedGroup:
+    """The streamed datasets of a group made by :meth:`OutputFile.write_group`: each piece is
+    written in place, so no array of the whole axis is ever held (README.md, "Limits")."""
+
+    def __init__(self, name: str, datasets: Mapping[str, h5py.Dataset]) -> None:
+        self.name = name
+        self._datasets = dict(datasets)
+
+    def write(self, name: str, start: int, values: np.ndarray, at: tuple[int, ...] = (),
+              time: str = "time") -> None:
+        """Entries ``start:start + k`` of the streamed axis of ``name`` (``at`` fixes the leading
+        axes; without it ``values`` spans them all). A time history must be finite (else
+        NumericalError, exit 3, naming the time from the coord ``time``, written first)."""
+        arr = np.asarray(values, dtype=float)
+        ds = self._datasets[name]
+        k = arr.shape[-1] if arr.ndim else 1
+        if ds.ndim > 1 and not np.all(np.isfinite(arr)):
+            times = self._datasets[time][start:start + k]
+            _refuse_non_finite(f"/{self.name}/{name}", times, [np.moveaxis(arr.reshape(-1, k), -1, 0)])
+        elif ds.ndim == 1 and not np.all(np.isfinite(arr)):
+            raise NumericalError(f"/{self.name}/{name}: coordinate values are not finite; nothing was written")
+        ds[(*at, slice(start, start + k)) if at else (Ellipsis, slice(start, start + k))] = arr
 
 
 def _refuse_non_finite(where: str, time: np.ndarray, blocks: list[np.ndarray]) -> None:

@@ -137,3 +137,11 @@ class SystemTable:
     term_element: np.ndarray
     term_stiffness: np.ndarray
     term_relaxation_time: np.ndarray
+
+
+@dataclass(frozen=True)
+class Streamed:
+    """In place of a coord's values: ``length`` values that come in pieces (a long time axis).
+    :meth:`fpend.hdf5.OutputFile.write_group` allocates it and returns the writer of the pieces."""
+
+    length: int

@@ -13,7 +13,8 @@ from typing import Any
 import numpy as np
 
 from ..model import Model
-from .grid import output_times
+from ..result import Streamed
+from .grid import OutputGrid
 from .timestep import Progress, Sink, StepperOptions, integrate
 
 # an extra output group: (coords, data_vars, attrs) in the form of hdf5.OutputFile.write_group
@@ -30,6 +31,8 @@ class Backend(ABC):
         self.options = options
         self.groups: dict[str, Group] = {}  # extra output groups filled by simulate()
         self.restart: Any = None  # callable rewinding the sink (a repeated accuracy-controlled run)
+        # callable opening a streamed output group (hdf5.OutputFile.write_group); None: no file
+        self.open_group: Any = None
 
     @classmethod
     @abstractmethod
@@ -70,6 +73,7 @@ class SeriesBackend(Backend):
     (docs/MODEL.md §4); also writes the creeping modes T1, T1~ of every mode to ``/series``."""
 
     name = "series"
+    chunk_rows = 65536  # output rows per streamed chunk
 
     @classmethod
     def refusal(cls, model: Model) -> str | None:
@@ -83,23 +87,35 @@ class SeriesBackend(Backend):
     def simulate(self, sink: Sink, progress: Progress | None = None) -> dict[str, float]:
         from . import series
 
-        times = output_times(self.options.t_end, self.options.output_dt)
+        grid = OutputGrid(self.options.t_end, self.options.output_dt, self.chunk_rows)
         plan = series.decompose(self.model)
         counters: dict[str, float] = {}
-        q, v, t1, t1tilde = series.solve(self.model, times, self.options.tolerance, counters=counters)
-        sink(times, q, v)
         modes = np.arange(1, plan.n + 1)
-        self.groups["series"] = (
-            {"mode": (modes, "1"), "time": (times, "s"), "pendulum": (np.arange(1, plan.n + 1), "1")},
-            {
-                "T1": (("mode", "time"), t1, "1", {"long_name": "creeping mode T1(t): response to xi(0) = 1, xi'(0) = 0"}),
-                "T1tilde": (("mode", "time"), t1tilde, "s", {"long_name": "creeping mode T1~(t): response to xi(0) = 0, xi'(0) = 1"}),
-                "a": (("mode",), plan.a, "s^-2", {"long_name": "a_s: creep coefficient of the mode (xi'' + b xi + a D^alpha xi = 0)"}),
-                "b": (("mode",), plan.b, "s^-2", {"long_name": "b_s: elastic coefficient of the mode"}),
-                "shape": (("mode", "pendulum"), plan.shapes.T, "1", {"long_name": "mode shapes (eigenvectors of L), q = shape^T xi"}),
-            },
-            {"alpha": float(plan.alpha) if plan.alpha is not None else -1.0, "derivative": plan.derivative},
-        )
+        group = None
+        start = 0
+        # streamed: the trajectory and /series grow chunk by chunk, the memory stays that of one chunk
+        for times, q, v, t1, t1tilde in series.solve_chunks(self.model, grid, self.options.tolerance, counters=counters):
+            sink(times, q, v)
+            if group is None and self.open_group is not None:
+                group = self.open_group(
+                    "series",
+                    {"mode": (modes, "1"), "time": (Streamed(len(grid)), "s"), "pendulum": (np.arange(1, plan.n + 1), "1")},
+                    {
+                        "T1": (("mode", "time"), None, "1", {"long_name": "creeping mode T1(t): response to xi(0) = 1, xi'(0) = 0"}),
+                        "T1tilde": (("mode", "time"), None, "s", {"long_name": "creeping mode T1~(t): response to xi(0) = 0, xi'(0) = 1"}),
+                        "a": (("mode",), plan.a, "s^-2", {"long_name": "a_s: creep coefficient of the mode (xi'' + b xi + a D^alpha xi = 0)"}),
+                        "b": (("mode",), plan.b, "s^-2", {"long_name": "b_s: elastic coefficient of the mode"}),
+                        "shape": (("mode", "pendulum"), plan.shapes.T, "1", {"long_name": "mode shapes (eigenvectors of L), q = shape^T xi"}),
+                    },
+                    {"alpha": float(plan.alpha) if plan.alpha is not None else -1.0, "derivative": plan.derivative},
+                )
+            if group is not None:
+                group.write("time", start, times)
+                group.write("T1", start, t1)
+                group.write("T1tilde", start, t1tilde)
+            start += len(times)
+            if progress is not None:
+                progress(float(times[-1]))
         return {"modes": float(plan.n), **{k: float(v) for k, v in counters.items() if isinstance(v, (int, float))}}
 
 

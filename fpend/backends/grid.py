@@ -129,6 +129,25 @@ class OutputGrid:
     def chunks(self) -> Iterator[np.ndarray]:
         return output_time_chunks(self.t_end, self.output_dt, self.rows)
 
+    @property
+    def last(self) -> float:
+        """The last output time: t_end itself."""
+        return float(self.t_end)
+
+    def last_at_most(self, bound: float) -> float | None:
+        """The largest output time <= ``bound`` (None when there is none), without the array."""
+        total = len(self)
+        if self.t_end <= bound:
+            return float(self.t_end)
+        if bound < 0.0:
+            return None
+        k = min(int(math.floor(bound / self.output_dt)), total - 2)
+        while k >= 0 and self.output_dt * k > bound:
+            k -= 1
+        while k + 1 <= total - 2 and self.output_dt * (k + 1) <= bound:
+            k += 1
+        return float(self.output_dt * k) if k >= 0 else None
+
 
 def _breakpoint_chunks(outputs: np.ndarray | OutputGrid, layer: np.ndarray | None) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     """:func:`_breakpoints` chunk by chunk of the outputs: each chunk merged with the layer points

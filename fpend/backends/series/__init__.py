@@ -57,10 +57,10 @@ and refuses anything else with a :class:`SeriesRefusal` that names the back end 
 from __future__ import annotations
 
 from .common import CAPUTO, DEFINITIONS, MAX_SECONDS, RIEMANN_LIOUVILLE, SeriesRefusal
-from .modes import creep_mode_surface, creep_modes
+from .modes import creep_mode_surface, creep_mode_surface_rows, creep_modes
 from .plan import SeriesPlan, decompose, laplacian_modes, path_laplacian, refusal
 from .poles import growth_rate, principal_poles
-from .solve import estimate_cost, solve
+from .solve import estimate_cost, solve, solve_chunks
 
 __all__ = [
     "CAPUTO",
@@ -70,6 +70,7 @@ __all__ = [
     "SeriesPlan",
     "SeriesRefusal",
     "creep_mode_surface",
+    "creep_mode_surface_rows",
     "creep_modes",
     "decompose",
     "estimate_cost",
@@ -79,4 +80,5 @@ __all__ = [
     "principal_poles",
     "refusal",
     "solve",
+    "solve_chunks",
 ]

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import math
 import time as _time
+from collections.abc import Iterator
+from typing import Protocol
 
 import numpy as np
 from scipy.special import gammaln
@@ -97,28 +99,32 @@ class _ModeSeries:
         prec = int(math.ceil(max(top, 0.0) + qa + 8 + int(max(terms.k.max(), 1)).bit_length()))
         return qa, prec
 
-    def _plan_anchors(self, times: np.ndarray, eps: float):
-        """Anchors (t0, H) covering the (sorted) times beyond the direct region."""
+    def _plan_anchors(self, times: np.ndarray | SortedTimes, eps: float):
+        """Anchors (t0, H) covering the (sorted) times beyond the direct region, walked chunk by
+        chunk (an anchor covers every time up to t0 + H, whichever chunk it lies in)."""
         n_taylor, c, t_direct = self._setup(eps)
+        source = _sorted_times(times)
         out = []
-        rest = times[times > t_direct]
-        i = 0
-        while i < rest.size:
-            start = float(rest[i])
-            t0, h = _anchor_place(start, float(rest[-1]), self._h_nominal(start, eps, n_taylor, c))
-            out.append((t0, h))
-            i = int(np.searchsorted(rest, t0 + h, side="right"))
+        covered = t_direct
+        for chunk in source.chunks():
+            i = int(np.searchsorted(chunk, covered, side="right"))
+            while i < chunk.size:
+                start = float(chunk[i])
+                t0, h = _anchor_place(start, source.last, self._h_nominal(start, eps, n_taylor, c))
+                out.append((t0, h))
+                covered = t0 + h
+                i = int(np.searchsorted(chunk, covered, side="right"))
         return out, n_taylor, t_direct
 
     # ---- estimates -------------------------------------------------------------------------
-    def estimate(self, times: np.ndarray, eps: float) -> dict:
+    def estimate(self, times: np.ndarray | SortedTimes, eps: float) -> dict:
         """Digits, terms, anchors and seconds the evaluation at ``times`` will take (no big-number work).
 
         Far beyond what the back end would run (r t_end in the thousands) the answer is a rough
         extrapolation instead, so that refusing stays cheap.
         """
-        times = np.asarray(times, dtype=float)
-        t_max = float(times.max()) if times.size else 0.0
+        times = _sorted_times(times)
+        t_max = max(times.last, 0.0) if len(times) else 0.0
         info = {"alpha": self.alpha, "a": self.a, "b": self.b, "growth_rate": self.r}
         rt = self.r * t_max
         rough = 6.0 * (rt / 375.0) ** 3.5  # extrapolated from alpha = 0.9, a = 9, b = 1, t = 50 (r t = 375)
@@ -157,16 +163,23 @@ class _ModeSeries:
 
     # ---- evaluation ------------------------------------------------------------------------
     def evaluate(self, times: np.ndarray, eps: float) -> np.ndarray:
-        """(4, nt): G, G', G'', G''' at ``times`` to about ``eps`` absolute."""
-        clock = _time.perf_counter()
+        """(4, nt): G, G', G'', G''' at ``times`` (any order) to about ``eps`` absolute."""
         times = np.asarray(times, dtype=float)
         out = np.zeros((4, times.size))
         if times.size == 0:
             return out
         order = np.argsort(times, kind="stable")
-        ts = times[order]
-        anchors, n_taylor, t_direct = self._plan_anchors(ts, eps)
-        t_big = max([t0 + h for t0, h in anchors] + [float(ts[-1]), t_direct, 1e-3])
+        out[:, order] = np.concatenate(list(self.walk(_ArrayTimes(times[order]), eps)), axis=1)
+        return out
+
+    def walk(self, times: SortedTimes, eps: float) -> Iterator[np.ndarray]:
+        """G, G', G'', G''' chunk by chunk of ``times``, (4, k) per chunk: the same values as one
+        call over all the times. The coefficients and their precision are planned once over the
+        whole grid; an anchor's expansion then serves every time it covers, in whichever chunk,
+        so the memory is that of one chunk and the work that of the whole grid."""
+        clock = _time.perf_counter()
+        anchors, n_taylor, t_direct = self._plan_anchors(times, eps)
+        t_big = max([t0 + h for t0, h in anchors] + [times.last, t_direct, 1e-3])
         terms = _screen(self.alpha, self.a, self.b, t_big, self._log_thr(eps, 10**5) - 5.0)
         # precision of the coefficients: the largest term at the largest anchor
         prec = 64
@@ -174,43 +187,51 @@ class _ModeSeries:
             sel = self._select(terms, t0, h, eps)
             prec = max(prec, self._anchor_bits(terms, sel, t0, h, eps, n_taylor)[1])
         _coefficients(terms, self.alpha, self.a, self.b, prec + 16)
-        result = np.zeros((4, ts.size))
-        direct = ts <= t_direct
-        if np.any(direct):
-            t_ref = float(ts[direct][-1]) or 1.0
+        t_ref = times.last_at_most(t_direct)
+        if t_ref is not None:
+            t_ref = t_ref or 1.0
             sel = self._select(terms, t_ref, 0.0, eps)  # terms and 3 derivatives peak at t_ref
             mant, expo = self._values_at(terms, sel, t_ref, 64)
-            values = np.array([_to_float(m, x) for m, x in zip(mant, expo)])
-            result[:, direct] = _direct_float(values, terms.e[sel] + 2.0, t_ref, ts[direct])
+            direct_values = np.array([_to_float(m, x) for m, x in zip(mant, expo)])
+            direct_powers = terms.e[sel] + 2.0
         stats = {"anchors": 0, "retries": 0, "max_terms": 0, "max_digits": 0}
+        self.counters = {"seconds": 0.0, "coefficients": terms.count, "coefficient_bits": prec + 16,
+                         "direct_points": 0, **stats}
         n_taylor, c, _ = self._setup(eps)
         scale = 1.0
-        i = int(np.count_nonzero(direct))
-        while i < ts.size:
-            start = float(ts[i])
-            t0, h = _anchor_place(start, float(ts[-1]), self._h_nominal(start, eps, n_taylor, c), scale)
-            coef, theta = self._anchor(terms, t0, h, eps, n_taylor, stats)
-            if theta < 1.0 and t0 - theta * h > start * (1 + 1e-15):
-                # the expansion does not reach back to start: a smaller interval, from start again
-                stats["retries"] += 1
-                scale *= max(theta * 0.8, 0.05)
-                if scale < 1e-6:
-                    raise NumericalError("series back end: the Taylor expansion of the series does not converge")
-                continue
-            right = t0 + theta * h
-            stop = max(int(np.searchsorted(ts, right, side="right")), i + 1)
-            result[:, i:stop] = _taylor_eval(coef, (ts[i:stop] - t0) / h, h)
-            i = stop
-            scale = min(1.0, scale * 1.5) if theta >= 1.0 else scale * theta
-        out[:, order] = result
-        self.counters = {
-            "seconds": _time.perf_counter() - clock,
-            "coefficients": terms.count,
-            "coefficient_bits": prec + 16,
-            "direct_points": int(np.count_nonzero(direct)),
-            **stats,
-        }
-        return out
+        current = None  # (coef, t0, h, right) of the anchor in use, carried from chunk to chunk
+        for ts in times.chunks():
+            result = np.zeros((4, ts.size))
+            i = int(np.searchsorted(ts, t_direct, side="right"))
+            for lo in range(0, i, _DIRECT_ROWS):  # (rows x terms) temporaries, a few MiB at a time
+                hi = min(lo + _DIRECT_ROWS, i)
+                result[:, lo:hi] = _direct_float(direct_values, direct_powers, t_ref, ts[lo:hi])
+            self.counters["direct_points"] += i
+            while i < ts.size:
+                start = float(ts[i])
+                if current is not None and start <= current[3]:
+                    coef, t0, h, right = current
+                    stop = int(np.searchsorted(ts, right, side="right"))
+                else:
+                    t0, h = _anchor_place(start, times.last, self._h_nominal(start, eps, n_taylor, c), scale)
+                    coef, theta = self._anchor(terms, t0, h, eps, n_taylor, stats)
+                    if theta < 1.0 and t0 - theta * h > start * (1 + 1e-15):
+                        # the expansion does not reach back to start: a smaller interval, from start again
+                        stats["retries"] += 1
+                        scale *= max(theta * 0.8, 0.05)
+                        if scale < 1e-6:
+                            raise NumericalError("series back end: the Taylor expansion of the series does not converge")
+                        continue
+                    right = t0 + theta * h
+                    current = (coef, t0, h, right)
+                    # a new anchor always takes its first time (theta may leave it a rounding outside)
+                    stop = max(int(np.searchsorted(ts, right, side="right")), i + 1)
+                    scale = min(1.0, scale * 1.5) if theta >= 1.0 else scale * theta
+                result[:, i:stop] = _taylor_eval(coef, (ts[i:stop] - t0) / h, h)
+                i = stop
+            self.counters.update(stats)
+            self.counters["seconds"] = _time.perf_counter() - clock
+            yield result
 
     def _values_at(self, terms: _Terms, sel: np.ndarray, t0: float, prec: int) -> tuple[list, list]:
         """The selected terms of G at t0, ``v = g t0^(2k+2) t0^(-alpha j)``, as integer pairs
@@ -326,3 +347,45 @@ def _taylor_eval(coef: np.ndarray, theta: np.ndarray, h: float) -> np.ndarray:
     return out
 
 
+_DIRECT_ROWS = 4096  # times per block of the direct float64 sum (a rows x terms temporary)
+
+
+class SortedTimes(Protocol):
+    """Sorted times handed out in consecutive chunks (:class:`fpend.backends.grid.OutputGrid`
+    is one): ``chunks()`` may be walked more than once; ``last`` is the largest time."""
+
+    @property
+    def last(self) -> float: ...
+
+    def __len__(self) -> int: ...
+
+    def chunks(self) -> Iterator[np.ndarray]: ...
+
+    def last_at_most(self, bound: float) -> float | None: ...
+
+
+class _ArrayTimes:
+    """A sorted array as :class:`SortedTimes` (one chunk)."""
+
+    def __init__(self, times: np.ndarray) -> None:
+        self.times = times
+
+    @property
+    def last(self) -> float:
+        return float(self.times[-1]) if self.times.size else 0.0
+
+    def __len__(self) -> int:
+        return int(self.times.size)
+
+    def chunks(self) -> Iterator[np.ndarray]:
+        return iter([self.times])
+
+    def last_at_most(self, bound: float) -> float | None:
+        index = int(np.searchsorted(self.times, bound, side="right"))
+        return float(self.times[index - 1]) if index else None
+
+
+def _sorted_times(times: np.ndarray | SortedTimes) -> SortedTimes:
+    if hasattr(times, "chunks"):
+        return times  # type: ignore[return-value]
+    return _ArrayTimes(np.sort(np.asarray(times, dtype=float).reshape(-1)))

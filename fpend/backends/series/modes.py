@@ -6,11 +6,12 @@ Part of :mod:`fpend.backends.series`; the method is described in the package doc
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 
 import numpy as np
 
 from .common import _EPS_FLOOR, CAPUTO, DEFINITIONS, RIEMANN_LIOUVILLE, _refuse
-from .mode_series import _ModeSeries
+from .mode_series import SortedTimes, _ArrayTimes, _ModeSeries
 
 
 def _closed_harmonic(b: float, times: np.ndarray):
@@ -75,27 +76,46 @@ def _closed_stiff(a: float, b: float, times: np.ndarray, derivative: str):
 
 def _mode_functions(alpha: float, a: float, b: float, times: np.ndarray, eps: float, derivative: str, counters: list | None = None):
     """(T1, T1~, T1', T1~') of one mode: closed forms at a = 0, alpha = 0 and alpha = 1, else the series."""
+    order = np.argsort(np.asarray(times, dtype=float).reshape(-1), kind="stable")
+    sorted_times = _ArrayTimes(np.asarray(times, dtype=float).reshape(-1)[order])
+    values = next(iter(_mode_walk(alpha, a, b, sorted_times, eps, derivative, counters)), None)
+    out = tuple(np.empty(order.size) for _ in range(4))
+    if values is not None:
+        for target, value in zip(out, values):
+            target[order] = value
+    return out
+
+
+def _mode_walk(alpha: float, a: float, b: float, times: SortedTimes, eps: float, derivative: str,
+               counters: list | None = None) -> Iterator[tuple[np.ndarray, ...]]:
+    """:func:`_mode_functions` chunk by chunk of the sorted ``times``: (T1, T1~, T1', T1~') per chunk."""
     if derivative not in DEFINITIONS:
         raise ValueError(f"derivative must be one of {DEFINITIONS}")
     if not 0.0 <= alpha <= 1.0:
         raise ValueError(f"alpha must lie in [0, 1], got {alpha}")
-    if a == 0.0:
-        return _closed_harmonic(b, times)
-    if alpha == 0.0:
-        return _closed_stiff(a, b, times, derivative)
-    if alpha == 1.0:
-        return _closed_damped(a, b, times, derivative)
+    if a == 0.0 or alpha in (0.0, 1.0):
+        for chunk in times.chunks():
+            if a == 0.0:
+                yield _closed_harmonic(b, chunk)
+            elif alpha == 0.0:
+                yield _closed_stiff(a, b, chunk, derivative)
+            else:
+                yield _closed_damped(a, b, chunk, derivative)
+        return
     _require_mpmath()
     series = _ModeSeries(alpha, a, b)
-    g = series.evaluate(times, eps / max(1.0, b))
-    if counters is not None:
-        counters.append(series.counters)
-    t1tilde, d_t1tilde = g[1], g[2]
-    if derivative == CAPUTO:
-        t1, d_t1 = 1.0 - b * g[0], -b * g[1]
-    else:
-        t1, d_t1 = g[2], g[3]
-    return t1, t1tilde, d_t1, d_t1tilde
+    walk = series.walk(times, eps / max(1.0, b))
+    first = True
+    for g in walk:
+        if first and counters is not None:
+            counters.append(series.counters)  # the walk updates it in place
+        first = False
+        t1tilde, d_t1tilde = g[1], g[2]
+        if derivative == CAPUTO:
+            t1, d_t1 = 1.0 - b * g[0], -b * g[1]
+        else:
+            t1, d_t1 = g[2], g[3]
+        yield t1, t1tilde, d_t1, d_t1tilde
 
 
 def _require_mpmath() -> None:
@@ -161,6 +181,30 @@ def creep_mode_surface(
     for i, alpha in enumerate(al):
         t1[i], t1t[i], _, _ = _mode_functions(float(alpha), a, float(b), t, eps, derivative)
     return t1, t1t
+
+
+def creep_mode_surface_rows(
+    alphas: np.ndarray,
+    kinetic_ratio: float,
+    times: SortedTimes,
+    b: float = 1.0,
+    tolerance: float = 1e-10,
+    *,
+    derivative: str = RIEMANN_LIOUVILLE,
+) -> Iterator[tuple[int, int, np.ndarray, np.ndarray]]:
+    """:func:`creep_mode_surface` piece by piece, for grids too long to hold: yields
+    ``(alpha index, first time index, T1 piece, T1~ piece)``, alpha by alpha and, within one
+    alpha, chunk by chunk of the sorted ``times`` (an :class:`~fpend.backends.grid.OutputGrid`)."""
+    al = np.asarray(alphas, dtype=float).reshape(-1)
+    if np.any((al < 0) | (al > 1)):
+        raise ValueError("alphas must lie in [0, 1]")
+    a = float(kinetic_ratio) * float(b)
+    eps = _eps(tolerance)
+    for i, alpha in enumerate(al):
+        start = 0
+        for t1, t1t, _, _ in _mode_walk(float(alpha), a, float(b), times, eps, derivative):
+            yield i, start, t1, t1t
+            start += t1.size
 
 
 # ============================================================================ chains
