@@ -211,6 +211,9 @@ def simulate(
     With `backend = "auto"`, an exact route that fails numerically (see :mod:`.backends.laplace`,
     its limits) before writing anything hands over to the time stepper, and the note says so.
     """
+    clock = resources.wall_clock(run.loaded)  # limits.wall_seconds, checked in the sink and the progress
+    if clock is not None:
+        progress = clock.watch(progress)
     if run.config.ensemble is not None:
         return simulate_ensemble(run, output, progress)
     path = preflight(run, output)
@@ -224,6 +227,8 @@ def simulate(
 
         def sink(t: np.ndarray, q: np.ndarray, v: np.ndarray) -> None:
             nonlocal io_seconds, writer
+            if clock is not None and len(t):
+                clock.check(float(t[-1]))
             start = time.perf_counter()
             if writer is None:
                 writer = out.trajectory_writer(n, nodes=run.model.nodes, spherical=spatial is not None, energy=with_energy)
@@ -411,6 +416,7 @@ def surface(run: Run, output: str | os.PathLike | None = None) -> Summary:
     # streamed (README.md, "Limits"): alpha by alpha, chunk by chunk of the output times
     grid = OutputGrid(run.config.solve.t_end, run.config.solve.output_step, SURFACE_CHUNK_ROWS)
     solve_seconds = 0.0
+    clock = resources.wall_clock(run.loaded)
     with _output_file(run, path) as out:
         group = out.write_group(
             "surface",
@@ -427,12 +433,14 @@ def surface(run: Run, output: str | os.PathLike | None = None) -> Summary:
             start += times.size
         rows = series.creep_mode_surface_rows(alphas, a / b, grid, b, run.config.solve.tolerance, derivative=plan.derivative)
         while True:
-            clock = time.perf_counter()
+            began = time.perf_counter()
             piece = next(rows, None)
-            solve_seconds += time.perf_counter() - clock
+            solve_seconds += time.perf_counter() - began
             if piece is None:
                 break
             i, start, t1, t1tilde = piece
+            if clock is not None:  # the time reached in this alpha's row
+                clock.check(min(run.config.solve.t_end, run.config.solve.output_step * (start + t1.size - 1)))
             group.write("T1", start, t1, at=(i,))
             group.write("T1tilde", start, t1tilde, at=(i,))
         out.set_attrs(backend="series", solve_seconds=solve_seconds)

@@ -631,6 +631,7 @@ class LimitsConfig(_Table):
     rows: Annotated[Number, Field(gt=0)] | None = None
     file_bytes: Annotated[Number, Field(gt=0)] | None = None
     memory_bytes: Annotated[Number, Field(gt=0)] | None = None
+    wall_seconds: Annotated[Number, Field(gt=0)] | None = None  # off unless given
 
 
 class Config(_Table):

@@ -72,6 +72,13 @@ class NumericalError(FpendError):
     exit_code = EXIT_NUMERICAL
 
 
+class LimitExceeded(FpendError):
+    """A run went past ``limits.wall_seconds`` and was stopped (exit 3, nothing written). Not a
+    NumericalError: ``backend = "auto"`` must not retry it on the time stepper."""
+
+    exit_code = EXIT_NUMERICAL
+
+
 class Interrupted(FpendError):
     """Ctrl-C or SIGTERM stopped a run that keeps what it did (a sweep: finish it with --resume)."""
 

@@ -189,14 +189,25 @@ def atomic_write(target: Path, suffix: str = "") -> Iterator[Path]:
         yield tmp_path
         apply_default_mode(tmp_path)
         os.replace(tmp_path, target)
-    except OSError as err:
+    except (OSError, RuntimeError) as err:
         _unlink(tmp_path)
+        if isinstance(err, RuntimeError) and not is_write_failure(err):
+            raise
         raise as_write_error(target, err) from None
     except BaseException as err:
         if isinstance(err, Terminated):
             acknowledge_termination()  # the cleanup below must not be interrupted again
         _unlink(tmp_path)
         raise
+
+
+def is_write_failure(err: BaseException) -> bool:
+    """An OSError, or the RuntimeError HDF5 raises through h5py (h5netcdf, xarray) when it cannot
+    flush: a full disk or an I/O error while writing."""
+    if isinstance(err, OSError):
+        return True
+    text = str(err)
+    return isinstance(err, RuntimeError) and ("write failed" in text or "errno = 28" in text)
 
 
 def _os_reason(err: BaseException) -> str:
