@@ -203,3 +203,27 @@ def test_series_cost_refusal_is_located(tmp_path):
     assert code == 2 and stderr.splitlines() == [
         stderr.splitlines()[0]] and f"cfg.toml:{line}: solve.backend: series back end: the series would need" in stderr
     assert not (tmp_path / "o.h5").exists()
+
+
+def test_wall_seconds_refuses_up_front_what_its_steps_alone_exceed():
+    err = refused(BASE, ["limits.wall_seconds=60", "solve.t_end=1000", "solve.dt=1e-6", "limits.steps=1e20"],
+                  "--set solve.t_end: the run would need 1e+09 steps, at least 100 s (limit limits.wall_seconds = 60 s")
+    assert "raise limits.wall_seconds" in str(err)
+    # the same run without the limit is refused only by limits.steps, and with a generous one not at all
+    loaded = parse_config_text(BASE, "cfg.toml", ["limits.wall_seconds=1000", "solve.t_end=1000", "solve.dt=1e-6",
+                                                  "limits.steps=1e20", "limits.rows=1e20"])
+    assert resources.check(loaded, "simulate", "timestep").steps == pytest.approx(1e9)
+
+
+def test_wall_seconds_stops_a_long_run_exit_3_nothing_written(tmp_path):
+    from test_cli import LONG
+
+    out = tmp_path / "long.h5"
+    # 5e6 steps: not refused up front (at least 0.5 s), but far longer than 1 s on any machine
+    text = LONG.replace("t_end = 1e6", "t_end = 5000.0") + "\n[limits]\nwall_seconds = 1.0\n"
+    code, stderr = cli(tmp_path, text, "simulate", "-o", str(out), "-q")
+    assert code == 3, stderr
+    (line,) = stderr.splitlines()
+    assert line.startswith("fpend: error: the run took longer than limits.wall_seconds = 1 s and was stopped at t = ")
+    assert "nothing was written" in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cfg.toml"]

@@ -204,6 +204,22 @@ def test_full_disk_exit_3_old_file_intact_no_temp(tiny_disk, tmp_path):
     assert files_in(tiny_disk) == {"out.h5", "fill"}
 
 
+def test_netcdf_export_onto_a_full_disk_exit_3_old_file_intact_no_temp(tiny_disk, tmp_path):
+    import h5netcdf, xarray  # noqa: F401, E401 - test dependencies (tests/test_export.py): a missing one fails
+    (tmp_path / "cfg.toml").write_text(BASE.replace("t_end = 0.2", "t_end = 200.0").replace(
+        "output_dt = 0.02", "output_dt = 0.01"))  # 20001 rows: 0.8 MB of NetCDF, more than the disk has left
+    assert fpend_cmd("simulate", "cfg.toml", "-o", "run.h5", cwd=tmp_path).returncode == 0
+    old = tiny_disk / "run.nc"
+    old.write_text("the old export")
+    (tiny_disk / "fill").write_bytes(b"\0" * 400_000)
+    for target in (old, tiny_disk / "new.nc"):
+        proc = fpend_cmd("export", "run.h5", "--format", "netcdf", "-o", str(target), cwd=tmp_path)
+        assert proc.returncode == 3, (proc.returncode, proc.stderr)  # not 1 (h5py's RuntimeError), not 139
+        assert "no space left" in one_line(proc.stderr)
+        assert old.read_text() == "the old export"
+        assert files_in(tiny_disk) == {"run.nc", "fill"}
+
+
 # ---------------------------------------------------------------------------- damaged files
 
 
