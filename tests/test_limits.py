@@ -227,3 +227,41 @@ def test_wall_seconds_stops_a_long_run_exit_3_nothing_written(tmp_path):
     assert line.startswith("fpend: error: the run took longer than limits.wall_seconds = 1 s and was stopped at t = ")
     assert "nothing was written" in line
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cfg.toml"]
+
+
+NO_MASS = "\n".join(line for line in BASE.splitlines() if not line.startswith("mass")) + "\n"
+SURFACE = (CONFIGS / "surface_ratio_1.toml").read_text()
+
+
+@pytest.mark.parametrize("text, argv, fragment", [
+    # issue 14's reproducers, as a user types them: exit 2, one line at the right place, no file
+    (SURFACE, ["simulate", "--set", "solve.t_end=1e-300"], "cfg.toml: --set solve.t_end: must be in [1e-12"),
+    (SURFACE, ["surface", "--set", "solve.t_end=1e-300"], "cfg.toml: --set solve.t_end: must be in [1e-12"),
+    (BASE, ["simulate", "--set", "solve.dt=1e-12", "--set", "solve.t_end=1000"],
+     "cfg.toml: --set solve.t_end: the run would need 1e+15 steps (limit 1e+10; set by solve.t_end / solve.dt)"),
+    (BASE, ["simulate", "--set", "solve.t_end=1e300"], "cfg.toml: --set solve.t_end: must be in"),
+    (BASE, ["simulate", "--set", "solve.dt=1e-300"], "cfg.toml: --set solve.dt: must be in"),
+    (BASE, ["simulate", "--set", "system.pendula=10000000"], "cfg.toml: --set system.pendula: must be <= 1e+06"),
+    (SURFACE, ["surface", "--set", "surface.alpha_count=1000000000"], "cfg.toml: --set surface.alpha_count: must be <="),
+    (NO_MASS, ["validate", "--set", "system.mass.1=2.0"], "cfg.toml: --set system.mass"),
+])
+def test_issue_reproducers_through_the_cli(tmp_path, text, argv, fragment):
+    out = [] if argv[0] == "validate" else ["-o", str(tmp_path / "out.h5")]
+    code, stderr = cli(tmp_path, text, argv[0], *argv[1:], *out)
+    assert code == 2, stderr
+    lines = stderr.splitlines()  # one located line per error; pendula = 1e7 also makes angle's length wrong
+    assert len(lines) == 1 or "pendula" in fragment, stderr
+    assert all(line.startswith("fpend: error: ") for line in lines), stderr
+    assert any(fragment in line for line in lines), stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cfg.toml"]
+
+
+def test_unusable_config_files_are_one_line(tmp_path):
+    (tmp_path / "folder.toml").mkdir()
+    (tmp_path / "binary.toml").write_bytes(b"\xff\xfe[system]\n")
+    for name, fragment in (("folder.toml", "is a directory"), ("binary.toml", "not UTF-8"),
+                           ("missing.toml", "missing.toml")):
+        result = CliRunner().invoke(app, ["validate", str(tmp_path / name)])
+        assert result.exit_code == 2, result.stderr
+        (line,) = result.stderr.splitlines()
+        assert line.startswith("fpend: error: ") and fragment in line, line
