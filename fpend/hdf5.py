@@ -23,7 +23,14 @@ import numpy as np
 import fpend
 from fpend import outputs
 from fpend.errors import NumericalError, UsageError
-from fpend.result import ModeQuantity, Modes, Streamed, SystemTable, Trajectory, normalize_shapes
+from fpend.result import (
+    ModeQuantity,
+    Modes,
+    Streamed,
+    SystemTable,
+    Trajectory,
+    normalize_shapes,
+)
 
 __all__ = [
     "FileContents",

@@ -14,10 +14,16 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from test_cli import BASE, LONG, files_in, fpend_cmd, one_line
 
 from fpend.errors import UsageError
-from fpend.outputs import check_name, check_target, is_temp_name, remove_stale_temps, temp_prefix
-from test_cli import BASE, LONG, files_in, fpend_cmd, one_line
+from fpend.outputs import (
+    check_name,
+    check_target,
+    is_temp_name,
+    remove_stale_temps,
+    temp_prefix,
+)
 
 # ---------------------------------------------------------------------------- the policy itself
 
@@ -205,7 +211,8 @@ def test_full_disk_exit_3_old_file_intact_no_temp(tiny_disk, tmp_path):
 
 
 def test_netcdf_export_onto_a_full_disk_exit_3_old_file_intact_no_temp(tiny_disk, tmp_path):
-    import h5netcdf, xarray  # noqa: F401, E401 - test dependencies (tests/test_export.py): a missing one fails
+    import h5netcdf  # noqa: F401 - test dependencies (tests/test_export.py): a missing one fails
+    import xarray  # noqa: F401
     (tmp_path / "cfg.toml").write_text(BASE.replace("t_end = 0.2", "t_end = 200.0").replace(
         "output_dt = 0.02", "output_dt = 0.01"))  # 20001 rows: 0.8 MB of NetCDF, more than the disk has left
     assert fpend_cmd("simulate", "cfg.toml", "-o", "run.h5", cwd=tmp_path).returncode == 0

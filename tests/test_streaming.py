@@ -136,13 +136,13 @@ def test_streamed_group_refuses_non_finite_values_naming_the_time(tmp_path):
     from fpend.hdf5 import OutputFile
     from fpend.result import Streamed
 
-    with pytest.raises(NumericalError, match=r"not finite \(NaN or inf\) at t = 0.3 s"):
-        with OutputFile(tmp_path / "out.h5", "") as out:
-            group = out.write_group("surface", {"alpha": (np.array([0.5, 0.7]), "1"), "time": (Streamed(4), "s")},
-                                    {"T1": (("alpha", "time"), None, "1")})
-            group.write("time", 0, np.array([0.0, 0.1, 0.2, 0.3]))
-            group.write("T1", 0, np.ones(4), at=(0,))
-            group.write("T1", 2, np.array([1.0, np.inf]), at=(1,))
+    with pytest.raises(NumericalError, match=r"not finite \(NaN or inf\) at t = 0.3 s"), \
+            OutputFile(tmp_path / "out.h5", "") as out:
+        group = out.write_group("surface", {"alpha": (np.array([0.5, 0.7]), "1"), "time": (Streamed(4), "s")},
+                                {"T1": (("alpha", "time"), None, "1")})
+        group.write("time", 0, np.array([0.0, 0.1, 0.2, 0.3]))
+        group.write("T1", 0, np.ones(4), at=(0,))
+        group.write("T1", 2, np.array([1.0, np.inf]), at=(1,))
     assert list(tmp_path.iterdir()) == []
 
 

@@ -141,7 +141,7 @@ class OutputGrid:
             return float(self.t_end)
         if bound < 0.0:
             return None
-        k = min(int(math.floor(bound / self.output_dt)), total - 2)
+        k = min(math.floor(bound / self.output_dt), total - 2)
         while k >= 0 and self.output_dt * k > bound:
             k -= 1
         while k + 1 <= total - 2 and self.output_dt * (k + 1) <= bound:
