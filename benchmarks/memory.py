@@ -8,7 +8,9 @@ from getrusage(RUSAGE_CHILDREN).ru_maxrss of a one-child wrapper. The models are
 rows dominate: one linear pendulum with a spring to the wall (timestep, modal; output_dt = dt, so
 the stepper takes one step per row), one creep pendulum (series, and its creep-mode surface at
 one alpha). For the series and the surface t_end is fixed (2 s) and output_dt shrinks with the
-rows, so the series' own work is the same for both sizes and only the rows differ. Prints peak
+rows, so the series' own work is the same for both sizes and only the rows differ. A run of
+1,000 rows before each case warms the compiled kernel's cache (else the first measured run also
+holds the compiler). Prints peak
 MiB for both sizes, the ratio, the wall time of each child, and PASS when the large run stays
 within 1.3x of the small one.
 """
@@ -71,6 +73,9 @@ def main() -> None:
         folder = Path(scratch)
         print(f"{'case':10s} {'rows':>10s} {'peak MiB':>9s} {'rows':>10s} {'peak MiB':>9s} {'ratio':>6s}")
         for case in args.cases.split(","):
+            # untimed: a first run fills the compiled kernel's cache (numba's, keyed by the source
+            # path), so that neither measured run pays for compiling
+            peak_mib(*config(case, 1e3), folder)
             small, rc_small, s_small = peak_mib(*config(case, args.rows_small), folder)
             large, rc_large, s_large = peak_mib(*config(case, args.rows_large), folder)
             ratio = large / small
