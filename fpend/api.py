@@ -354,9 +354,13 @@ def _modes_and_relaxation(run: Run) -> tuple[Modes, np.ndarray]:
     from .model import frozen
 
     model = frozen(run.model)  # temperatures at their means, loads off
-    if is_dissipative(model) and not model.nodes:
-        return dissipative_modes(model, run.config.solve.tolerance)
-    return elastic_modes(model), np.zeros(0)
+    try:
+        if is_dissipative(model) and not model.nodes:
+            return dissipative_modes(model, run.config.solve.tolerance)
+        return elastic_modes(model), np.zeros(0)
+    except np.linalg.LinAlgError as err:  # LAPACK gave up (ggev, SVD): a numerical failure, exit 3
+        raise NumericalError(f"the eigenvalue problem of the modes could not be solved ({err}); "
+                             "values that span many orders of magnitude can cause this") from None
 
 
 def modes(run: Run, output: str | os.PathLike | None = None) -> Summary:

@@ -265,3 +265,17 @@ def test_unusable_config_files_are_one_line(tmp_path):
         assert result.exit_code == 2, result.stderr
         (line,) = result.stderr.splitlines()
         assert line.startswith("fpend: error: ") and fragment in line, line
+
+
+def test_a_lapack_failure_in_modes_is_exit_3_one_line(tmp_path, monkeypatch):
+    import fpend.api
+
+    def failing(model):
+        raise np.linalg.LinAlgError("ggev did not converge")
+
+    monkeypatch.setattr(fpend.api, "elastic_modes", failing)
+    code, stderr = cli(tmp_path, BASE, "modes", "-o", str(tmp_path / "m.h5"))
+    assert code == 3, stderr
+    assert stderr.splitlines() == ["fpend: error: the eigenvalue problem of the modes could not be solved "
+                                   "(ggev did not converge); values that span many orders of magnitude can cause this"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cfg.toml"]
