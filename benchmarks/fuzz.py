@@ -4,14 +4,17 @@
 
 The same property as tests/test_fuzz.py (tests/fuzz_configs.py: exit 0, 2 or 3 only; one stderr
 line and no file on 2 and 3; no NaN/inf in a file written with exit 0), run in process. A run
-that takes over 120 s counts as a hang: faulthandler prints where it is and the fuzz stops.
-Prints the exit-status counts, the commands, and the wall time.
+that takes over 120 s counts as a hang: faulthandler prints where it is and the fuzz stops
+(FPEND_FUZZ_HANG=SECONDS sets another bound: on a machine loaded many times over its cores, a
+first call that compiles a kernel can take minutes of wall time without hanging). Prints the
+running counts every 250 configs, then the exit-status counts, the commands, and the wall time.
 """
 
 from __future__ import annotations
 
 import collections
 import faulthandler
+import os
 import sys
 import time
 from pathlib import Path
@@ -22,7 +25,7 @@ from hypothesis import HealthCheck, given, seed, settings  # noqa: E402
 
 from fuzz_configs import check_run, commands, config, to_toml  # noqa: E402
 
-HANG_SECONDS = 120
+HANG_SECONDS = float(os.environ.get("FPEND_FUZZ_HANG", "120"))
 
 
 def main() -> None:
@@ -52,6 +55,9 @@ def main() -> None:
             slowest[:] = [took, f"{command}: {text!r}"[:300]]
         codes[code] += 1
         per_command[(command, code)] += 1
+        if sum(codes.values()) % 250 == 0:
+            print(f"... {sum(codes.values())} configs, exit statuses {dict(sorted(codes.items(), key=str))}, "
+                  f"slowest {slowest[0]:.1f} s", flush=True)
 
     start = time.perf_counter()
     run()
