@@ -203,3 +203,80 @@ def test_series_cost_refusal_is_located(tmp_path):
     assert code == 2 and stderr.splitlines() == [
         stderr.splitlines()[0]] and f"cfg.toml:{line}: solve.backend: series back end: the series would need" in stderr
     assert not (tmp_path / "o.h5").exists()
+
+
+def test_wall_seconds_refuses_up_front_what_its_steps_alone_exceed():
+    err = refused(BASE, ["limits.wall_seconds=60", "solve.t_end=1000", "solve.dt=1e-6", "limits.steps=1e20"],
+                  "--set solve.t_end: the run would need 1e+09 steps, at least 100 s (limit limits.wall_seconds = 60 s")
+    assert "raise limits.wall_seconds" in str(err)
+    # the same run without the limit is refused only by limits.steps, and with a generous one not at all
+    loaded = parse_config_text(BASE, "cfg.toml", ["limits.wall_seconds=1000", "solve.t_end=1000", "solve.dt=1e-6",
+                                                  "limits.steps=1e20", "limits.rows=1e20"])
+    assert resources.check(loaded, "simulate", "timestep").steps == pytest.approx(1e9)
+
+
+def test_wall_seconds_stops_a_long_run_exit_3_nothing_written(tmp_path):
+    from test_cli import LONG
+
+    out = tmp_path / "long.h5"
+    # 5e6 steps: not refused up front (at least 0.5 s), but far longer than 1 s on any machine
+    text = LONG.replace("t_end = 1e6", "t_end = 5000.0") + "\n[limits]\nwall_seconds = 1.0\n"
+    code, stderr = cli(tmp_path, text, "simulate", "-o", str(out), "-q")
+    assert code == 3, stderr
+    (line,) = stderr.splitlines()
+    assert line.startswith("fpend: error: the run took longer than limits.wall_seconds = 1 s and was stopped at t = ")
+    assert "nothing was written" in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cfg.toml"]
+
+
+NO_MASS = "\n".join(line for line in BASE.splitlines() if not line.startswith("mass")) + "\n"
+SURFACE = (CONFIGS / "surface_ratio_1.toml").read_text()
+
+
+@pytest.mark.parametrize("text, argv, fragment", [
+    # issue 14's reproducers, as a user types them: exit 2, one line at the right place, no file
+    (SURFACE, ["simulate", "--set", "solve.t_end=1e-300"], "cfg.toml: --set solve.t_end: must be in [1e-12"),
+    (SURFACE, ["surface", "--set", "solve.t_end=1e-300"], "cfg.toml: --set solve.t_end: must be in [1e-12"),
+    (BASE, ["simulate", "--set", "solve.dt=1e-12", "--set", "solve.t_end=1000"],
+     "cfg.toml: --set solve.t_end: the run would need 1e+15 steps (limit 1e+10; set by solve.t_end / solve.dt)"),
+    (BASE, ["simulate", "--set", "solve.t_end=1e300"], "cfg.toml: --set solve.t_end: must be in"),
+    (BASE, ["simulate", "--set", "solve.dt=1e-300"], "cfg.toml: --set solve.dt: must be in"),
+    (BASE, ["simulate", "--set", "system.pendula=10000000"], "cfg.toml: --set system.pendula: must be <= 1e+06"),
+    (SURFACE, ["surface", "--set", "surface.alpha_count=1000000000"], "cfg.toml: --set surface.alpha_count: must be <="),
+    (NO_MASS, ["validate", "--set", "system.mass.1=2.0"], "cfg.toml: --set system.mass"),
+])
+def test_issue_reproducers_through_the_cli(tmp_path, text, argv, fragment):
+    out = [] if argv[0] == "validate" else ["-o", str(tmp_path / "out.h5")]
+    code, stderr = cli(tmp_path, text, argv[0], *argv[1:], *out)
+    assert code == 2, stderr
+    lines = stderr.splitlines()  # one located line per error; pendula = 1e7 also makes angle's length wrong
+    assert len(lines) == 1 or "pendula" in fragment, stderr
+    assert all(line.startswith("fpend: error: ") for line in lines), stderr
+    assert any(fragment in line for line in lines), stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cfg.toml"]
+
+
+def test_unusable_config_files_are_one_line(tmp_path):
+    (tmp_path / "folder.toml").mkdir()
+    (tmp_path / "binary.toml").write_bytes(b"\xff\xfe[system]\n")
+    for name, fragment in (("folder.toml", "is a directory"), ("binary.toml", "not UTF-8"),
+                           ("missing.toml", "missing.toml")):
+        result = CliRunner().invoke(app, ["validate", str(tmp_path / name)])
+        assert result.exit_code == 2, result.stderr
+        (line,) = result.stderr.splitlines()
+        assert line.startswith("fpend: error: ") and fragment in line, line
+
+
+def test_a_lapack_failure_in_modes_is_exit_3_one_line(tmp_path, monkeypatch):
+    import fpend.backends.modal
+
+    def failing(model):
+        raise np.linalg.LinAlgError("ggev did not converge")
+
+    # api imports the modal functions when a command needs them (start-up): patched at their home
+    monkeypatch.setattr(fpend.backends.modal, "elastic_modes", failing)
+    code, stderr = cli(tmp_path, BASE, "modes", "-o", str(tmp_path / "m.h5"))
+    assert code == 3, stderr
+    assert stderr.splitlines() == ["fpend: error: the eigenvalue problem of the modes could not be solved "
+                                   "(ggev did not converge); values that span many orders of magnitude can cause this"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cfg.toml"]

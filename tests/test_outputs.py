@@ -14,10 +14,16 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from test_cli import BASE, LONG, files_in, fpend_cmd, one_line
 
 from fpend.errors import UsageError
-from fpend.outputs import check_name, check_target, is_temp_name, remove_stale_temps, temp_prefix
-from test_cli import BASE, LONG, files_in, fpend_cmd, one_line
+from fpend.outputs import (
+    check_name,
+    check_target,
+    is_temp_name,
+    remove_stale_temps,
+    temp_prefix,
+)
 
 # ---------------------------------------------------------------------------- the policy itself
 
@@ -202,6 +208,23 @@ def test_full_disk_exit_3_old_file_intact_no_temp(tiny_disk, tmp_path):
     proc = fpend_cmd("plot", "small.h5", "-o", str(tiny_disk / "fig.png"), cwd=tmp_path)
     assert proc.returncode == 3 and "no space left" in one_line(proc.stderr)
     assert files_in(tiny_disk) == {"out.h5", "fill"}
+
+
+def test_netcdf_export_onto_a_full_disk_exit_3_old_file_intact_no_temp(tiny_disk, tmp_path):
+    import h5netcdf  # noqa: F401 - test dependencies (tests/test_export.py): a missing one fails
+    import xarray  # noqa: F401
+    (tmp_path / "cfg.toml").write_text(BASE.replace("t_end = 0.2", "t_end = 200.0").replace(
+        "output_dt = 0.02", "output_dt = 0.01"))  # 20001 rows: 0.8 MB of NetCDF, more than the disk has left
+    assert fpend_cmd("simulate", "cfg.toml", "-o", "run.h5", cwd=tmp_path).returncode == 0
+    old = tiny_disk / "run.nc"
+    old.write_text("the old export")
+    (tiny_disk / "fill").write_bytes(b"\0" * 400_000)
+    for target in (old, tiny_disk / "new.nc"):
+        proc = fpend_cmd("export", "run.h5", "--format", "netcdf", "-o", str(target), cwd=tmp_path)
+        assert proc.returncode == 3, (proc.returncode, proc.stderr)  # not 1 (h5py's RuntimeError), not 139
+        assert "no space left" in one_line(proc.stderr)
+        assert old.read_text() == "the old export"
+        assert files_in(tiny_disk) == {"run.nc", "fill"}
 
 
 # ---------------------------------------------------------------------------- damaged files

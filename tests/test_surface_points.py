@@ -74,11 +74,10 @@ def test_a_failing_row_fails_the_surface_with_its_alpha(tmp_path, monkeypatch):
     def failing(task):
         return executors.PointOutcome(task.point, 3, "the series did not converge")
 
-    monkeypatch.setattr(executors, "run_point", failing)
-    monkeypatch.setattr(executors.InProcessExecutor, "run",
-                        lambda self, tasks, window, function=None: (failing(t) for t in tasks))
+    # the pooled route (workers > 1: one sweep point per alpha); in one process rows are streamed
+    monkeypatch.setattr(executors, "map_points", lambda tasks, workers: (failing(t) for t in tasks))
     with pytest.raises(api.NumericalError, match=r"did not converge \(surface alpha = 0\)"):
-        api.surface(run, tmp_path / "s.h5")
+        api.surface(run, tmp_path / "s.h5", workers=2)
     assert not (tmp_path / "s.h5").exists()
 
 

@@ -17,6 +17,9 @@ from __future__ import annotations
 from .groups import GroupWriters
 from .output_file import OutputFile
 from .reading import FileContents, read_file, read_time_table
+from fpend.result import Streamed
+
+from .streamed import STREAM_ROWS, StreamedGroup
 from .snapshot import GroupSnapshot, Snapshot, Variable, read_snapshot
 from .sweep_file import SweepFile
 from .trajectory import TrajectoryWriter
@@ -31,7 +34,10 @@ __all__ = [
     "GroupSnapshot",
     "GroupWriters",
     "OutputFile",
+    "STREAM_ROWS",
     "Snapshot",
+    "Streamed",
+    "StreamedGroup",
     "SweepFile",
     "TrajectoryWriter",
     "Variable",

@@ -10,8 +10,9 @@ import h5py
 import numpy as np
 
 from fpend.errors import NumericalError
-from fpend.result import Modes, SystemTable, normalize_shapes
+from fpend.result import Modes, Streamed, SystemTable, normalize_shapes
 
+from .streamed import STREAM_ROWS, StreamedGroup
 from .values import MODES, SYSTEM, _data_array, _refuse_non_finite, _set_attrs, _unpack
 
 
@@ -169,20 +170,32 @@ class GroupWriters:
         coords: Mapping[str, tuple],
         data_vars: Mapping[str, tuple],
         attrs: Mapping[str, Any] | None = None,
-    ) -> None:
+    ) -> StreamedGroup:
         """Write an xarray-style group.
 
         ``coords``: name -> ``(values, units)`` (1-D, the name is its dimension);
         ``data_vars``: name -> ``(dims, values, units)``; either may carry a 4th item, a dict of
         extra attributes (e.g. ``long_name``). Every dim of a data var must be a coord.
         Complex values are refused: store ``NAME_real`` and ``NAME_imag``.
+
+        Values that come in pieces (README.md, "Limits": output is streamed) are left out: a
+        coord given as :class:`Streamed` and a data var whose values are None (its last dim that
+        coord) are allocated here and filled through the returned :class:`StreamedGroup`.
         """
         if name in self.h5:
             raise ValueError(f"the file already holds /{name}")
         group = self.h5.create_group(name, track_order=True)
         scales: dict[str, h5py.Dataset] = {}
+        streamed: dict[str, h5py.Dataset] = {}
         for cname, spec in coords.items():
             values, units, extra = _unpack(cname, spec, 2)
+            if isinstance(values, Streamed):
+                ds = group.create_dataset(cname, shape=(values.length,), dtype="f8",
+                                          chunks=(max(1, min(values.length, STREAM_ROWS)),))
+                _set_attrs(ds, {"units": str(units), **extra})
+                ds.make_scale(cname)
+                scales[cname] = streamed[cname] = ds
+                continue
             arr = _data_array(cname, values)
             if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
                 raise NumericalError(f"/{name}/{cname}: coordinate values are not finite; nothing was written")
@@ -197,6 +210,17 @@ class GroupWriters:
                 raise ValueError(f"{name}/{vname}: name used by a coord")
             dims, values, units, extra = _unpack(vname, spec, 3)
             dims = (dims,) if isinstance(dims, str) else tuple(dims)
+            if values is None:  # filled later, through StreamedGroup.write
+                if not dims or dims[-1] not in streamed or any(d not in scales for d in dims):
+                    raise ValueError(f"{name}/{vname}: a streamed variable needs coords, the last one streamed")
+                shape = tuple(scales[d].shape[0] for d in dims)
+                ds = group.create_dataset(vname, shape=shape, dtype="f8",
+                                          chunks=(*(1 for _ in shape[:-1]), max(1, min(shape[-1], STREAM_ROWS))))
+                _set_attrs(ds, {"units": str(units), **extra})
+                for axis, dim in enumerate(dims):
+                    ds.dims[axis].attach_scale(scales[dim])
+                streamed[vname] = ds
+                continue
             arr = _data_array(vname, values)
             if arr.ndim != len(dims):
                 raise ValueError(f"{name}/{vname}: {arr.ndim}-D values for dims {dims}")
@@ -217,3 +241,4 @@ class GroupWriters:
                 ds.dims[axis].attach_scale(scales[dim])
         if attrs:
             _set_attrs(group, attrs)
+        return StreamedGroup(name, streamed)
