@@ -143,15 +143,19 @@ import json, resource, subprocess, sys, time
 start = time.perf_counter()
 proc = subprocess.run(sys.argv[1:], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 seconds = time.perf_counter() - start
-peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+peak = usage.ru_maxrss
 print(json.dumps({"seconds": seconds, "peak_kib": peak, "returncode": proc.returncode,
+                  "cpu_seconds": usage.ru_utime + usage.ru_stime,
                   "stdout": proc.stdout.decode(errors="replace")[-4000:],
                   "stderr": proc.stderr.decode(errors="replace")[-4000:]}))
 """
 
 
 def timed_command(cmd: list[str], timeout: float | None = None) -> dict:
-    """Wall time of ``cmd`` as a whole process, timed from outside, and its peak memory (MiB).
+    """Wall time of ``cmd`` as a whole process, timed from outside, its CPU time (user + system,
+    ``cpu_seconds``: less sensitive than wall time to other processes sharing the cores) and its
+    peak memory (MiB).
 
     A fresh wrapper interpreter starts ``cmd`` as its only child, so ``RUSAGE_CHILDREN`` is the
     peak of that one process. Raises ChildError when the command fails.
@@ -234,11 +238,12 @@ def chain_angles(n: int, amplitude: float = 0.1) -> list[float]:
 
 
 def creep_chain(n: int, steps: int, *, dt: float = 1e-3, history: str = "soe", output_samples: int | None = 100,
-                output_dt: float | None = None, alpha: float = 0.5) -> dict:
-    """The scaling chain: n pendula, unit mass/length/arm, linear gravity g = 1, a spring
-    (c = 0.5) and a Riemann-Liouville creep element (c_alpha = 0.6, alpha) on every link,
-    t_end = steps * dt. A free chain; n = 1 has no pendulum-pendulum link, so it is linked to
-    the wall (``ends = "fixed-free"``) to carry the elements at all."""
+                output_dt: float | None = None, alpha: float = 0.5, gravity_model: str = "linear") -> dict:
+    """The scaling chain: n pendula, unit mass/length/arm, gravity g = 1 (``gravity_model``
+    linear, or exact: a Newton solve every step), a spring (c = 0.5) and a Riemann-Liouville
+    creep element (c_alpha = 0.6, alpha) on every link, t_end = steps * dt. A free chain; n = 1
+    has no pendulum-pendulum link, so it is linked to the wall (``ends = "fixed-free"``) to carry
+    the elements at all."""
     t_end = steps * dt
     solve: dict = {"backend": "timestep", "t_end": t_end, "dt": dt, "history": history}
     if output_dt is not None:
@@ -247,7 +252,7 @@ def creep_chain(n: int, steps: int, *, dt: float = 1e-3, history: str = "soe", o
         solve["output_dt"] = max(dt, t_end / output_samples)
     return {
         "title": f"benchmark creep chain n={n}",
-        "system": {"pendula": n, "mass": 1.0, "length": 1.0, "gravity": 1.0, "gravity_model": "linear",
+        "system": {"pendula": n, "mass": 1.0, "length": 1.0, "gravity": 1.0, "gravity_model": gravity_model,
                    "ends": "free" if n > 1 else "fixed-free"},
         "element": [
             {"kind": "spring", "arm": 1.0, "stiffness": 0.5},
@@ -352,15 +357,18 @@ def build(config: dict):
 
 
 def integrate_once(model, options, compiled: bool = True):
-    """One integrate() run with a sink keeping the output; (seconds, counters, t, q)."""
+    """One integrate() run with a sink keeping the output; (seconds, counters, t, q); the run's
+    CPU time (process time) is in ``counters["cpu_seconds"]``."""
     import numpy as np
 
     from fpend.backends.timestep import integrate
 
     chunks: list = []
     start = time.perf_counter()
+    cpu_start = time.process_time()
     counters = integrate(model, options, lambda t, q, v: chunks.append((t, q)), compiled=compiled)
     seconds = time.perf_counter() - start
+    counters = {**counters, "cpu_seconds": time.process_time() - cpu_start}
     t = np.concatenate([c[0] for c in chunks])
     q = np.concatenate([c[1] for c in chunks])
     return seconds, counters, t, q
@@ -424,6 +432,7 @@ def measure_case(config: dict, budget: float | None = None, probe_steps: int | N
             return result
     seconds, counters, t, q = integrate_once(model, options, compiled)
     times = [seconds]
+    cpu = [counters["cpu_seconds"]]
     if save:
         np.savez(save, t=t, q=q)
     del t, q
@@ -431,9 +440,11 @@ def measure_case(config: dict, budget: float | None = None, probe_steps: int | N
     if budget is not None and repeats is None:
         count = max(3, min(count, int(budget // max(seconds, 1e-9))))
     for _ in range(count - 1):
-        times.append(integrate_once(model, options, compiled)[0])
+        seconds, more, _, _ = integrate_once(model, options, compiled)
+        times.append(seconds)
+        cpu.append(more["cpu_seconds"])
     result.update(skipped=False, seconds=times, median=median(times), steps=counters["steps"],
-                  min_step=counters.get("min_step"))
+                  min_step=counters.get("min_step"), cpu_seconds=cpu, cpu_median=median(cpu))
     return result
 
 
@@ -451,16 +462,18 @@ def numpy_soe(n: int, nodes: int, steps: int, repeats: int = 3) -> dict:
     w_old = w_new = 0.5 * h * decay
     weights = rng.random(nodes)
     x_old, x_new = rng.standard_normal(n), rng.standard_normal(n)
-    times = []
+    times, cpu = [], []
     for _ in range(repeats):
         U = np.zeros((n, nodes))
         start = time.perf_counter()
+        cpu_start = time.process_time()
         for _ in range(steps):
             U = decay * U + w_old * x_old[:, None] + w_new * x_new[:, None]
             hist = U @ weights
         times.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - cpu_start)
     assert np.all(np.isfinite(hist))
-    return {"seconds": times, "median": median(times), "steps": steps}
+    return {"seconds": times, "median": median(times), "steps": steps, "cpu_seconds": cpu, "cpu_median": median(cpu)}
 
 
 # ---- output ---------------------------------------------------------------------------------

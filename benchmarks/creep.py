@@ -10,7 +10,9 @@
    n = 1, 100, 1000, 10000 pendula and N = 1e4, 1e5, 1e6 steps through fpend's SOE mode (the
    compiled path), the full-history mode (O(N^2)) for N <= 2e4 and n <= 100, and beside them a
    bare numpy SOE update loop of size (n, 50).
-3. Acceptance checks (PASS/FAIL lines).
+3. Acceptance runs of `fpend simulate` (n = 1000 chain, linear and exact gravity, 2e4 / 6e4 steps
+   against the numpy loop), 4. cost per step at n = 10,000 against n = 1000, and the acceptance
+   checks (PASS/FAIL lines; wall-time ratios, with CPU-time ratios beside them).
 
 Times are medians of >= 3 runs (more when a run is short). Each case runs in a fresh
 subprocess whose peak resident memory (VmHWM) is the "peak MiB" column.
@@ -42,13 +44,15 @@ NUMPY_NODES = 50
 SETTINGS = {
     # reference cases, scaling grid, per-case budget (s, for all runs of one case), acceptance repeats
     "quick": dict(refs=["C_n3", "A_r1_al0.50", "B_1"], ns=[1, 100, 1000], steps=[10_000], budget=15.0,
-                  full_n=[1], accept_runs=1, memory_steps=60_000, extra_steps=[], deadline=40.0),
+                  full_n=[1], accept_runs=1, memory_steps=60_000, extra_steps=[], deadline=40.0,
+                  size_steps=2_000, size_runs=1),
     "default": dict(refs=["C_n3", "C_n5", "C_n10", "A_*", "B_*", "AC_*", "C_n5C"], ns=[1, 100, 1000, 10_000],
-                    steps=[10_000, 100_000, 1_000_000], budget=120.0, full_n=[1, 100], accept_runs=5,
-                    memory_steps=200_000, extra_steps=[], deadline=420.0),
+                    steps=[10_000, 100_000, 1_000_000], budget=120.0, full_n=[1, 100], accept_runs=3,
+                    memory_steps=200_000, extra_steps=[], deadline=420.0, size_steps=10_000, size_runs=3),
     "full": dict(refs=["C_n3", "C_n5", "C_n10", "A_*", "B_*", "AC_*", "C_n5C"], ns=[1, 100, 1000, 10_000],
                  steps=[10_000, 100_000, 1_000_000], budget=float("inf"), full_n=[1, 100], accept_runs=5,
-                 memory_steps=200_000, extra_steps=[FULL_HISTORY_MAX_STEPS], deadline=float("inf")),
+                 memory_steps=200_000, extra_steps=[FULL_HISTORY_MAX_STEPS], deadline=float("inf"),
+                 size_steps=10_000, size_runs=5),
 }
 
 
@@ -153,60 +157,78 @@ def acceptance(settings: dict, mode: str, work: Path, scaled: dict) -> list[str]
     lines: list[str] = []
     runs = settings["accept_runs"]
     n = 1000
-    # the chain of the scaling table with fpend's default output_dt (0.01 s)
+    # the chain of the scaling table with fpend's default output_dt (0.01 s), linear and exact gravity
     mem_steps = settings["memory_steps"]
-    configs = {steps: C.creep_chain(n, steps, output_samples=None) for steps in {20_000, 60_000, mem_steps}}
-    paths = {steps: C.write_config(work, f"accept_{steps}", cfg) for steps, cfg in configs.items()}
-    taken = {steps: C.count_steps(cfg) for steps, cfg in configs.items()}
+    gravities = ("linear", "exact")
+    configs = {(g, steps): C.creep_chain(n, steps, output_samples=None, gravity_model=g)
+               for g in gravities for steps in (20_000, 60_000)}
+    configs[("linear", mem_steps)] = C.creep_chain(n, mem_steps, output_samples=None)
+    paths = {key: C.write_config(work, f"accept_{key[0]}_{key[1]}", cfg) for key, cfg in configs.items()}
+    taken = {key: C.count_steps(cfg) for key, cfg in configs.items()}
     out = work / "accept.h5"
-    C.fpend_simulate(paths[20_000], out)  # warm-up: numba cache load or compile, not timed
+    for g in gravities:
+        C.fpend_simulate(paths[(g, 20_000)], out)  # warm-up: numba cache load or compile, not timed
 
     table = C.Table("3. Acceptance runs: `fpend simulate CONFIG -o tmp.h5 --quiet` timed from outside "
-                    f"(n = {n} creep chain, dt = 1e-3, output_dt = 0.01)"
+                    f"(n = {n} creep chain, dt = 1e-3, output_dt = 0.01); cpu = user + system time of the process"
                     + (" - quick mode: 1 run each, indicative only" if mode == "quick" else ""),
                     [("case", "case", "str"), ("n", "n", "int"), ("steps", "steps", "int"),
-                     ("seconds", "median s (whole)", "s"), ("solve", "median solve_seconds", "s"),
+                     ("seconds", "median s (whole)", "s"), ("cpu", "median cpu s", "s"),
+                     ("solve", "median solve_seconds", "s"),
                      ("rate", "steps/s (solve)", "rate"), ("peak", "peak MiB", "mib"), ("note", "note", "str")])
-    # rounds of (fpend 2e4, numpy 2e4, fpend 6e4): interleaved, so all three see the same machine load
-    r20, numpy_runs, r60 = [], [], []
+    # rounds of (fpend linear 2e4, fpend exact 2e4, numpy 2e4, fpend linear 6e4, fpend exact 6e4):
+    # interleaved, so that all of them see the same machine load
+    results: dict[tuple[str, int], list[dict]] = {key: [] for key in configs if key[1] in (20_000, 60_000)}
+    numpy_runs = []
     for _ in range(runs):
-        r20.append(C.fpend_simulate(paths[20_000], out))
+        for g in gravities:
+            results[(g, 20_000)].append(C.fpend_simulate(paths[(g, 20_000)], out))
         numpy_runs.append(C.run_child(COMMON, "numpy_soe", n=1000, nodes=NUMPY_NODES, steps=20_000, repeats=1))
-        r60.append(C.fpend_simulate(paths[60_000], out))
+        for g in gravities:
+            results[(g, 60_000)].append(C.fpend_simulate(paths[(g, 60_000)], out))
 
-    def add(label: str, steps: int, results: list[dict]) -> None:
-        solve = C.median(r["solve_seconds"] for r in results)
-        table.add(case=label, n=n, steps=taken[steps], seconds=C.median(r["seconds"] for r in results), solve=solve,
-                  rate=taken[steps] / solve, peak=max(r["peak_mib"] for r in results), note=f"{len(results)} runs")
+    def med(key: tuple[str, int], field: str) -> float:
+        return C.median(r[field] for r in results[key])
 
-    add("chain 2e4 steps", 20_000, r20)
-    add("chain 6e4 steps", 60_000, r60)
+    def add(label: str, key: tuple[str, int], found: list[dict]) -> None:
+        solve = C.median(r["solve_seconds"] for r in found)
+        table.add(case=label, n=n, steps=taken[key], seconds=C.median(r["seconds"] for r in found),
+                  cpu=C.median(r["cpu_seconds"] for r in found), solve=solve, rate=taken[key] / solve,
+                  peak=max(r["peak_mib"] for r in found), note=f"{len(found)} runs")
+
+    for g in gravities:
+        for steps in (20_000, 60_000):
+            add(f"chain {g} gravity {steps:.0e}".replace("e+0", "e"), (g, steps), results[(g, steps)])
     if mem_steps not in (20_000, 60_000):
-        r_mem = [C.fpend_simulate(paths[mem_steps], out)]
-        add(f"chain {mem_steps:.0e} steps".replace("e+0", "e"), mem_steps, r_mem)
+        r_mem = [C.fpend_simulate(paths[("linear", mem_steps)], out)]
+        add(f"chain linear gravity {mem_steps:.0e} steps".replace("e+0", "e"), ("linear", mem_steps), r_mem)
     else:
-        r_mem = r60
+        r_mem = results[("linear", mem_steps)]
     np_seconds = C.median(r["median"] for r in numpy_runs)
-    table.add(case="numpy soe (1000 x 50) 2e4", n=1000, steps=20_000, seconds=np_seconds,
+    np_cpu = C.median(r["cpu_median"] for r in numpy_runs)
+    table.add(case="numpy soe (1000 x 50) 2e4", n=1000, steps=20_000, seconds=np_seconds, cpu=np_cpu,
               rate=20_000 / np_seconds, peak=max(r["peak_mib"] for r in numpy_runs),
-              note=f"{len(numpy_runs)} runs, interleaved with the fpend runs")
+              note=f"{len(numpy_runs)} runs, interleaved with the fpend runs (loop time alone)")
 
-    whole20 = C.median(r["seconds"] for r in r20)
-    lines.append(C.check_line(
-        "(a) 1000-pendulum creep chain, 2e4 steps, whole process <= bare numpy SOE update (1000 x 50, 2e4 steps)",
-        whole20 <= np_seconds,
-        f"fpend {whole20:.3f} s (median of {len(r20)}, {taken[20_000]} steps incl. the graded start) vs "
-        f"numpy {np_seconds:.3f} s (median of {len(numpy_runs)}); ratio {whole20 / np_seconds:.2f}"))
-    # (b) 3x the steps costs at most 3.6x the time
-    solve20 = C.median(r["solve_seconds"] for r in r20)
-    solve60 = C.median(r["solve_seconds"] for r in r60)
-    whole60 = C.median(r["seconds"] for r in r60)
-    lines.append(C.check_line("(b) 6e4 vs 2e4 steps: solve_seconds ratio <= 3.6", solve60 / solve20 <= 3.6,
-                              f"{solve60:.3f} / {solve20:.3f} s = {solve60 / solve20:.2f}"))
-    lines.append(C.check_line("(b) 6e4 vs 2e4 steps: whole-process ratio <= 3.6", whole60 / whole20 <= 3.6,
-                              f"{whole60:.3f} / {whole20:.3f} s = {whole60 / whole20:.2f}"))
+    # (a) whole process against the bare numpy update: exact gravity <= 1.0, linear <= 0.7
+    for g, goal in (("exact", 1.0), ("linear", 0.7)):
+        whole = med((g, 20_000), "seconds")
+        cpu = med((g, 20_000), "cpu_seconds")
+        lines.append(C.check_line(
+            f"(a) 1000-pendulum creep chain, {g} gravity, 2e4 steps, whole process <= {goal:g} x bare numpy SOE "
+            "update (1000 x 50, 2e4 steps)",
+            whole <= goal * np_seconds,
+            f"fpend {whole:.3f} s (median of {runs}, {taken[(g, 20_000)]} steps incl. the graded start) vs numpy "
+            f"{np_seconds:.3f} s (median of {runs}); ratio {whole / np_seconds:.2f} (cpu time: {cpu:.3f} / "
+            f"{np_cpu:.3f} s = {cpu / np_cpu:.2f})"))
+    # (b) 3x the steps costs at most 3.3x the time
+    for g in gravities:
+        for field, what in (("solve_seconds", "solve_seconds"), ("seconds", "whole-process")):
+            lo, hi = med((g, 20_000), field), med((g, 60_000), field)
+            lines.append(C.check_line(f"(b) {g} gravity, 6e4 vs 2e4 steps: {what} ratio <= 3.3", hi / lo <= 3.3,
+                                      f"{hi:.3f} / {lo:.3f} s = {hi / lo:.2f}"))
     # (c) peak memory does not grow with the steps
-    peak20 = C.median(r["peak_mib"] for r in r20)
+    peak20 = med(("linear", 20_000), "peak_mib")
     peak_mem = max(r["peak_mib"] for r in r_mem)
     label = f"{mem_steps:.0e}".replace("e+0", "e")
     lines.append(C.check_line(f"(c) peak memory of `fpend simulate`, {label} vs 2e4 steps (output_dt 0.01), within 10%",
@@ -240,6 +262,42 @@ def acceptance(settings: dict, mode: str, work: Path, scaled: dict) -> list[str]
         f"solve_seconds {solve_a:.3f} s in the output file (median of {runs} `fpend simulate` runs; "
         f"{steps_a} steps); in-process after a warm-up {warm['median']:.3f} s, first call in a process "
         f"{warm['cold_seconds']:.3f} s for 50 steps"))
+    lines.extend(size_scaling(settings))
+    return lines
+
+
+def size_scaling(settings: dict) -> list[str]:
+    """(e) cost per step at n = 10,000 against n = 1000: the same creep chain and N, in-process
+    integrate() after a warm-up (each run a fresh child), rounds of (1000, 10000) interleaved."""
+    steps = settings["size_steps"]
+    lines: list[str] = []
+    table = C.Table(f"4. Size scaling: creep chain, N = {steps:.0e} steps (dt = 1e-3, 100 output samples), "
+                    "in-process integrate() after a warm-up; cpu = process time".replace("e+0", "e"),
+                    [("case", "case", "str"), ("n", "n", "int"), ("steps", "steps", "int"),
+                     ("seconds", "median s", "s"), ("per_step", "us/step", "g"), ("cpu", "median cpu s", "s"),
+                     ("cpu_step", "cpu us/step", "g"), ("per_elem", "cpu ns/step/pendulum", "g"),
+                     ("note", "note", "str")])
+    for g in ("linear", "exact"):
+        found: dict[int, list[dict]] = {1000: [], 10_000: []}
+        for _ in range(settings["size_runs"]):
+            for n in found:
+                found[n].append(C.run_child(COMMON, "measure_case", timeout=3600,
+                                            config=C.creep_chain(n, steps, gravity_model=g), repeats=1))
+        per_step, per_cpu = {}, {}
+        for n, results in found.items():
+            taken = results[0]["steps"]
+            wall = C.median(r["median"] for r in results)
+            cpu = C.median(r["cpu_median"] for r in results)
+            per_step[n], per_cpu[n] = wall / taken, cpu / taken
+            table.add(case=f"chain, {g} gravity", n=n, steps=taken, seconds=wall, per_step=1e6 * per_step[n], cpu=cpu,
+                      cpu_step=1e6 * per_cpu[n], per_elem=1e9 * per_cpu[n] / n,
+                      note=f"{len(results)} runs (fresh processes), {C.soe_nodes(C.creep_chain(n, steps))} SOE nodes")
+        ratio = per_step[10_000] / per_step[1000]
+        lines.append(C.check_line(
+            f"(e) {g} gravity: cost per step at n = 10,000 <= 12 x that at n = 1000", ratio <= 12.0,
+            f"{1e6 * per_step[10_000]:.1f} / {1e6 * per_step[1000]:.1f} us per step = {ratio:.1f} "
+            f"(cpu time {per_cpu[10_000] / per_cpu[1000]:.1f}); medians of {settings['size_runs']} runs"))
+    table.print()
     return lines
 
 

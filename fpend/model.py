@@ -234,11 +234,10 @@ class Model:
         return np.array([f.mean for f in self.functions], dtype=float)
 
     def all_links(self) -> list[tuple[int | str, int | str]]:
-        links: list[tuple[int | str, int | str]] = []
+        links: dict[tuple[int | str, int | str], None] = {}  # insertion-ordered set: O(1) membership
         for group in [*self.element_sets(), self.thermo]:
             for link in group.links:
-                if link not in links:
-                    links.append(link)
+                links.setdefault(link, None)
         # pendula and the wall by number, nodes (strings) after them
         return sorted(links, key=lambda link: tuple((isinstance(e, str), str(e).zfill(12)) for e in link))
 

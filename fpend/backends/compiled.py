@@ -16,6 +16,7 @@ from ..errors import NumericalError
 from ..model import Model
 from . import kernel
 from .grid import step_segments
+from .history_blocks import block_layout
 from .linsolve import to_symmetric_banded
 from .timestep import NEWTON_MAX_ITERATIONS, NEWTON_TOLERANCE, Chunk, Progress, StepperOptions, TimeStepper, plan_steps
 
@@ -110,7 +111,9 @@ class KernelState:
         self.g_alpha = np.array([t.group.alpha for t in creep], dtype=float)
         self.g_inv_gamma3 = np.array([1.0 / gamma_fn(3.0 - a) for a in self.g_alpha], dtype=float)
         count = len(self.c_i)
-        self.c_state = np.zeros((count, nodes))
+        # flat, element e's span [e nodes, (e + 1) nodes); blocks of history_blocks.LANES elements
+        self.c_state = np.zeros(count * nodes)
+        self.c_block, self.c_tail = block_layout(self.c_group)
         self.c_value = np.zeros(count)
         self.c_pend_old, self.c_pend_new = np.zeros(count), np.zeros(count)
         self.g_pwold, self.g_pwnew = np.zeros_like(self.g_rates), np.zeros_like(self.g_rates)
@@ -137,8 +140,8 @@ class KernelState:
             self.s_i, self.s_j, self.s_arm, self.s_c, self.s_eps, self.c_band, self.w,
             NEWTON_TOLERANCE, NEWTON_MAX_ITERATIONS,
             self.c_i, self.c_j, self.c_arm, self.c_group, self.c_c0, self.c_ca, self.c_off,
-            self.g_alpha, self.g_inv_gamma3, self.g_rates, self.g_weights, self.c_state, self.c_value,
-            self.c_pend_old, self.c_pend_new, self.g_pwold, self.g_pwnew,
+            self.g_alpha, self.g_inv_gamma3, self.g_rates, self.g_weights, self.c_state, self.c_block, self.c_tail,
+            self.c_value, self.c_pend_old, self.c_pend_new, self.g_pwold, self.g_pwnew,
             self.h_i, self.h_j, self.h_arm, self.h_long, self.h_term_c, self.h_term_rate, self.h_state,
             fn_left, fn_right, self.varying, self.th_i, self.th_j, self.th_arm, self.th_c, self.th_a, self.th_l0,
             self.th_f, self.ld_p, self.ld_f,

@@ -5,7 +5,8 @@ model without memory elements (gravity, springs, dampers, thermo elements, loads
 values of the time functions per step (random temperatures differ from path to path). Paths run
 one after another inside one call, each through the whole batch of steps, so a path's state
 stays in cache; the step matrix is factorized per path and step (its thermo stiffness is the
-path's). Reuses the banded Cholesky, moment and Newton routines of :mod:`.kernel`.
+path's). Shares the workspace, banded Cholesky, moment and Newton routines with :mod:`.kernel`
+(:mod:`.kernel_parts`).
 """
 
 from __future__ import annotations
@@ -15,19 +16,25 @@ import math
 import numpy as np
 from numba import njit
 
-from .kernel import (
-    _add_link,
+from . import kernel_cache  # noqa: F401  (before the decorators: cache keys see helper edits)
+from .kernel_parts import (
     ERR_NEWTON,
     ERR_NOT_FINITE,
     ERR_NOT_POSITIVE,
     ERR_OK,
-    _cho_solve_banded,
-    _cholesky_banded,
-    _conservative,
-    _excitation,
-    _newton,
-    _tangent,
-    _thermo_tangent,
+    add_link,
+    base_matrix,
+    cho_solve_banded,
+    cholesky_banded,
+    conservative,
+    excitation,
+    is_linear,
+    newton,
+    scatter,
+    step_workspace,
+    store_row,
+    tangent,
+    thermo_tangent,
 )
 
 
@@ -123,20 +130,9 @@ def run_paths_linear(
                     x = th_arm[e] * (qe[je] - qe[ie])
                     ca = th_c[e] * th_a[e]
                     force = -ca * ((t_left + t_right) * (x + th_l0[e]))
-                    value = half * th_arm[e] * force
-                    if je < n:
-                        rhs[je] += value
-                    if ie < n:
-                        rhs[ie] -= value
+                    scatter(rhs, n, ie, je, half * th_arm[e] * force)
                     # the step matrix: + h/2 arm^2 cT alphaT T(t1) b b^T
-                    g = th_scale[e] * t_right
-                    if ie < n:
-                        a_band[w, ie] += g
-                    if je < n:
-                        a_band[w, je] += g
-                    if ie < n and je < n:
-                        lo, hi = (ie, je) if ie < je else (je, ie)
-                        a_band[w + lo - hi, hi] -= g
+                    add_link(a_band, w, n, ie, je, th_scale[e] * t_right)
                 for e in range(n_load):
                     rhs[ld_p[e]] += half * (fn_left[k, ld_f[e], p] + fn_right[k, ld_f[e], p])
                 if w == 1:
@@ -169,9 +165,7 @@ def run_paths_linear(
                     return ERR_NOT_FINITE, p, s
                 k += 1
             if seg_output[s]:
-                for i in range(n):
-                    out_q[rows, p, i] = q[i]
-                    out_v[rows, p, i] = v[i]
+                store_row(out_q[rows, p], out_v[rows, p], q, v)
                 rows += 1
     return ERR_OK, paths, seg_h.shape[0]
 
@@ -188,28 +182,14 @@ def run_paths(
     q, v of every path after each output segment in ``out_q[row, p]``, ``out_v[row, p]``.
     Returns (error code, failing path, failing segment)."""
     paths, n = q_all.shape
-    linear = not exact_gravity
-    for e in range(s_i.shape[0]):
-        if s_eps[e] != 0.0:
-            linear = False
-    qe = np.zeros(n + 1)
-    q1 = np.zeros(n + 1)
-    dq = np.zeros(n + 1)
-    rhs = np.zeros(n)
-    base_band = np.zeros((w + 1, n))
-    a_band = np.zeros((w + 1, n))
-    j_band = np.zeros((w + 1, n))
-    u_band = np.zeros((w + 1, n))
-    f_old = np.zeros(n)
-    f_new = np.zeros(n)
-    resid = np.zeros(n)
-    corr = np.zeros(n + 1)
+    linear = is_linear(exact_gravity, s_eps)
+    qe, q1, dq, rhs, base_band, a_band, j_band, u_band, f_old, f_new, resid, corr = step_workspace(n, w)
     exc_left = np.zeros(n)
     exc_right = np.zeros(n)
     n_functions = fn_left.shape[1]
     left = np.zeros(n_functions)
     right = np.zeros(n_functions)
-    factor_state = np.zeros(3, dtype=np.int64)  # modified Newton's frozen factor (kernel._newton)
+    factor_state = np.zeros(3, dtype=np.int64)  # modified Newton's frozen factor (kernel.newton)
     const_band = np.zeros((w + 1, n))
     n_thermo = th_i.shape[0]
     th_scale = np.zeros(n_thermo)
@@ -217,7 +197,7 @@ def run_paths(
     for p in range(paths):
         q = q_all[p]
         v = v_all[p]
-        _conservative(q, g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, qe, f_old)
+        conservative(q, g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, qe, f_old)
         k = 0
         rows = 0
         h_prev = -1.0
@@ -225,15 +205,11 @@ def run_paths(
             h = seg_h[s]
             if h != h_prev:
                 factor_state[0] = 0  # a new path or step size: factor afresh
-                for r in range(w + 1):
-                    for col in range(n):
-                        base_band[r, col] = c_band[r, col]
-                for col in range(n):
-                    base_band[w, col] += 2.0 * inertia[col] / h
+                base_matrix(c_band, inertia, h, w, base_band)
                 if linear:
                     # the step matrix without the temperature-dependent thermo part: once per h
-                    _tangent(q, 0.5 * h, base_band, w, g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, qe, const_band)
-                    _thermo_tangent(const_band, w, n, 0.5 * h, zero_values, th_i, th_j, th_arm, th_c, th_a, th_f)
+                    tangent(q, 0.5 * h, base_band, w, g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, qe, const_band)
+                    thermo_tangent(const_band, w, n, 0.5 * h, zero_values, th_i, th_j, th_arm, th_c, th_a, th_f)
                     for e in range(n_thermo):
                         th_scale[e] = 0.5 * h * th_arm[e] * th_arm[e] * th_c[e] * th_a[e]
                 h_prev = h
@@ -245,25 +221,25 @@ def run_paths(
                     qe[i] = q[i]
                 qe[n] = 0.0
                 share = h if linear else 0.5 * h
-                _excitation(qe, n, left, th_i, th_j, th_arm, th_c, th_a, th_l0, th_f, ld_p, ld_f, exc_left)
+                excitation(qe, n, left, th_i, th_j, th_arm, th_c, th_a, th_l0, th_f, ld_p, ld_f, exc_left)
                 for i in range(n):
                     rhs[i] = 2.0 * inertia[i] * v[i] + share * f_old[i] + 0.5 * h * exc_left[i]
                 if linear:
-                    _excitation(qe, n, right, th_i, th_j, th_arm, th_c, th_a, th_l0, th_f, ld_p, ld_f, exc_right)
+                    excitation(qe, n, right, th_i, th_j, th_arm, th_c, th_a, th_l0, th_f, ld_p, ld_f, exc_right)
                     for i in range(n):
                         rhs[i] += 0.5 * h * exc_right[i]
                     for r in range(w + 1):
                         for col in range(n):
                             a_band[r, col] = const_band[r, col]
                     for e in range(n_thermo):
-                        _add_link(a_band, w, n, th_i[e], th_j[e], th_scale[e] * right[th_f[e]])
-                    if not _cholesky_banded(a_band, w, u_band):
+                        add_link(a_band, w, n, th_i[e], th_j[e], th_scale[e] * right[th_f[e]])
+                    if not cholesky_banded(a_band, w, u_band):
                         return ERR_NOT_POSITIVE, p, s
-                    _cho_solve_banded(u_band, w, rhs, dq)
+                    cho_solve_banded(u_band, w, rhs, dq)
                 else:
                     for i in range(n):
                         dq[i] = h * v[i]
-                    if not _newton(q, dq, q1, rhs, h, base_band, j_band, u_band, w, g_moment, exact_gravity, s_i,
+                    if not newton(q, dq, q1, rhs, h, base_band, j_band, u_band, w, g_moment, exact_gravity, s_i,
                                    s_j, s_arm, s_c, s_eps, qe, f_new, resid, corr, newton_tol, newton_max,
                                    factor_state, right, th_i, th_j, th_arm, th_c, th_a, th_l0, th_f, ld_p, ld_f, exc_right):
                         return ERR_NEWTON, p, s
@@ -273,11 +249,9 @@ def run_paths(
                 for i in range(n):
                     v[i] = 2.0 * dq[i] / h - v[i]
                     q[i] = q[i] + dq[i]
-                _conservative(q, g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, qe, f_old)
+                conservative(q, g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, qe, f_old)
                 k += 1
             if seg_output[s]:
-                for i in range(n):
-                    out_q[rows, p, i] = q[i]
-                    out_v[rows, p, i] = v[i]
+                store_row(out_q[rows, p], out_v[rows, p], q, v)
                 rows += 1
     return ERR_OK, paths, seg_h.shape[0]
