@@ -111,8 +111,8 @@ class KernelState:
         self.g_alpha = np.array([t.group.alpha for t in creep], dtype=float)
         self.g_inv_gamma3 = np.array([1.0 / gamma_fn(3.0 - a) for a in self.g_alpha], dtype=float)
         count = len(self.c_i)
-        # flat, element e's span [e nodes, (e + 1) nodes); blocks of history_blocks.LANES elements
-        self.c_state = np.zeros(count * nodes)
+        # (elements, nodes); rows of a block of history_blocks.LANES elements hold its [node][lane] tile
+        self.c_state = np.zeros((count, nodes))
         self.c_block, self.c_tail = block_layout(self.c_group)
         self.c_value = np.zeros(count)
         self.c_pend_old, self.c_pend_new = np.zeros(count), np.zeros(count)

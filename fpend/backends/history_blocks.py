@@ -12,8 +12,8 @@ scalar tail every time). Here the elements of one group are taken ``LANES`` at a
 block holds ``[mode][lane]`` contiguously, so the inner loop runs over the lanes with the mode's
 constants held in registers, no reduction, and the block's memory is read and written once, in
 order. The elements left over at the end of a group (fewer than ``LANES``) keep the per-element
-order ``[mode]``. Both live in one flat array: element ``e``'s span is ``[e M, (e + 1) M)`` and a
-block of ``LANES`` consecutive elements owns exactly their spans.
+order ``[mode]``. Both live in one (elements, M) array: a block of ``LANES`` consecutive
+elements owns exactly their rows, read as an (M, LANES) tile.
 """
 
 from __future__ import annotations
@@ -49,19 +49,22 @@ def block_layout(groups: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 @njit(cache=True, fastmath=FAST)
-def advance_histories(state, n_nodes, c_group, block_start, tail, decay, w_old, w_new, weights,
-                      x_old, x_new, total):
+def advance_histories(state, c_group, block_start, tail, decay, w_old, w_new, weights, x_old, x_new, total):
     """Advance every history by one step and store ``total[e] = sum_m weights[g, m] U_m`` of each
     element e (g its group): the recurrence of the module docstring with the elongations
     ``x_old[e]``, ``x_new[e]`` and the per-group step weights ``decay``, ``w_old``, ``w_new``
-    (rows g, columns m) of memory.exponential_step_weights."""
+    (rows g, columns m) of memory.exponential_step_weights. ``state`` is (elements, M),
+    C-contiguous; the rows of a full block hold its ``[mode][lane]`` tile."""
+    n_nodes = state.shape[1]
     lane_old = np.empty(LANES)
     lane_new = np.empty(LANES)
     acc = np.empty(LANES)
     for b in range(block_start.shape[0]):
         first = block_start[b]
         g = c_group[first]
-        base = first * n_nodes
+        # indices from range() only below: numba then needs no negative-index fix-up and LLVM
+        # vectorizes the lane loop
+        tile = state[first:first + LANES].reshape((n_nodes, LANES))
         for lane in range(LANES):
             lane_old[lane] = x_old[first + lane]
             lane_new[lane] = x_new[first + lane]
@@ -71,22 +74,20 @@ def advance_histories(state, n_nodes, c_group, block_start, tail, decay, w_old, 
             am = w_old[g, m]
             bm = w_new[g, m]
             wm = weights[g, m]
-            row = base + m * LANES
             for lane in range(LANES):
-                d = dm * (state[row + lane] + am * lane_old[lane] + bm * lane_new[lane])
-                state[row + lane] = d
+                d = dm * (tile[m, lane] + am * lane_old[lane] + bm * lane_new[lane])
+                tile[m, lane] = d
                 acc[lane] += wm * d
         for lane in range(LANES):
             total[first + lane] = acc[lane]
     for t in range(tail.shape[0]):
         e = tail[t]
         g = c_group[e]
-        base = e * n_nodes
         po = x_old[e]
         pn = x_new[e]
         s = 0.0
         for m in range(n_nodes):
-            d = decay[g, m] * (state[base + m] + w_old[g, m] * po + w_new[g, m] * pn)
-            state[base + m] = d
+            d = decay[g, m] * (state[e, m] + w_old[g, m] * po + w_new[g, m] * pn)
+            state[e, m] = d
             s += weights[g, m] * d
         total[e] = s

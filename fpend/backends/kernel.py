@@ -168,7 +168,7 @@ def run_schedule(
                     for i in range(n):
                         rhs[i] += 0.5 * h * exc_right[i]
             # the last step's commit and this step's decay in one pass (history_blocks)
-            advance_histories(c_state, n_nodes, c_group, c_block, c_tail, g_decay, g_pwold, g_pwnew, g_weights,
+            advance_histories(c_state, c_group, c_block, c_tail, g_decay, g_pwold, g_pwnew, g_weights,
                               c_pend_old, c_pend_new, c_sum)
             for e in range(n_creep):
                 g = c_group[e]
