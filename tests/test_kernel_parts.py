@@ -10,7 +10,12 @@ import scipy.linalg as la
 
 from fpend.backends import kernel, kernel_cache
 from fpend.backends.history_blocks import LANES, advance_histories, block_layout
-from fpend.backends.kernel_parts import cho_solve_banded, cholesky_banded, step_workspace, sym_band_matvec
+from fpend.backends.kernel_parts import (
+    cho_solve_banded,
+    cholesky_banded,
+    step_workspace,
+    sym_band_matvec,
+)
 
 GROUP_SIZES = (2 * LANES + 6, 5, LANES, LANES + 1)
 
