@@ -206,3 +206,38 @@ dt = {dt!r}
 output_dt = {case.meta["time_grid"]["dt"]!r}
 extrapolate = "{extrapolate}"
 """
+
+
+# two pendula through two massless nodes: spring - node a - damper || spring - node b - creep
+# (the tables after [system]; tests add [system], [solve] and [output])
+TWO_NODES_DAMPER_CREEP = """\
+[[node]]
+name = "a"
+[[node]]
+name = "b"
+[[element]]
+kind = "spring"
+arm = 0.7
+stiffness = 2.0
+links = [[1, "a"]]
+[[element]]
+kind = "damper"
+arm = 0.7
+coefficient = 0.3
+links = [["a", "b"]]
+[[element]]
+kind = "spring"
+arm = 0.7
+stiffness = 1.5
+links = [["a", "b"]]
+[[element]]
+kind = "creep"
+arm = 0.7
+c0 = 0.4
+c_alpha = 0.8
+alpha = 0.6
+links = [["b", 2]]
+[initial]
+angle = [0.1, -0.05]
+velocity = [0.0, 0.1]
+"""

@@ -17,7 +17,7 @@ from fpend.config import parse_config_text
 from fpend.errors import ConfigError
 from fpend.model import build_model
 
-from networks_cases import config_text, exact_chain_text, load_case, spherical_text
+from networks_cases import TWO_NODES_DAMPER_CREEP, config_text, exact_chain_text, load_case, spherical_text
 
 ELEMENTS = "\n[output]\nelements = true\n"
 
@@ -153,36 +153,7 @@ def test_damper_and_creep_at_nodes_balance_at_the_scheme_order():
 pendula = 2
 gravity = 1.0
 gravity_model = "linear"
-[[node]]
-name = "a"
-[[node]]
-name = "b"
-[[element]]
-kind = "spring"
-arm = 0.7
-stiffness = 2.0
-links = [[1, "a"]]
-[[element]]
-kind = "damper"
-arm = 0.7
-coefficient = 0.3
-links = [["a", "b"]]
-[[element]]
-kind = "spring"
-arm = 0.7
-stiffness = 1.5
-links = [["a", "b"]]
-[[element]]
-kind = "creep"
-arm = 0.7
-c0 = 0.4
-c_alpha = 0.8
-alpha = 0.6
-links = [["b", 2]]
-[initial]
-angle = [0.1, -0.05]
-velocity = [0.0, 0.1]
-[solve]
+""" + TWO_NODES_DAMPER_CREEP + """[solve]
 backend = "timestep"
 t_end = 3.0
 dt = 2e-3

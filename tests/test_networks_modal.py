@@ -17,7 +17,7 @@ from fpend.backends import choose_backend
 from fpend.config import parse_config_text
 from fpend.model import build_model
 
-from networks_cases import case_names, config_text, load_case
+from networks_cases import TWO_NODES_DAMPER_CREEP, case_names, config_text, load_case
 
 NODE_CASES = case_names(("N1", "N2", "N3"))
 RELATIVE = 1e-10  # of the largest angle (issue 13: "the modal back end meets N1-N3 to 1e-10")
@@ -119,36 +119,7 @@ mass = [1.0, 1.5]
 length = [1.0, 0.8]
 gravity = 1.0
 gravity_model = "linear"
-[[node]]
-name = "a"
-[[node]]
-name = "b"
-[[element]]
-kind = "spring"
-arm = 0.7
-stiffness = 2.0
-links = [[1, "a"]]
-[[element]]
-kind = "damper"
-arm = 0.7
-coefficient = 0.3
-links = [["a", "b"]]
-[[element]]
-kind = "spring"
-arm = 0.7
-stiffness = 1.5
-links = [["a", "b"]]
-[[element]]
-kind = "creep"
-arm = 0.7
-c0 = 0.4
-c_alpha = 0.8
-alpha = 0.6
-links = [["b", 2]]
-[initial]
-angle = [0.1, -0.05]
-velocity = [0.0, 0.1]
-[solve]
+""" + TWO_NODES_DAMPER_CREEP + """[solve]
 backend = "modal"
 tolerance = 1e-12
 t_end = 4.0
