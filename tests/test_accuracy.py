@@ -150,7 +150,7 @@ def test_thinned_plans_are_nested_and_hand_on_every_output(base: float, t_end: f
     """The controller's runs at 2D, D, D/2 (grid.ThinnedOutputGrid): each an exact bisection of the
     one before, the two finer ones landing on every output time, the coarse one on a subset."""
     from fpend.backends.grid import ThinnedOutputGrid, graded_layer, output_times, step_segments, with_skipped_outputs
-    from fpend.backends.step_plan import expand_segments as _expand
+    from fpend.backends.grid import expand_segments as _expand
 
     output_dt = 0.025
     layer = graded_layer(layer_end, base, 2.5) if layer_end else None

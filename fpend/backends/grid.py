@@ -10,7 +10,7 @@ by the model's time scale, not by dt, so the grading refines with dt.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 
 import numpy as np
 
@@ -84,8 +84,16 @@ def step_points(
 ) -> Iterator[tuple[float, float, bool]]:
     """Yield ``(t_new, h, is_output)`` for every step from 0 to t_end: :func:`step_segments`
     expanded, each segment's last step landing exactly on its end."""
+    return expand_segments(step_segments(t_end, dt, outputs, layer, refine))
+
+
+def expand_segments(
+    segments: Iterable[tuple[float, float, int, bool]],
+) -> Iterator[tuple[float, float, bool]]:
+    """``(t_new, h, is_output)`` for every step of a run-length encoded plan (``segments`` as
+    :func:`step_segments` yields them, or a plan derived from it)."""
     t = 0.0
-    for t_segment_end, h, count, is_output in step_segments(t_end, dt, outputs, layer, refine):
+    for t_segment_end, h, count, is_output in segments:
         for k in range(1, count):
             yield t + k * h, h, False
         yield t_segment_end, h, is_output

@@ -5,7 +5,7 @@ memory must resolve, the memory terms built for it, and which loop serves a mode
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -164,16 +164,6 @@ def plan_segments(options: StepperOptions, outputs: OutputGrid, layer: np.ndarra
     if options.thinned == "refined" and isinstance(outputs, ThinnedOutputGrid):
         return with_skipped_outputs(segments, outputs)
     return segments
-
-
-def expand_segments(segments) -> Iterator[tuple[float, float, bool]]:
-    """``(t_new, h, is_output)`` for every step of a segment plan (as :func:`.grid.step_points`)."""
-    t = 0.0
-    for t_segment_end, h, count, is_output in segments:
-        for k in range(1, count):
-            yield t + k * h, h, False
-        yield t_segment_end, h, is_output
-        t = t_segment_end
 
 
 def compiled_applies(model: Model, options: StepperOptions) -> bool:

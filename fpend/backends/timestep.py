@@ -24,6 +24,7 @@ import scipy.sparse as sp
 from ..errors import NumericalError
 from ..model import Model
 from .excitation import Excitation
+from .grid import expand_segments
 from .linsolve import Factorization
 from .memory_terms import HereditaryTerm
 from .step_plan import (  # re-exported: the names this module has always offered
@@ -41,7 +42,6 @@ from .step_plan import (  # re-exported: the names this module has always offere
     creep_terms,
     default_grading,
     default_layer_end,
-    expand_segments,
     extra_columns,
     plan_segments,
     plan_steps,
