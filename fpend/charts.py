@@ -15,7 +15,7 @@ phase)``: a sweep command can take these over point by point.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 

@@ -11,7 +11,7 @@ kept as well (docs/NUMERICS.md, "Random temperatures").
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np

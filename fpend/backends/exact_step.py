@@ -93,7 +93,6 @@ class ExactGeometryStepper:
 
     # ---- one step ----------------------------------------------------------------------------
     def step(self, h: float) -> None:
-        model = self.model
         q0, v0 = self.q, self.v
         try:
             self._step(h, q0, v0)

@@ -68,7 +68,7 @@ def parse_config_text(text: str, source: str = "<string>", overrides: Sequence[s
     except RecursionError:
         raise ConfigError(f"not valid TOML for fpend: nested more than {MAX_NESTING} levels deep",
                           file=source) from None
-    except ValueError as exc:  # an integer beyond Python's digit limit (4300 digits)
+    except ValueError:  # an integer beyond Python's digit limit (4300 digits)
         raise ConfigError("not valid TOML for fpend: an integer has more than 4300 digits", file=source) from None
     _check_nesting(data, source, text)
     return _validate(data, text, source, overrides, verbatim=True)

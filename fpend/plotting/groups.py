@@ -14,7 +14,6 @@ from fpend.plotting.common import (
     MAX_MODE_PANELS,
     MAX_SURFACE_GRID,
     ROW,
-    _heat_map,
     _label,
     _Panel,
     _representatives,
