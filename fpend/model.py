@@ -40,7 +40,7 @@ from .config import (
 )
 
 WALL = 0
-DENSE_LIMIT = 32  # coordinates up to which a model with nodes keeps its incidence matrices dense
+DENSE_LIMIT = 32  # coordinates up to which a model keeps its incidence matrices dense (sparse products cost more)
 
 
 @dataclass(frozen=True)
@@ -57,7 +57,7 @@ class ElementSet:
     def count(self) -> int:
         return self.incidence.shape[0]
 
-    dense: bool = False  # small systems with massless nodes: B held dense (a sparse product costs more)
+    dense: bool = False  # small systems (at most DENSE_LIMIT coordinates): B held dense
     geometry: ElementGeometry | None = None  # geometry = "exact": attachments along the true line
 
     def elongation(self, angles: np.ndarray) -> np.ndarray:
@@ -389,7 +389,7 @@ def _element_set(
     arms = np.array([arm for _, _, arm, _ in placed], dtype=float)
     params = {name: np.array([p[name] for _, _, _, p in placed], dtype=float) for name in names}
     index = np.array([i for i, _, _, _ in placed], dtype=int)
-    dense = bool(nodes) and n + len(nodes) <= DENSE_LIMIT
+    dense = n + len(nodes) <= DENSE_LIMIT
     return ElementSet(_incidence(n, links, arms, nodes), links, arms, params, index, dense)
 
 

@@ -41,12 +41,20 @@ tolerance = 1e-12
 def test_damped_frequencies_and_decay_rates_match_e_table(tmp_path):
     """phi'' + a D^alpha phi + b phi = 0 for every (a/b, alpha) of the table: to 1e-10; and the
     creeping part of T1 at t = 0+ (phi0 = 1 start)."""
-    for row in _table():
+    from typer.testing import CliRunner
+
+    from fpend.cli import app
+
+    for index, row in enumerate(_table()):
         cfg = tmp_path / "e.toml"
         cfg.write_text(ONE_PENDULUM.format(a=row["a"], b=row["b"], alpha=row["alpha"]))
-        out = subprocess.run([sys.executable, "-m", "fpend", "modes", str(cfg), "-o", str(tmp_path / "e.h5"), "-q"],
-                             capture_output=True, text=True)
-        assert out.returncode == 0, out.stderr
+        args = ["modes", str(cfg), "-o", str(tmp_path / "e.h5"), "-q"]
+        if index == 0:  # the first row as a user runs it, the rest in-process (same command, no start-up)
+            out = subprocess.run([sys.executable, "-m", "fpend", *args], capture_output=True, text=True)
+            assert out.returncode == 0, out.stderr
+        else:
+            result = CliRunner().invoke(app, args)
+            assert result.exit_code == 0, result.output
         with h5py.File(tmp_path / "e.h5") as f:
             modes = f["modes"]
             assert modes["damped_frequency"][0] == pytest.approx(row["damped_frequency"], rel=1e-10, abs=1e-12)

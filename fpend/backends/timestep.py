@@ -88,7 +88,7 @@ class TimeStepper:
         self.v = np.array(model.initial_rates, dtype=float)
         self.inertia = model.coordinate_inertia
         self.damping = model.damping_matrix()
-        self._dense = bool(model.nodes) and all(group.dense for group in model.element_sets())
+        self._dense = all(group.dense for group in model.element_sets())
         self._dense_damping = self.damping.toarray() if self._dense else None
         self.bandwidth = max(model.bandwidth(), 0)
         self.hereditary = HereditaryTerm(model.hereditary) if model.hereditary.count else None
@@ -108,7 +108,7 @@ class TimeStepper:
         self._varying = model.is_time_varying or model.is_random
 
     def _tangent(self, q: np.ndarray):
-        """K_t = -df/dq: sparse, or dense for small systems with nodes."""
+        """K_t = -df/dq: sparse, or dense for small systems (DENSE_LIMIT)."""
         if not self._dense:
             return self.model.conservative_tangent(q)
         model = self.model
@@ -134,7 +134,7 @@ class TimeStepper:
 
     def _base_matrix(self, h: float, coefs: list[np.ndarray]) -> sp.csr_matrix:
         if self._dense:
-            # small systems with nodes: dense arrays throughout (the graded start changes h every
+            # small systems: dense arrays throughout (the graded start changes h every
             # step, and sparse assembly costs more than the whole dense solve)
             matrix = np.diag(2.0 * self.inertia / h) + self._dense_damping
             for (_, elements), coef in zip(self._terms, coefs):
@@ -301,7 +301,7 @@ class _RecentStates:
 
 
 class _DenseFactorization:
-    """LU of a small dense step matrix (models with massless nodes)."""
+    """LU of a small dense step matrix (models of at most DENSE_LIMIT coordinates)."""
 
     def __init__(self, matrix: np.ndarray) -> None:
         import scipy.linalg as la
