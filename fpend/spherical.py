@@ -109,12 +109,10 @@ class SpatialSprings:
     def damping_forces(self, pivots: np.ndarray, u: np.ndarray, du: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Dampers (``stiffness`` holds the coefficient b): the force on each u (n, 3) of
         ``P = -b x'`` (+h P n at end j, -h P n at end i), and the rates x' (K,)."""
-        rate, unit = self.elongation_rate(pivots, u, du)
-        push = (-self.stiffness * rate * self.arm)[:, None] * unit
-        out = np.zeros_like(u)
-        keep_j, keep_i = self.j >= 0, self.i >= 0
-        np.add.at(out, self.j[keep_j], push[keep_j])
-        np.subtract.at(out, self.i[keep_i], push[keep_i])
+        out, rate, shortest = _damper_forces(u, du, pivots, self.i, self.j, self.arm, self.anchor_i, self.anchor_j,
+                                             self.stiffness)
+        if shortest <= 1e-12:
+            raise ZeroDivisionError("an element's attachment points coincide: its direction is undefined")
         return out, rate
 
 
@@ -142,6 +140,39 @@ def _spring_forces(u, pivots, ends_i, ends_j, arm, anchor_i, anchor_j, rest, sti
             if i >= 0:
                 out[i, c] -= push * d[c]
     return out, shortest
+
+
+@lazy_njit(cache=True)
+def _damper_forces(u, du, pivots, ends_i, ends_j, arm, anchor_i, anchor_j, coefficient):
+    """The loop of :meth:`SpatialSprings.damping_forces`: forces on each u, the rates x' and the
+    shortest attachment distance (the RATTLE rate update calls it several times a step)."""
+    out = np.zeros_like(u)
+    rate = np.zeros(ends_i.shape[0])
+    shortest = np.inf
+    for e in range(ends_i.shape[0]):
+        i, j, h = ends_i[e], ends_j[e], arm[e]
+        d = np.empty(3)
+        for c in range(3):
+            ai = anchor_i[e, c] if i < 0 else pivots[i, c] + h * u[i, c]
+            aj = anchor_j[e, c] if j < 0 else pivots[j, c] + h * u[j, c]
+            d[c] = aj - ai
+        length = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+        shortest = min(shortest, length)
+        if length == 0.0:
+            continue
+        x_rate = 0.0
+        for c in range(3):
+            rate_i = 0.0 if i < 0 else h * du[i, c]
+            rate_j = 0.0 if j < 0 else h * du[j, c]
+            x_rate += d[c] / length * (rate_j - rate_i)
+        rate[e] = x_rate
+        push = -coefficient[e] * x_rate * h / length
+        for c in range(3):
+            if j >= 0:
+                out[j, c] += push * d[c]
+            if i >= 0:
+                out[i, c] -= push * d[c]
+    return out, rate, shortest
 
 
 @dataclass(frozen=True)
