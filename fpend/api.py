@@ -110,6 +110,8 @@ def default_output(run: Run, output: str | os.PathLike | None) -> Path:
     A config given as text or a dict has no folder: `[output].file` is then relative to the
     working folder, and without either the call is refused (UsageError).
     """
+    if _in_memory(output):
+        return output
     if output is not None:
         return Path(output)
     if not run.from_file:
@@ -123,10 +125,18 @@ def default_output(run: Run, output: str | os.PathLike | None) -> Path:
     return source.with_suffix(".h5")
 
 
+def _in_memory(output: object) -> bool:
+    """``output`` is a :class:`fpend.hdf5.MemoryOutput` (the run's output collected as arrays, no file)."""
+    return getattr(output, "in_memory", False) is True
+
+
 def _output_file(run: Run, path: Path) -> OutputFile:
     """The output file with the provenance every command stores: root attrs ``config`` (as run)
     and ``config_resolved`` (every default filled in), and the group ``/system``; it never
-    replaces the config itself (fpend/outputs.py)."""
+    replaces the config itself (fpend/outputs.py). A :class:`fpend.hdf5.MemoryOutput` given as
+    the output gets the same provenance and collects the same content in memory."""
+    if _in_memory(path):
+        return path.provenance(run.loaded.text, resolved_text(run.config), system_table(run.config))
     return OutputFile(path, run.loaded.text, resolved_text(run.config), system_table(run.config),
                       _protected(run))
 
@@ -138,6 +148,8 @@ def _protected(run: Run) -> list[tuple[str, str]]:
 
 def output_target(run: Run, output: str | os.PathLike | None) -> Path:
     """The output path, checked against the output policy before any work is done."""
+    if _in_memory(output):
+        return output
     # the raw string, not a Path: Path("out/") drops the slash that says "a folder"
     raw = os.fspath(output) if output is not None else default_output(run, None)
     return check_target(raw, _protected(run), create_folder=True)

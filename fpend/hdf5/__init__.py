@@ -8,7 +8,8 @@ Files are written to a temporary file in the target folder and renamed into plac
 One idea per module: :mod:`.values` (what may be stored, group names), :mod:`.trajectory`
 (``/trajectory`` rows), :mod:`.groups` (the result groups), :mod:`.output_file` (the single-run
 file, temp-then-rename), :mod:`.reading` (reading and checking files, input tables),
-:mod:`.snapshot` (a file as plain arrays) and :mod:`.sweep_file` (the sweep file). Every name is
+:mod:`.snapshot` (a run's output as plain arrays), :mod:`.memory` (a single-run output held in
+memory, no file: what a sweep point writes into) and :mod:`.sweep_file` (the sweep file). Every name is
 re-exported here; no module outside this package knows the layout.
 """
 
@@ -16,11 +17,12 @@ from __future__ import annotations
 
 from .groups import GroupWriters
 from .output_file import OutputFile
+from .memory import MemoryOutput
 from .reading import FileContents, read_file, read_time_table
 from fpend.result import Streamed
 
 from .streamed import STREAM_ROWS, StreamedGroup
-from .snapshot import GroupSnapshot, Snapshot, Variable, read_snapshot
+from .snapshot import GroupSnapshot, Snapshot, Variable, read_snapshot, snapshot_of
 from .sweep_file import SweepFile
 from .trajectory import TrajectoryWriter
 from .values import MODES, SWEEP, SYSTEM, TRAJECTORY
@@ -33,6 +35,7 @@ __all__ = [
     "FileContents",
     "GroupSnapshot",
     "GroupWriters",
+    "MemoryOutput",
     "OutputFile",
     "STREAM_ROWS",
     "Snapshot",
@@ -44,4 +47,5 @@ __all__ = [
     "read_file",
     "read_snapshot",
     "read_time_table",
+    "snapshot_of",
 ]

@@ -3,23 +3,51 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import h5py
 import numpy as np
 
 from fpend.errors import NumericalError
-from fpend.result import Modes, Streamed, SystemTable, normalize_shapes
+from fpend.result import Modes, Streamed, SystemTable, Trajectory, normalize_shapes
 
 from .streamed import STREAM_ROWS, StreamedGroup
-from .values import MODES, SYSTEM, _data_array, _refuse_non_finite, _set_attrs, _unpack
+from .trajectory import TrajectoryWriter
+from .values import MODES, SYSTEM, TRAJECTORY, _data_array, _refuse_non_finite, _set_attrs, _unpack
 
 
 class GroupWriters:
-    """The group writers of :class:`fpend.hdf5.OutputFile` (a base class of it; ``h5`` is its open file)."""
+    """The group writers of :class:`fpend.hdf5.OutputFile` and :class:`fpend.hdf5.MemoryOutput`
+    (a base class of both; ``h5`` is the open file, or the root of the tree in memory)."""
 
     h5: h5py.File
+
+    def set_attrs(self, **attrs: Any) -> None:
+        """Set root attributes (``backend``, ``solve_seconds``, ...); bools become 0/1."""
+        _set_attrs(self.h5, attrs)
+
+    def trajectory_writer(
+        self, n_pendula: int, chunk_rows: int = 4096, nodes: Sequence[str] = (), spherical: bool = False,
+        energy: bool = False, elements: Any = None,
+    ) -> TrajectoryWriter:
+        """Create ``/trajectory`` and return a writer that appends rows to it (with
+        ``node_displacement`` when ``nodes`` names massless nodes)."""
+        if TRAJECTORY in self.h5:
+            raise ValueError("the file already holds /trajectory")
+        group = self.h5.create_group(TRAJECTORY, track_order=True)
+        return TrajectoryWriter(group, n_pendula, chunk_rows, nodes, spherical, energy, elements)
+
+    def write_trajectory(self, traj: Trajectory) -> None:
+        """Write a whole in-memory trajectory."""
+        angle = np.asarray(traj.angle)
+        nt = int(np.shape(traj.time)[0])
+        n = angle.shape[1] if angle.ndim == 2 else 1
+        nodes = tuple(traj.nodes) if traj.node_displacement is not None else ()
+        writer = self.trajectory_writer(
+            n, chunk_rows=min(4096, max(nt, 1)), nodes=nodes, spherical=traj.spherical is not None, energy=traj.energy is not None
+        )
+        writer.append(traj.time, traj.angle, traj.angular_velocity, traj.node_displacement, traj.spherical, traj.energy)
 
     def write_modes(self, modes: Modes) -> None:
         """Write ``/modes``: mode, pendulum, frequency, shape and every extra (dims: mode)."""

@@ -12,16 +12,14 @@ from types import TracebackType
 from typing import Any
 
 import h5py
-import numpy as np
 
 import fpend
 from fpend import outputs
 from fpend.errors import UsageError
-from fpend.result import SystemTable, Trajectory
+from fpend.result import SystemTable
 
 from .groups import GroupWriters
-from .trajectory import TrajectoryWriter
-from .values import _CHUNK_CACHE_BYTES, TRAJECTORY, _set_attrs
+from .values import _CHUNK_CACHE_BYTES, _set_attrs
 
 
 class OutputFile(GroupWriters):
@@ -72,15 +70,7 @@ class OutputFile(GroupWriters):
             # space freed by truncating the temporary file (see _discard)
             self._file = h5py.File(tmp, "w", libver=("v108", "latest"), track_order=True,
                                    rdcc_nbytes=_CHUNK_CACHE_BYTES)
-            _set_attrs(
-                self._file,
-                {
-                    "fpend_version": fpend.__version__,
-                    "config": self.config_text,
-                    "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-                    **({"config_resolved": self.config_resolved} if self.config_resolved is not None else {}),
-                },
-            )
+            _set_attrs(self._file, root_attrs(self.config_text, self.config_resolved))
             if self.system is not None:
                 self.write_system(self.system)
         except OSError as err:
@@ -185,33 +175,15 @@ class OutputFile(GroupWriters):
             raise RuntimeError("OutputFile is not open; use it as a context manager")
         return self._file
 
-    # -- content
 
-    def set_attrs(self, **attrs: Any) -> None:
-        """Set root attributes (``backend``, ``solve_seconds``, ...); bools become 0/1."""
-        _set_attrs(self.h5, attrs)
-
-    def trajectory_writer(
-        self, n_pendula: int, chunk_rows: int = 4096, nodes: Sequence[str] = (), spherical: bool = False,
-        energy: bool = False, elements: Any = None,
-    ) -> TrajectoryWriter:
-        """Create ``/trajectory`` and return a writer that appends rows to it (with
-        ``node_displacement`` when ``nodes`` names massless nodes)."""
-        if TRAJECTORY in self.h5:
-            raise ValueError("the file already holds /trajectory")
-        group = self.h5.create_group(TRAJECTORY, track_order=True)
-        return TrajectoryWriter(group, n_pendula, chunk_rows, nodes, spherical, energy, elements)
-
-    def write_trajectory(self, traj: Trajectory) -> None:
-        """Write a whole in-memory trajectory."""
-        angle = np.asarray(traj.angle)
-        nt = int(np.shape(traj.time)[0])
-        n = angle.shape[1] if angle.ndim == 2 else 1
-        nodes = tuple(traj.nodes) if traj.node_displacement is not None else ()
-        writer = self.trajectory_writer(
-            n, chunk_rows=min(4096, max(nt, 1)), nodes=nodes, spherical=traj.spherical is not None, energy=traj.energy is not None
-        )
-        writer.append(traj.time, traj.angle, traj.angular_velocity, traj.node_displacement, traj.spherical, traj.energy)
+def root_attrs(config_text: str, config_resolved: str | None) -> dict[str, Any]:
+    """The root attributes every single-run output starts with (version, config, creation time)."""
+    return {
+        "fpend_version": fpend.__version__,
+        "config": config_text,
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        **({"config_resolved": config_resolved} if config_resolved is not None else {}),
+    }
 
 
 def _write_failure(exc: BaseException | None) -> bool:

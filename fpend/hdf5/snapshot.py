@@ -1,4 +1,5 @@
-"""A single-run file as plain arrays: what a sweep point returns to the process that writes the sweep file."""
+"""A single-run output as plain arrays (read from a file, or from the tree of a
+:class:`fpend.hdf5.MemoryOutput`): what a sweep point returns to the process that writes the sweep file."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from typing import Any
 import h5py
 import numpy as np
 
+from .memory import MemoryDataset, MemoryGroup
 from .reading import _dims_of, _read_array
 from .values import _decode
 
@@ -41,25 +43,30 @@ class Snapshot:
     groups: dict[str, GroupSnapshot] = field(default_factory=dict)
 
 
-def _plain_attrs(obj: h5py.HLObject) -> dict[str, Any]:
+def _plain_attrs(obj: Any) -> dict[str, Any]:
     return {k: _decode(obj.attrs[k]) for k in obj.attrs.keys() if k not in _SCALE_ATTRS}
+
+
+def snapshot_of(root: h5py.Group | MemoryGroup) -> Snapshot:
+    """Every group and dataset below ``root`` (an open file, or the tree of a
+    :class:`fpend.hdf5.MemoryOutput`) as a :class:`Snapshot`; the same rules for both."""
+    snap = Snapshot(attrs=_plain_attrs(root))
+
+    def visit(name: str, obj: Any) -> None:
+        if not isinstance(obj, (h5py.Group, MemoryGroup)):
+            return
+        group = GroupSnapshot(attrs=_plain_attrs(obj))
+        for key, ds in obj.items():
+            if isinstance(ds, (h5py.Dataset, MemoryDataset)):
+                var = Variable(_dims_of(ds), _read_array(ds), _plain_attrs(ds))
+                (group.coords if ds.is_scale else group.variables)[key] = var
+        snap.groups[name] = group
+
+    root.visititems(visit)
+    return snap
 
 
 def read_snapshot(path: str | os.PathLike[str]) -> Snapshot:
     """Read every group and dataset of a single-run file into a :class:`Snapshot`."""
-    snap = Snapshot()
     with h5py.File(path, "r") as f:
-        snap.attrs = _plain_attrs(f)
-
-        def visit(name: str, obj: h5py.HLObject) -> None:
-            if not isinstance(obj, h5py.Group):
-                return
-            group = GroupSnapshot(attrs=_plain_attrs(obj))
-            for key, ds in obj.items():
-                if isinstance(ds, h5py.Dataset):
-                    var = Variable(_dims_of(ds), _read_array(ds), _plain_attrs(ds))
-                    (group.coords if ds.is_scale else group.variables)[key] = var
-            snap.groups[name] = group
-
-        f.visititems(visit)
-    return snap
+        return snapshot_of(f)

@@ -1,18 +1,16 @@
 """One sweep point, run inside a worker process (a process-pool or a dask.distributed worker).
 
 A task carries the config text and the point's overrides, never a model: the worker parses,
-validates and assembles the model itself, runs the command's API function into a file in its own
-scratch folder and returns what the file holds as plain arrays (:class:`fpend.hdf5.Snapshot`).
+validates and assembles the model itself, runs the command's API function into an in-memory output
+(:class:`fpend.hdf5.MemoryOutput`: what the single-run file would hold, no file) and returns it as
+plain numpy arrays (:class:`fpend.hdf5.Snapshot`).
 A worker process is started once and runs many points: imports and the compiled kernels (numba,
 cached on disk) are loaded by its first point only.
 """
 
 from __future__ import annotations
 
-import atexit
 import os
-import shutil
-import tempfile
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -47,7 +45,6 @@ class PointOutcome:
     warnings: tuple[str, ...] = ()  # the run's warnings (Summary.warnings): the result may be inaccurate
 
 
-_scratch: str | None = None
 _points_run = 0
 
 
@@ -84,37 +81,30 @@ def _watch_parent() -> None:
     threading.Thread(target=watch, name="fpend-parent-watch", daemon=True).start()
 
 
-def _scratch_folder() -> str:
-    global _scratch
-    if _scratch is None:
-        base = "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else None
-        _scratch = tempfile.mkdtemp(prefix="fpend-sweep-", dir=base)
-        atexit.register(shutil.rmtree, _scratch, True)
-    return _scratch
-
-
 def run_point(task: PointTask) -> PointOutcome:
-    """Run one point; every failure becomes a status and a message, never an exception."""
+    """Run one point; every failure becomes a status and a message, never an exception.
+
+    The command's API function writes into a :class:`fpend.hdf5.MemoryOutput` (the groups a
+    single-run file would hold, as arrays, no file), which comes back as the outcome's snapshot."""
     global _points_run
     start = time.perf_counter()
     first = _points_run == 0
     _points_run += 1
     from fpend.errors import EXIT_INTERNAL, FpendError
 
-    # the run count makes the name unique: a surface point runs its rows as points inside this call
-    path = os.path.join(_scratch_folder(), f"point-{os.getpid()}-{task.point}-{_points_run}.h5")
     try:
         from fpend import api
         from fpend.config import parse_config_text
-        from fpend.hdf5 import read_snapshot
+        from fpend.hdf5 import MemoryOutput
         from fpend.model import build_model
 
         from .commands import POINT_COMMANDS
 
         loaded = parse_config_text(task.config_text, task.source, task.overrides)
         run = api.Run(loaded, build_model(loaded.config))
-        summary = getattr(api, POINT_COMMANDS[task.command].api_function)(run, path)
-        snapshot = read_snapshot(path)
+        output = MemoryOutput()
+        summary = getattr(api, POINT_COMMANDS[task.command].api_function)(run, output)
+        snapshot = output.snapshot()
         # every point carries the attribute, so that /sweep/warnings exists whichever point lays out the file
         snapshot.attrs.setdefault("warnings", "")
         if task.reduce:
@@ -128,11 +118,6 @@ def run_point(task: PointTask) -> PointOutcome:
     except Exception as err:  # a bug in one point must not stop the sweep
         return PointOutcome(task.point, EXIT_INTERNAL, f"internal error ({type(err).__name__}: {err})",
                             None, time.perf_counter() - start, first)
-    finally:
-        try:
-            os.unlink(path)
-        except OSError:
-            pass
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,307 @@
+"""An HDF5-like tree held in memory, for a single run whose output is wanted as plain arrays.
+
+A sweep point runs the command's API function into :class:`MemoryOutput` instead of a file: the
+same group writers (:class:`.groups.GroupWriters`, :class:`.trajectory.TrajectoryWriter`,
+:class:`.streamed.StreamedGroup`) write into this tree, and :func:`.snapshot.snapshot_of` reads it
+with the same rules as a file (:func:`.snapshot.read_snapshot`). Only the part of h5py that those
+writers use is mimicked, and it behaves as h5py does on what it stores and gives back:
+
+* datasets: ``create_dataset(name, data=...)`` copies; vlen strings (``h5py.string_dtype()``) read
+  back as an object array of UTF-8 bytes, a 0-d one as bytes; a 0-d number reads back as a numpy
+  scalar; resizable datasets grow along their first axis and fill new rows with 0;
+* attributes: a Python number reads back as a numpy scalar, a str as str, a string array as an
+  object array of str; on an object created with ``track_order`` the keys come in creation order
+  (a key set again moves to the end), elsewhere in name order, as HDF5 lists them;
+* iteration: members of a group in creation order when it tracks order, else by name; ``visititems``
+  walks the tree lexicographically, as h5py's does.
+
+Nothing touches the disk. The layout itself stays in the writers: this module knows none of it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from types import TracebackType
+from typing import Any
+
+import h5py
+import numpy as np
+
+from fpend.result import SystemTable
+
+from .groups import GroupWriters
+from .output_file import root_attrs
+from .values import _set_attrs
+
+
+def _stored_attr(value: Any) -> Any:
+    """What h5py gives back for an attribute set to ``value`` (after fpend's own conversion)."""
+    if isinstance(value, str):
+        return value
+    if isinstance(value, bytes):
+        return np.bytes_(value)
+    arr = np.asarray(value)
+    if arr.dtype.kind in "OU":  # vlen strings: read back as str
+        texts = np.empty(arr.shape, dtype=object)
+        texts.ravel()[:] = [v.decode("utf-8") if isinstance(v, bytes) else str(v) for v in arr.ravel()]
+        return texts[()] if arr.ndim == 0 else texts
+    if arr.ndim == 0:
+        return arr[()]
+    return arr.copy()
+
+
+class MemoryAttributes:
+    """The ``attrs`` of a memory object (see the module docstring for the key order)."""
+
+    def __init__(self, track_order: bool) -> None:
+        self._values: dict[str, Any] = {}
+        self._track_order = track_order
+
+    def __setitem__(self, key: str, value: Any) -> None:
+        self._values.pop(key, None)  # HDF5 replaces an attribute: with creation order it becomes the newest
+        self._values[key] = _stored_attr(value)
+
+    def __getitem__(self, key: str) -> Any:
+        return self._values[key]
+
+    def __contains__(self, key: object) -> bool:
+        return key in self._values
+
+    def get(self, key: str, default: Any = None) -> Any:
+        return self._values.get(key, default)
+
+    def keys(self) -> list[str]:
+        return list(self._values) if self._track_order else sorted(self._values)
+
+
+class MemoryDimension:
+    """One axis of a memory dataset: the dimension scales attached to it."""
+
+    label = ""
+
+    def __init__(self) -> None:
+        self._scales: list[MemoryDataset] = []
+
+    def attach_scale(self, scale: MemoryDataset) -> None:
+        self._scales.append(scale)
+
+    def __len__(self) -> int:
+        return len(self._scales)
+
+    def __getitem__(self, index: int) -> MemoryDataset:
+        return self._scales[index]
+
+
+class MemoryDataset:
+    """A dataset held as a numpy array; a resizable one keeps spare rows (amortized growth)."""
+
+    def __init__(self, name: str, array: np.ndarray, resizable: bool) -> None:
+        self.name = name
+        self.attrs = MemoryAttributes(track_order=False)
+        self.is_scale = False
+        self._buffer = array
+        self._rows = array.shape[0] if array.ndim else 0
+        self._resizable = resizable
+        self.dims = [MemoryDimension() for _ in range(array.ndim)]
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return (self._rows, *self._buffer.shape[1:]) if self._buffer.ndim else ()
+
+    @property
+    def ndim(self) -> int:
+        return self._buffer.ndim
+
+    @property
+    def dtype(self) -> np.dtype:
+        return self._buffer.dtype
+
+    def _view(self) -> np.ndarray:
+        return self._buffer[: self._rows] if self._buffer.ndim else self._buffer
+
+    def make_scale(self, name: str = "") -> None:
+        self.is_scale = True
+
+    def resize(self, shape: tuple[int, ...]) -> None:
+        """Grow or shrink along the first axis (the only resize the writers do); new rows are 0."""
+        shape = tuple(int(s) for s in shape)
+        if not self._resizable or len(shape) != self._buffer.ndim or shape[1:] != self._buffer.shape[1:]:
+            raise TypeError(f"{self.name}: only the first axis of a resizable dataset can change")
+        rows = shape[0]
+        if rows > self._buffer.shape[0]:
+            grown = np.zeros((max(rows, 2 * self._buffer.shape[0]), *shape[1:]), dtype=self._buffer.dtype)
+            grown[: self._rows] = self._buffer[: self._rows]
+            self._buffer = grown
+        elif rows > self._rows:
+            self._buffer[self._rows : rows] = 0
+        self._rows = rows
+
+    def __getitem__(self, key: Any) -> Any:
+        """As h5py reads: a copy; vlen strings as UTF-8 bytes; a 0-d dataset as a scalar."""
+        values = self._view()[key]
+        if self._buffer.dtype.kind == "O":
+            if isinstance(values, np.ndarray):
+                out = np.empty(values.shape, dtype=object)
+                out.ravel()[:] = list(values.ravel())
+                return out
+            return values
+        if not isinstance(values, np.ndarray):
+            return values  # one element: a numpy scalar
+        return values[()] if values.ndim == 0 else values.copy()
+
+    def __setitem__(self, key: Any, value: Any) -> None:
+        self._view()[key] = value
+
+
+def _stored_data(name: str, data: Any) -> np.ndarray:
+    """The array h5py would store for ``create_dataset(name, data=data)``: a copy, vlen strings as
+    UTF-8 bytes; refused where h5py refuses (unicode arrays, objects that are not vlen strings)."""
+    arr = np.asarray(data)
+    if arr.dtype.kind == "U":
+        raise TypeError(f"{name}: no conversion path for dtype {arr.dtype} (store h5py.string_dtype())")
+    if arr.dtype.kind == "O":
+        if h5py.check_string_dtype(arr.dtype) is None:
+            raise TypeError(f"{name}: object dtype {arr.dtype} has no native HDF5 equivalent")
+        stored = np.empty(arr.shape, dtype=object)
+        stored.ravel()[:] = [v if isinstance(v, bytes) else str(v).encode("utf-8") for v in arr.ravel()]
+        return stored
+    return np.array(arr, copy=True)
+
+
+class MemoryGroup:
+    """A group: named members (groups and datasets) and attributes."""
+
+    def __init__(self, name: str, track_order: bool = False) -> None:
+        self.name = name
+        self.attrs = MemoryAttributes(track_order)
+        self._track_order = track_order
+        self._members: dict[str, MemoryGroup | MemoryDataset] = {}
+
+    def _path(self, name: str) -> str:
+        return f"{self.name.rstrip('/')}/{name}"
+
+    def _add(self, name: str, member: MemoryGroup | MemoryDataset) -> None:
+        if not name or "/" in name:
+            raise ValueError(f"{self.name}: member names are plain names, got {name!r}")
+        if name in self._members:
+            raise ValueError(f"unable to create {self._path(name)}: name already exists")
+        self._members[name] = member
+
+    def create_group(self, name: str, track_order: bool | None = None) -> MemoryGroup:
+        group = MemoryGroup(self._path(name), bool(track_order))
+        self._add(name, group)
+        return group
+
+    def require_group(self, name: str) -> MemoryGroup:
+        member = self._members.get(name)
+        if isinstance(member, MemoryGroup):
+            return member
+        return self.create_group(name)
+
+    def create_dataset(self, name: str, shape: tuple[int, ...] | None = None, dtype: Any = None, data: Any = None,
+                       maxshape: tuple[int | None, ...] | None = None, **storage: Any) -> MemoryDataset:
+        """``data`` (copied), or ``shape`` and ``dtype`` (zeros); ``maxshape`` with None first: resizable.
+        Storage options (``chunks``, ``dcpl``, ...) do not change what is stored and are ignored."""
+        if data is not None:
+            array = _stored_data(self._path(name), data)
+            if dtype is not None and np.dtype(dtype) != array.dtype and array.dtype.kind != "O":
+                array = array.astype(dtype)
+        else:
+            if shape is None or dtype is None:
+                raise TypeError(f"{self._path(name)}: give data, or shape and dtype")
+            array = np.zeros(tuple(shape), dtype=dtype)
+        resizable = maxshape is not None and len(maxshape) > 0 and maxshape[0] is None
+        dataset = MemoryDataset(self._path(name), array, resizable)
+        self._add(name, dataset)
+        return dataset
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._members
+
+    def __getitem__(self, name: str) -> MemoryGroup | MemoryDataset:
+        return self._members[name]
+
+    def get(self, name: str, default: Any = None) -> Any:
+        return self._members.get(name, default)
+
+    def keys(self) -> list[str]:
+        return list(self._members) if self._track_order else sorted(self._members)
+
+    def items(self) -> Iterator[tuple[str, MemoryGroup | MemoryDataset]]:
+        for name in self.keys():
+            yield name, self._members[name]
+
+    def visititems(self, func: Callable[[str, Any], Any]) -> Any:
+        """Call ``func(relative name, member)`` on every member below, lexicographically (as h5py)."""
+
+        def walk(group: MemoryGroup, prefix: str) -> Any:
+            for name in sorted(group._members):
+                member = group._members[name]
+                result = func(prefix + name, member)
+                if result is not None:
+                    return result
+                if isinstance(member, MemoryGroup):
+                    result = walk(member, f"{prefix}{name}/")
+                    if result is not None:
+                        return result
+            return None
+
+        return walk(self, "")
+
+
+class MemoryOutput(GroupWriters):
+    """A single-run output collected in memory: what :class:`fpend.hdf5.OutputFile` would write,
+    the same groups, datasets, attributes and dtypes, and no file. Pass an instance as the
+    ``output`` of a command's API function (:func:`fpend.api.simulate`, ``modes``, ...), then take
+    the result with :meth:`snapshot`. One instance holds one run."""
+
+    in_memory = True  # how fpend.api tells it from a path without importing this package
+
+    def __init__(self) -> None:
+        self._root: MemoryGroup | None = None
+        self._done = False
+        self.config_text = ""
+        self.config_resolved: str | None = None
+        self.system: SystemTable | None = None
+
+    def __str__(self) -> str:
+        return "<memory>"
+
+    def provenance(self, config_text: str, config_resolved: str | None = None,
+                   system: SystemTable | None = None) -> MemoryOutput:
+        """Set what :class:`OutputFile` takes as arguments (the root attributes and ``/system``)."""
+        self.config_text, self.config_resolved, self.system = str(config_text), config_resolved, system
+        return self
+
+    def __enter__(self) -> MemoryOutput:
+        if self._root is not None or self._done:
+            raise RuntimeError("a MemoryOutput holds one run")
+        root = MemoryGroup("/", track_order=True)
+        _set_attrs(root, root_attrs(self.config_text, self.config_resolved))
+        self._root = root
+        if self.system is not None:
+            self.write_system(self.system)
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> bool:
+        if exc_type is not None:
+            self._root = None  # as a failed file: nothing is kept
+        self._done = True
+        return False
+
+    @property
+    def h5(self) -> MemoryGroup:
+        """The root of the tree (only inside the ``with`` block)."""
+        if self._root is None or self._done:
+            raise RuntimeError("MemoryOutput is not open; use it as a context manager")
+        return self._root
+
+    def snapshot(self) -> Any:
+        """The run's output as a :class:`fpend.hdf5.Snapshot` (after a clean ``with`` block)."""
+        if self._root is None or not self._done:
+            raise RuntimeError("MemoryOutput holds no finished run")
+        from .snapshot import snapshot_of
+
+        return snapshot_of(self._root)
+
