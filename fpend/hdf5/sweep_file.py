@@ -98,9 +98,9 @@ class SweepFile:
         self._coords = {name: group[name][()] for name in self.dims}
         self._layout: dict[str, dict[str, tuple[str, str]]] = {}  # group -> dataset -> (source, kind)
         self._own_coords: dict[str, dict[str, np.ndarray]] = {}
-        # open datasets of the layout, with their point shape and text length (None: numbers):
-        # a point's writes then cost one raw write per dataset, no lookup
-        self._open: dict[tuple[str, str], tuple[h5py.Dataset, tuple[int, ...], int | None]] = {}
+        # open datasets of the layout, each with its writer of one point's block: a point's
+        # writes then cost one raw write per dataset, no lookup, no selection built anew
+        self._open: dict[tuple[str, str], _PointBlock] = {}
         self._read_layout()
 
     # -- creating and opening
@@ -194,12 +194,10 @@ class SweepFile:
                 elif gname != SWEEP or key not in ("status", "message"):
                     entries[key] = (str(_decode(ds.attrs.get("fpend_source", key))),
                                     str(_decode(ds.attrs.get("fpend_kind", "data"))))
-                    text = ds.dtype.kind in "SOU" or h5py.check_string_dtype(ds.dtype) is not None
-                    self._open[(gname, key)] = (ds, tuple(ds.shape[len(self.shape):]),
-                                                (ds.dtype.itemsize or _TEXT_BYTES) if text else None)
+                    self._open[(gname, key)] = _PointBlock(ds, len(self.shape))
             self._layout[gname] = entries
         sweep = self.h5[SWEEP]
-        self._status, self._message = sweep["status"], sweep["message"]
+        self._status, self._message = _PointBlock(sweep["status"], len(self.shape)), _PointBlock(sweep["message"], len(self.shape))
 
     @staticmethod
     def layout_bytes(snapshot: Snapshot, points: int) -> int:
@@ -285,7 +283,7 @@ class SweepFile:
                             " output grid cannot be swept into one file")
             for vname, (source, kind) in self._layout.get(gname, {}).items():
                 var = group.variables.get(vname) if kind == "data" else None
-                if var is not None and var.values.shape != self._open[(gname, vname)][1]:
+                if var is not None and var.values.shape != self._open[(gname, vname)].shape:
                     return f"its /{gname}/{vname} has shape {var.values.shape}, unlike the sweep's"
         return None
 
@@ -307,13 +305,44 @@ class SweepFile:
                         value = None if var is None else var.values
                     if value is None:
                         continue  # not in this point's output: the fill value stays
-                    ds, _, size = self._open[(gname, vname)]
-                    if size is not None:  # text: cut to the dataset's own fixed length
-                        value = _fixed_text(value, size) if np.ndim(value) == 0 else np.array(
-                            [_fixed_text(v, size) for v in np.ravel(value)], dtype=ds.dtype).reshape(np.shape(value))
-                    ds[index] = value
-        self._message[index] = _fixed_text(message, _MESSAGE_BYTES)
-        self._status[index] = int(status)
+                    self._open[(gname, vname)].write(index, value)
+        self._message.write(index, message)
+        self._status.write(index, int(status))
+
+
+class _PointBlock:
+    """Writes one point's block (``dataset[index]``, the swept axes first) of a contiguous
+    dataset with one raw HDF5 write: the file dataspace and the memory dataspace of a block are
+    made once, and each point only moves the selection. Values are converted as h5py converts
+    them on ``dataset[index] = value`` (numpy's cast to the dataset's dtype); text is cut to the
+    dataset's fixed length at a character boundary."""
+
+    def __init__(self, dataset: h5py.Dataset, swept: int) -> None:
+        self.dataset = dataset
+        self.shape = tuple(dataset.shape[swept:])  # one point's block
+        self.dtype = dataset.dtype
+        text = dataset.dtype.kind in "SOU" or h5py.check_string_dtype(dataset.dtype) is not None
+        self.text_bytes = (dataset.dtype.itemsize or _TEXT_BYTES) if text else None
+        self._count = (1,) * swept + self.shape
+        self._tail = (0,) * len(self.shape)
+        self._file_space = dataset.id.get_space()
+        self._memory_space = h5py.h5s.create_simple(self._count)
+        self._file_type = dataset.id.get_type()
+
+    def write(self, index: tuple[int, ...], value: Any) -> None:
+        if self.text_bytes is not None:
+            size = self.text_bytes
+            if np.ndim(value) == 0:
+                value = _fixed_text(value, size)
+            else:
+                value = [_fixed_text(v, size) for v in np.ravel(value)]
+            block = np.array(value, dtype=f"S{size}").reshape(self._count)
+        else:
+            block = np.ascontiguousarray(np.asarray(value, dtype=self.dtype).reshape(self._count))
+        self._file_space.select_hyperslab(index + self._tail, self._count)
+        # text goes with the file's own string type: the bytes are stored as they are
+        self.dataset.id.write(self._memory_space, self._file_space, block,
+                              mtype=self._file_type if self.text_bytes is not None else None)
 
 
 def _swept_coords(group: h5py.Group, dims: Sequence[tuple[str, np.ndarray, str]]) -> dict[str, h5py.Dataset]:
