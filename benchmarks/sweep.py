@@ -10,10 +10,10 @@ solve, and what each command costs to start (beside `python -c pass`).
    printed beside: on a shared machine the second core may not be free).
 2. Per-point overhead: a 20-pendulum creep chain over 3e4 steps, swept over alpha on 1 worker.
    Overhead of a point = its wall time inside the worker minus its solve_seconds (parse, model,
-   scratch file, read-back), plus the time the parent takes to journal and write it; the first
-   point of each worker is left out (it carries the worker's start-up, paid once per worker); the
-   parent's part includes creating the file's layout once (amortized over the points).
-   Goal: below 5 % of the solve.
+   the run's work outside the timed solve, the in-memory output, pickling the outcome), plus the
+   time the parent takes to journal and write it. Paid once per sweep, and so left out of the
+   per-point figure: the worker's start-up (its first point is left out) and the file's layout
+   (made once, from the first successful point; printed beside). Goal: below 5 % of the solve.
 3. Start-up: wall and CPU time of `fpend CMD` per command (validate, modes, simulate, plot,
    sweep --help) on configs/three_pendula.toml, beside `python -c pass` and as a multiple of it
    (the ratio is what survives a loaded machine), and per config in a batch of 10 in one process.
@@ -123,13 +123,16 @@ def overhead(folder: Path, points: int) -> bool:
     counted = summary["points"] - int(timing["first_points"])
     solve_counted = float(solve.sum() - solve[0])  # point 0 is the worker's first (one worker, in order)
     worker_extra = timing["worker_seconds"] - solve_counted
-    parent = timing["write_seconds"] * counted / summary["points"]
+    layout = timing.get("layout_seconds", 0.0)  # once per sweep, as the workers' start-up
+    parent = (timing["write_seconds"] - layout) * counted / summary["points"]
     per_point = (worker_extra + parent) / counted
     share = per_point / (solve_counted / counted)
     print(f"\n2. per-point overhead: 20-pendulum creep chain, {steps} steps a point, {counted} points timed"
-          f" (+1 with start-up: {timing['worker_first_seconds']:.2f} s in the worker)")
+          f" (+1 with start-up: {timing['worker_first_seconds']:.2f} s in the worker); load average {load()}")
     print(f"   solve {solve_counted / counted:.3f} s a point; overhead {1e3 * per_point:.1f} ms a point"
-          f" (in the worker {1e3 * worker_extra / counted:.1f} ms, writing in the parent {1e3 * parent / counted:.1f} ms)")
+          f" (in the worker {1e3 * worker_extra / counted:.1f} ms, journal and file in the parent {1e3 * parent / counted:.1f} ms)")
+    print(f"   once per sweep: the file's layout {1e3 * layout:.1f} ms in the parent"
+          f" ({1e3 * layout / summary['points']:.1f} ms a point over these {summary['points']} points)")
     print(f"   whole sweep {wall:.2f} s for {summary['points']} points")
     # the same from outside: marginal wall per point (the sweep of points + 1 minus a sweep of 1,
     # which carries the start-ups) minus the point's solve

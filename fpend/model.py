@@ -263,7 +263,12 @@ class Model:
     def momentary_stiffness_matrix(self) -> sp.csr_matrix:
         """Elastic moment matrix at t = 0+: springs c, creep c0, hereditary momentary c, plus
         linearized gravity. Its generalized eigenproblem with the inertia gives the elastic
-        modes (docs/MODEL.md §3-4)."""
+        modes (docs/MODEL.md §3-4). Assembled once per model (the step plan and the a-priori
+        error estimate of one run both need it); each call returns a copy of its own."""
+        return self._momentary_stiffness.copy()
+
+    @cached_property
+    def _momentary_stiffness(self) -> sp.csr_matrix:
         total = self.springs.stiffness_matrix(self.springs.params["stiffness"])
         total = total + self.hereditary.stiffness_matrix(self.hereditary_momentary())
         for group in self.creep:

@@ -102,6 +102,7 @@ class MemoryDataset:
         self._buffer = array
         self._rows = array.shape[0] if array.ndim else 0
         self._resizable = resizable
+        self._final = False  # the run is over: whole reads give a read-only view, not a copy
         self.dims = [MemoryDimension() for _ in range(array.ndim)]
 
     @property
@@ -136,8 +137,17 @@ class MemoryDataset:
             self._buffer[self._rows : rows] = 0
         self._rows = rows
 
+    def finish(self) -> None:
+        """No more writes: a whole read (``[()]``) then gives the values as a read-only view."""
+        self._final = True
+
     def __getitem__(self, key: Any) -> Any:
-        """As h5py reads: a copy; vlen strings as UTF-8 bytes; a 0-d dataset as a scalar."""
+        """As h5py reads: a copy (after :meth:`finish`, a whole numeric read is a read-only
+        view instead); vlen strings as UTF-8 bytes; a 0-d dataset as a scalar."""
+        if self._final and key == () and self._buffer.dtype.kind != "O" and self._buffer.ndim:
+            view = self._view()
+            view.flags.writeable = False
+            return view
         values = self._view()[key]
         if self._buffer.dtype.kind == "O":
             if isinstance(values, np.ndarray):
@@ -150,6 +160,8 @@ class MemoryDataset:
         return values[()] if values.ndim == 0 else values.copy()
 
     def __setitem__(self, key: Any, value: Any) -> None:
+        if self._final:
+            raise RuntimeError(f"{self.name}: the run is over, nothing more is written")
         self._view()[key] = value
 
 
@@ -231,6 +243,11 @@ class MemoryGroup:
         for name in self.keys():
             yield name, self._members[name]
 
+    def finish(self) -> None:
+        """Mark every dataset below as written (:meth:`MemoryDataset.finish`)."""
+        for member in self._members.values():
+            member.finish()
+
     def visititems(self, func: Callable[[str, Any], Any]) -> Any:
         """Call ``func(relative name, member)`` on every member below, lexicographically (as h5py)."""
 
@@ -287,6 +304,8 @@ class MemoryOutput(GroupWriters):
                  tb: TracebackType | None) -> bool:
         if exc_type is not None:
             self._root = None  # as a failed file: nothing is kept
+        else:
+            self._root.finish()
         self._done = True
         return False
 

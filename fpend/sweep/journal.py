@@ -93,8 +93,9 @@ class Journal:
         if fresh:
             os.write(self._fd, header)
 
-    def append(self, outcome: PointOutcome) -> None:
-        body = pickle.dumps(outcome, protocol=pickle.HIGHEST_PROTOCOL)
+    def append(self, outcome: PointOutcome, payload: bytes | None = None) -> None:
+        """One record; ``payload``: the outcome already pickled (by the worker), written as it is."""
+        body = payload if payload is not None else pickle.dumps(outcome, protocol=pickle.HIGHEST_PROTOCOL)
         record = _RECORD.pack(_RECORD_MAGIC, outcome.point, len(body), zlib.crc32(body)) + body
         assert self._fd is not None
         os.write(self._fd, record)  # one write: the kernel keeps it even if this process is killed

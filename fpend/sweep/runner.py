@@ -26,7 +26,7 @@ from fpend.errors import ConfigError, Interrupted, UsageError
 from . import spec
 from .commands import POINT_COMMANDS
 from .journal import Journal, fingerprint, journal_path
-from .worker import CheckTask, PointOutcome, PointTask, check_points
+from .worker import CheckTask, PackedOutcome, PointOutcome, PointTask, check_points, run_point_packed
 
 DEFAULT_MAX_OUTPUT = 4 << 30  # bytes: a sweep estimated larger is refused unless --max-output says more
 _WARNINGS_KEPT = 20  # warnings listed in the summary (all are in /sweep/warnings)
@@ -210,17 +210,22 @@ class _Collector:
         self.held: dict[int, PointOutcome] = {}
         self.scan = 0
         self._flushed = time.monotonic()
-        # seconds: in workers (first points apart: they carry start-up), and here writing
-        self.timing = {"worker_seconds": 0.0, "worker_first_seconds": 0.0, "first_points": 0.0, "write_seconds": 0.0}
+        # seconds: in workers (first points apart: they carry start-up; pickling the outcome
+        # included), and here journalling and writing (layout_seconds: the file's layout, made
+        # once per sweep, is a part of write_seconds)
+        self.timing = {"worker_seconds": 0.0, "worker_first_seconds": 0.0, "first_points": 0.0, "write_seconds": 0.0,
+                       "layout_seconds": 0.0}
         self.warnings: list[str] = []  # the first _WARNINGS_KEPT, in the order points finished
         self.warned_points = 0
         self.warnings_dropped = 0
 
-    def add(self, outcome: PointOutcome, journalled: bool = False) -> None:
+    def add(self, outcome: PointOutcome, journalled: bool = False, packed: PackedOutcome | None = None) -> None:
+        """Journal (unless ``journalled``: replayed from the journal) and write one outcome;
+        ``packed``: the worker's pickle of it, journalled as it is."""
         start = time.perf_counter()
         if not journalled:
             kind = "worker_first_seconds" if outcome.first_in_worker else "worker_seconds"
-            self.timing[kind] += outcome.seconds
+            self.timing[kind] += outcome.seconds + (packed.pack_seconds if packed is not None else 0.0)
             self.timing["first_points"] += outcome.first_in_worker
         if outcome.status == 0 and outcome.warnings and not self.done[outcome.point]:
             self.warned_points += 1
@@ -231,14 +236,14 @@ class _Collector:
                 else:
                     self.warnings_dropped += 1
         with self.signals.critical():
-            self._add(outcome, journalled)
+            self._add(outcome, journalled, packed)
         self.timing["write_seconds"] += time.perf_counter() - start
 
-    def _add(self, outcome: PointOutcome, journalled: bool) -> None:
+    def _add(self, outcome: PointOutcome, journalled: bool, packed: PackedOutcome | None) -> None:
         if self.done[outcome.point]:
             return
         if not journalled:
-            self.journal.append(outcome)
+            self.journal.append(outcome, packed.payload if packed is not None else None)
         if not self.file.has_layout:
             self.held[outcome.point] = outcome
             self.done[outcome.point] = True
@@ -250,7 +255,9 @@ class _Collector:
         while self.scan < self.done.size and self.done[self.scan]:
             outcome = self.held.get(self.scan)
             if outcome is not None and outcome.status == 0:
+                began = time.perf_counter()
                 self.file.create_layout(outcome.snapshot, outcome.point)
+                self.timing["layout_seconds"] += time.perf_counter() - began
                 for held in sorted(self.held.values(), key=lambda o: o.point):
                     self._write(held)
                 self.held.clear()
@@ -355,8 +362,8 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
                 if todo:
                     if not started:
                         stack.enter_context(executor)
-                    for outcome in executor.run(tasks, window=4 * executor.workers):
-                        collector.add(outcome)
+                    for packed in executor.run(tasks, window=4 * executor.workers, function=run_point_packed):
+                        collector.add(packed.unpack(), packed=packed)
                         ran += 1
                         if progress:
                             progress(int(collector.done.sum()), sum(collector.failures.values()), grid.size)

@@ -11,6 +11,7 @@ cached on disk) are loaded by its first point only.
 from __future__ import annotations
 
 import os
+import pickle
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -118,6 +119,28 @@ def run_point(task: PointTask) -> PointOutcome:
     except Exception as err:  # a bug in one point must not stop the sweep
         return PointOutcome(task.point, EXIT_INTERNAL, f"internal error ({type(err).__name__}: {err})",
                             None, time.perf_counter() - start, first)
+
+
+@dataclass(frozen=True)
+class PackedOutcome:
+    """A :class:`PointOutcome` pickled once, in the worker: the parent journals these very bytes
+    (:meth:`.journal.Journal.append`) and unpickles them once to write the file, instead of
+    pickling the outcome again; ``pack_seconds`` is the worker's time to pickle it."""
+
+    point: int
+    payload: bytes
+    pack_seconds: float
+
+    def unpack(self) -> PointOutcome:
+        return pickle.loads(self.payload)
+
+
+def run_point_packed(task: PointTask) -> PackedOutcome:
+    """:func:`run_point`, its outcome pickled here (what a sweep's executor returns to the parent)."""
+    outcome = run_point(task)
+    start = time.perf_counter()
+    payload = pickle.dumps(outcome, protocol=pickle.HIGHEST_PROTOCOL)
+    return PackedOutcome(outcome.point, payload, time.perf_counter() - start)
 
 
 @dataclass(frozen=True)
