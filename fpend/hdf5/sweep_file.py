@@ -325,9 +325,12 @@ class _PointBlock:
         self.text_bytes = (dataset.dtype.itemsize or _TEXT_BYTES) if text else None
         self._count = (1,) * swept + self.shape
         self._tail = (0,) * len(self.shape)
-        self._file_space = dataset.id.get_space()
+        self._id = dataset.id
+        self._file_space = self._id.get_space()
         self._memory_space = h5py.h5s.create_simple(self._count)
-        self._file_type = dataset.id.get_type()
+        # text goes with the file's own string type (the bytes are stored as they are), numbers
+        # with the type of the dataset's dtype (no conversion)
+        self._memory_type = self._id.get_type() if self.text_bytes is not None else h5py.h5t.py_create(self.dtype)
 
     def write(self, index: tuple[int, ...], value: Any) -> None:
         if self.text_bytes is not None:
@@ -340,9 +343,7 @@ class _PointBlock:
         else:
             block = np.ascontiguousarray(np.asarray(value, dtype=self.dtype).reshape(self._count))
         self._file_space.select_hyperslab(index + self._tail, self._count)
-        # text goes with the file's own string type: the bytes are stored as they are
-        self.dataset.id.write(self._memory_space, self._file_space, block,
-                              mtype=self._file_type if self.text_bytes is not None else None)
+        self._id.write(self._memory_space, self._file_space, block, mtype=self._memory_type)
 
 
 def _swept_coords(group: h5py.Group, dims: Sequence[tuple[str, np.ndarray, str]]) -> dict[str, h5py.Dataset]:
