@@ -354,18 +354,26 @@ def default_links(n: int, ends: str) -> list[tuple[int, int]]:
 
 
 def _incidence(n: int, links: list, arms: np.ndarray, nodes: tuple[str, ...] = ()) -> sp.csr_matrix:
+    """B of x = h (phi_j - phi_i) (docs/MODEL.md §3), one row per link; a wall link reads x = h phi_k.
+
+    Built row by row as CSR (one or two entries a row), then put in canonical form (columns
+    sorted, an entry given twice summed): the matrix a COO assembly gives, without its cost."""
     if nodes:
         return _incidence_with_nodes(n, links, arms, nodes)
-    rows, cols, vals = [], [], []
-    for row, ((i, j), h) in enumerate(zip(links, arms)):
+    counts, cols, vals = [], [], []
+    for (i, j), h in zip(links, arms):
         if i == WALL or j == WALL:
-            k = j if i == WALL else i
-            rows.append(row), cols.append(k - 1), vals.append(h)
+            counts.append(1), cols.append((j if i == WALL else i) - 1), vals.append(h)
         else:
-            rows += [row, row]
+            counts.append(2)
             cols += [i - 1, j - 1]
             vals += [-h, h]
-    return sp.csr_matrix((vals, (rows, cols)), shape=(len(links), n))
+    indptr = np.zeros(len(links) + 1, dtype=np.int32)
+    np.cumsum(counts, out=indptr[1:])
+    matrix = sp.csr_matrix((np.asarray(vals, dtype=float), np.asarray(cols, dtype=np.int32), indptr),
+                           shape=(len(links), n))
+    matrix.sum_duplicates()
+    return matrix
 
 
 def _incidence_with_nodes(n: int, links: list, arms: np.ndarray, nodes: tuple[str, ...]) -> sp.csr_matrix:
