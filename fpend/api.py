@@ -3,6 +3,9 @@
     >>> from fpend.api import load, simulate
     >>> run = load("configs/three_pendula.toml", overrides=["solve.t_end=5"])
     >>> summary = simulate(run, "out.h5")
+
+Every command's ``output`` may also be a :class:`fpend.hdf5.MemoryOutput`: the same content is
+then collected as arrays in memory, with no file (``output.snapshot()``; what a sweep point does).
 """
 
 from __future__ import annotations
