@@ -88,13 +88,17 @@ def scaling(folder: Path, repeats: int, points: int, t_end: float = 100.0) -> bo
     (folder / "chain20.toml").write_text(CHAIN_20)
     grid = ["--grid", f"element.1.alpha=0.2:0.8:{points}", "--set", f"solve.t_end={t_end}", "--set", "solve.output_dt=0.1"]
     times: dict[int, list[tuple[float, float]]] = {1: [], 2: []}
+    split: dict[int, list[tuple[float, float, float]]] = {1: [], 2: []}  # parent CPU, workers' CPU in points, run_sweep wall
     loads = []
     for _ in range(repeats):
         for workers in (1, 2):
             loads.append(os.getloadavg()[0])
-            wall, cpu, _ = timed([PYTHON, "-m", "fpend", "sweep", "chain20.toml", *grid, "--workers", str(workers),
-                                  "-q", "-o", f"w{workers}.h5"], folder)
+            wall, cpu, proc = timed([PYTHON, "-m", "fpend", "sweep", "chain20.toml", *grid, "--workers", str(workers),
+                                     "--json", "-o", f"w{workers}.h5"], folder)
             times[workers].append((wall, cpu))
+            timing = json.loads(proc.stdout)["timing"]
+            split[workers].append((timing.get("parent_cpu_seconds", float("nan")), timing.get("worker_cpu_seconds", float("nan")),
+                                   json.loads(proc.stdout)["wall_seconds"]))
     one, two = (statistics.median(w for w, _ in times[k]) for k in (1, 2))
     cpu_one, cpu_two = (statistics.median(c for _, c in times[k]) for k in (1, 2))
     with h5py.File(folder / "w1.h5", "r") as f:
@@ -104,6 +108,14 @@ def scaling(folder: Path, repeats: int, points: int, t_end: float = 100.0) -> bo
           f" median of {repeats}; load average during the runs {min(loads):.1f}-{max(loads):.1f}")
     print(f"   --workers 1: {one:7.2f} s wall, {cpu_one:7.2f} s CPU   --workers 2: {two:7.2f} s wall, {cpu_two:7.2f} s CPU"
           f"   ratio {two / one:.3f}  (goal <= 0.6)")
+    # where the CPU went (robust on a shared machine, where a second core may not be free): the
+    # parent's own process, the workers' points, and the rest of the workers' CPU (their start-up)
+    for workers in (1, 2):
+        parent, points_cpu, sweep_wall = (statistics.median(r[i] for r in split[workers]) for i in range(3))
+        total = statistics.median(c for _, c in times[workers])
+        print(f"   --workers {workers}: CPU {total:.2f} s: the parent in run_sweep {parent:.2f} s (busy {parent / sweep_wall:.0%}"
+              f" of its wall {sweep_wall:.2f} s), the workers' points {points_cpu:.2f} s ({1e3 * points_cpu / points:.1f} ms"
+              f" a point), the rest {total - parent - points_cpu:.2f} s (start-up and exit of the parent and the workers)")
     ok = two / one <= 0.6
     print(f"   {'PASS' if ok else 'FAIL'}: 2 workers / 1 worker = {two / one:.3f}")
     return ok

@@ -88,9 +88,9 @@ def _assert_same_value(where: str, mine, theirs) -> None:
 
 def _assert_same_attrs(where: str, mine: dict, theirs: dict) -> None:
     assert list(mine) == list(theirs), f"{where}: attributes {list(mine)} in memory, {list(theirs)} in the file"
-    for key in theirs:
+    for key, value in theirs.items():
         if key not in _CLOCK:
-            _assert_same_value(f"{where} attr {key}", mine[key], theirs[key])
+            _assert_same_value(f"{where} attr {key}", mine[key], value)
 
 
 def assert_same_snapshot(mine: Snapshot, theirs: Snapshot) -> None:
@@ -130,10 +130,9 @@ def test_memory_output_writes_nothing_and_keeps_nothing_of_a_failed_run(tmp_path
     with pytest.raises(RuntimeError):  # one instance, one run
         api.simulate(run, sink)
     failing = MemoryOutput()
-    with pytest.raises(ZeroDivisionError):
-        with failing:
-            failing.set_attrs(backend="x")
-            raise ZeroDivisionError
+    with pytest.raises(ZeroDivisionError), failing:
+        failing.set_attrs(backend="x")
+        raise ZeroDivisionError
     with pytest.raises(RuntimeError):
         failing.snapshot()
 
@@ -183,3 +182,37 @@ def test_memory_tree_reads_back_as_h5py_does(tmp_path):
     tree = MemoryGroup("/", track_order=True)
     fill(tree)
     assert_same_snapshot(snapshot_of(tree), read_snapshot(tmp_path / "t.h5"))
+
+
+def test_point_block_writes_what_h5py_writes(tmp_path):
+    """A sweep file's raw point write (hdf5.sweep_file._PointBlock) stores what h5py's own
+    ``dataset[index] = value`` stores: numbers cast to the dataset's dtype, text cut at a
+    character boundary to the fixed length, the block of one point and nothing else."""
+    import h5py
+
+    from fpend.hdf5.sweep_file import _fixed_text, _PointBlock, _text_dtype
+
+    cases = [
+        ("f8", (3, 2, 4), np.arange(8, dtype=np.int64).reshape(2, 4)),  # ints into doubles
+        ("i8", (3, 2), np.float64(7.0)),  # a float scalar into an int64 per-point dataset
+        ("i2", (6,), 5),
+        ("text", (2, 3, 2), np.array([["é" * 40, "b"], ["", "ü" * 3]])),  # cut inside a 2-byte character
+        ("text", (4,), "x" * 100),
+    ]
+    with h5py.File(tmp_path / "p.h5", "w") as f:
+        for k, (kind, shape, value) in enumerate(cases):
+            dtype = _text_dtype(64) if kind == "text" else np.dtype(kind)
+            fill = b"" if kind == "text" else 0
+            mine = f.create_dataset(f"mine{k}", shape=shape, dtype=dtype, fillvalue=fill)
+            theirs = f.create_dataset(f"theirs{k}", shape=shape, dtype=dtype, fillvalue=fill)
+            swept = 2 if len(shape) > 2 or kind == "i8" else 1
+            index = tuple(1 for _ in range(swept))
+            _PointBlock(mine, swept).write(index, value)
+            if kind == "text":
+                expected = (_fixed_text(value, 64) if np.ndim(value) == 0 else
+                            np.array([_fixed_text(v, 64) for v in np.ravel(value)], dtype=dtype).reshape(np.shape(value)))
+            else:
+                expected = value
+            theirs[index] = expected
+            assert mine[()].tobytes() == theirs[()].tobytes(), kind
+            assert np.any(mine[()] != np.zeros((), dtype=dtype) if kind != "text" else mine[()] != b"")

@@ -214,7 +214,7 @@ class _Collector:
         # included), and here journalling and writing (layout_seconds: the file's layout, made
         # once per sweep, is a part of write_seconds)
         self.timing = {"worker_seconds": 0.0, "worker_first_seconds": 0.0, "first_points": 0.0, "write_seconds": 0.0,
-                       "layout_seconds": 0.0}
+                       "layout_seconds": 0.0, "worker_cpu_seconds": 0.0}
         self.warnings: list[str] = []  # the first _WARNINGS_KEPT, in the order points finished
         self.warned_points = 0
         self.warnings_dropped = 0
@@ -225,7 +225,9 @@ class _Collector:
         start = time.perf_counter()
         if not journalled:
             kind = "worker_first_seconds" if outcome.first_in_worker else "worker_seconds"
-            self.timing[kind] += outcome.seconds + (packed.pack_seconds if packed is not None else 0.0)
+            packing = packed.pack_seconds if packed is not None else 0.0
+            self.timing[kind] += outcome.seconds + packing
+            self.timing["worker_cpu_seconds"] += getattr(outcome, "cpu_seconds", 0.0) + packing
             self.timing["first_points"] += outcome.first_in_worker
         if outcome.status == 0 and outcome.warnings and not self.done[outcome.point]:
             self.warned_points += 1
@@ -294,7 +296,7 @@ def run_sweep(request: SweepRequest, progress: Progress | None = None) -> SweepS
 
     from .executors import make_executor
 
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     config_path = Path(request.config)
     base = load_config(config_path, request.overrides)
     table = base.config.sweep
@@ -321,7 +323,9 @@ def run_sweep(request: SweepRequest, progress: Progress | None = None) -> SweepS
             raise UsageError(f"the sweep's output would take about {human_size(estimate)} ({grid.size} points),"
                              f" over the limit of {human_size(limit)}: raise it with --max-output SIZE,"
                              " keep scalar summaries with --reduce, or sweep fewer points")
-        return _run(request, stack, executor, started, grid, text, source, command, reduce, base, path, start)
+        summary = _run(request, stack, executor, started, grid, text, source, command, reduce, base, path, start)
+    summary.timing["parent_cpu_seconds"] = time.process_time() - cpu  # this process, all its threads
+    return summary
 
 
 def _output_path(request: SweepRequest, config_path: Path, base) -> Path:

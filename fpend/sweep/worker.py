@@ -44,6 +44,7 @@ class PointOutcome:
     seconds: float = 0.0  # wall time of the point inside the worker
     first_in_worker: bool = False  # the worker's first point: its seconds include the imports and kernel load
     warnings: tuple[str, ...] = ()  # the run's warnings (Summary.warnings): the result may be inaccurate
+    cpu_seconds: float = 0.0  # CPU time of the point inside the worker (beside its wall time: a loaded machine)
 
 
 _points_run = 0
@@ -88,7 +89,7 @@ def run_point(task: PointTask) -> PointOutcome:
     The command's API function writes into a :class:`fpend.hdf5.MemoryOutput` (the groups a
     single-run file would hold, as arrays, no file), which comes back as the outcome's snapshot."""
     global _points_run
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     first = _points_run == 0
     _points_run += 1
     from fpend.errors import EXIT_INTERNAL, FpendError
@@ -113,12 +114,14 @@ def run_point(task: PointTask) -> PointOutcome:
 
             snapshot = reduce_snapshot(snapshot)
         warnings = tuple(getattr(summary, "warnings", ()) or ())
-        return PointOutcome(task.point, 0, "", snapshot, time.perf_counter() - start, first, warnings)
+        return PointOutcome(task.point, 0, "", snapshot, time.perf_counter() - start, first, warnings,
+                            time.process_time() - cpu)
     except FpendError as err:
-        return PointOutcome(task.point, err.exit_code, str(err), None, time.perf_counter() - start, first)
+        return PointOutcome(task.point, err.exit_code, str(err), None, time.perf_counter() - start, first,
+                            cpu_seconds=time.process_time() - cpu)
     except Exception as err:  # a bug in one point must not stop the sweep
         return PointOutcome(task.point, EXIT_INTERNAL, f"internal error ({type(err).__name__}: {err})",
-                            None, time.perf_counter() - start, first)
+                            None, time.perf_counter() - start, first, cpu_seconds=time.process_time() - cpu)
 
 
 @dataclass(frozen=True)
