@@ -192,20 +192,20 @@ def test_point_block_writes_what_h5py_writes(tmp_path):
 
     from fpend.hdf5.sweep_file import _fixed_text, _PointBlock, _text_dtype
 
-    cases = [
-        ("f8", (3, 2, 4), np.arange(8, dtype=np.int64).reshape(2, 4)),  # ints into doubles
-        ("i8", (3, 2), np.float64(7.0)),  # a float scalar into an int64 per-point dataset
-        ("i2", (6,), 5),
-        ("text", (2, 3, 2), np.array([["é" * 40, "b"], ["", "ü" * 3]])),  # cut inside a 2-byte character
-        ("text", (4,), "x" * 100),
+    cases = [  # (dtype, dataset shape, swept axes, one point's value)
+        ("f8", (3, 2, 4), 1, np.arange(8, dtype=np.int64).reshape(2, 4)),  # ints into doubles
+        ("f8", (3, 2, 4), 2, np.array([0.5, -1.0, 2.0, 3.0])),
+        ("i8", (3, 2), 2, np.float64(7.0)),  # a float scalar into an int64 per-point dataset
+        ("i2", (6,), 1, 5),
+        ("text", (2, 2, 2), 1, np.array([["é" * 40, "b"], ["", "ü" * 3]])),  # cut inside a 2-byte character
+        ("text", (4,), 1, "x" * 100),
     ]
     with h5py.File(tmp_path / "p.h5", "w") as f:
-        for k, (kind, shape, value) in enumerate(cases):
+        for k, (kind, shape, swept, value) in enumerate(cases):
             dtype = _text_dtype(64) if kind == "text" else np.dtype(kind)
             fill = b"" if kind == "text" else 0
             mine = f.create_dataset(f"mine{k}", shape=shape, dtype=dtype, fillvalue=fill)
             theirs = f.create_dataset(f"theirs{k}", shape=shape, dtype=dtype, fillvalue=fill)
-            swept = 2 if len(shape) > 2 or kind == "i8" else 1
             index = tuple(1 for _ in range(swept))
             _PointBlock(mine, swept).write(index, value)
             if kind == "text":
