@@ -49,12 +49,13 @@ class LocalExecutor:
 
     def __exit__(self, exc_type, exc, tb) -> bool:
         pool, self._pool = self._pool, None
-        if exc_type is None:
-            pool.shutdown(wait=True)
-            return False
-        # interrupted: drop what is queued, stop what runs (its point stays undone)
         processes = list(getattr(pool, "_processes", {}).values())
-        pool.shutdown(wait=False, cancel_futures=True)
+        if exc_type is None:
+            # every task has come back: the workers hold nothing, so they are stopped rather than
+            # left to tear their interpreters down (numba and LLVM make that take up to a second)
+            pool.shutdown(wait=False)
+        else:  # interrupted: drop what is queued, stop what runs (its point stays undone)
+            pool.shutdown(wait=False, cancel_futures=True)
         for process in processes:
             process.terminate()
         for process in processes:
