@@ -96,9 +96,11 @@ class Journal:
     def append(self, outcome: PointOutcome, payload: bytes | None = None) -> None:
         """One record; ``payload``: the outcome already pickled (by the worker), written as it is."""
         body = payload if payload is not None else pickle.dumps(outcome, protocol=pickle.HIGHEST_PROTOCOL)
-        record = _RECORD.pack(_RECORD_MAGIC, outcome.point, len(body), zlib.crc32(body)) + body
+        head = _RECORD.pack(_RECORD_MAGIC, outcome.point, len(body), zlib.crc32(body))
         assert self._fd is not None
-        os.write(self._fd, record)  # one write: the kernel keeps it even if this process is killed
+        # one system call (no copy of the body to join it to its head): the kernel keeps the
+        # record even if this process is killed right after
+        os.writev(self._fd, [head, body])
 
     def close(self) -> None:
         if self._fd is not None:
