@@ -11,7 +11,7 @@ solve, and what each command costs to start (beside `python -c pass`).
 2. Per-point overhead: a 20-pendulum creep chain over 3e4 steps, swept over alpha on 1 worker.
    Overhead of a point = its wall time inside the worker minus its solve_seconds (parse, model,
    the run's work outside the timed solve, the in-memory output, pickling the outcome), plus the
-   time the parent takes to journal and write it. Paid once per sweep, and so left out of the
+   time the parent takes to unpickle, journal and write it. Paid once per sweep, and so left out of the
    per-point figure: the worker's start-up (its first point is left out) and the file's layout
    (made once, from the first successful point; printed beside). Goal: below 5 % of the solve.
 3. Start-up: wall and CPU time of `fpend CMD` per command (validate, modes, simulate, plot,
@@ -142,7 +142,7 @@ def overhead(folder: Path, points: int) -> bool:
     print(f"\n2. per-point overhead: 20-pendulum creep chain, {steps} steps a point, {counted} points timed"
           f" (+1 with start-up: {timing['worker_first_seconds']:.2f} s in the worker); load average {load()}")
     print(f"   solve {solve_counted / counted:.3f} s a point; overhead {1e3 * per_point:.1f} ms a point"
-          f" (in the worker {1e3 * worker_extra / counted:.1f} ms, journal and file in the parent {1e3 * parent / counted:.1f} ms)")
+          f" (in the worker {1e3 * worker_extra / counted:.1f} ms, unpickling, journal and file in the parent {1e3 * parent / counted:.1f} ms)")
     print(f"   once per sweep: the file's layout {1e3 * layout:.1f} ms in the parent"
           f" ({1e3 * layout / summary['points']:.1f} ms a point over these {summary['points']} points)")
     print(f"   whole sweep {wall:.2f} s for {summary['points']} points")

@@ -211,8 +211,8 @@ class _Collector:
         self.scan = 0
         self._flushed = time.monotonic()
         # seconds: in workers (first points apart: they carry start-up; pickling the outcome
-        # included), and here journalling and writing (layout_seconds: the file's layout, made
-        # once per sweep, is a part of write_seconds)
+        # included), and here unpickling, journalling and writing (layout_seconds: the file's
+        # layout, made once per sweep, is a part of write_seconds)
         self.timing = {"worker_seconds": 0.0, "worker_first_seconds": 0.0, "first_points": 0.0, "write_seconds": 0.0,
                        "layout_seconds": 0.0, "worker_cpu_seconds": 0.0}
         self.warnings: list[str] = []  # the first _WARNINGS_KEPT, in the order points finished
@@ -367,7 +367,10 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
                     if not started:
                         stack.enter_context(executor)
                     for packed in executor.run(tasks, window=4 * executor.workers, function=run_point_packed):
-                        collector.add(packed.unpack(), packed=packed)
+                        began = time.perf_counter()
+                        outcome = packed.unpack()
+                        collector.timing["write_seconds"] += time.perf_counter() - began
+                        collector.add(outcome, packed=packed)
                         ran += 1
                         if progress:
                             progress(int(collector.done.sum()), sum(collector.failures.values()), grid.size)
