@@ -10,10 +10,10 @@ solve, and what each command costs to start (beside `python -c pass`).
    printed beside: on a shared machine the second core may not be free).
 2. Per-point overhead: a 20-pendulum creep chain over 3e4 steps, swept over alpha on 1 worker.
    Overhead of a point = its wall time inside the worker minus its solve_seconds (parse, model,
-   scratch file, read-back), plus the time the parent takes to journal and write it; the first
-   point of each worker is left out (it carries the worker's start-up, paid once per worker); the
-   parent's part includes creating the file's layout once (amortized over the points).
-   Goal: below 5 % of the solve.
+   the run's work outside the timed solve, the in-memory output, pickling the outcome), plus the
+   time the parent takes to unpickle, journal and write it. Paid once per sweep, and so left out of the
+   per-point figure: the worker's start-up (its first point is left out) and the file's layout
+   (made once, from the first successful point; printed beside). Goal: below 5 % of the solve.
 3. Start-up: wall and CPU time of `fpend CMD` per command (validate, modes, simulate, plot,
    sweep --help) on configs/three_pendula.toml, beside `python -c pass` and as a multiple of it
    (the ratio is what survives a loaded machine), and per config in a batch of 10 in one process.
@@ -88,13 +88,17 @@ def scaling(folder: Path, repeats: int, points: int, t_end: float = 100.0) -> bo
     (folder / "chain20.toml").write_text(CHAIN_20)
     grid = ["--grid", f"element.1.alpha=0.2:0.8:{points}", "--set", f"solve.t_end={t_end}", "--set", "solve.output_dt=0.1"]
     times: dict[int, list[tuple[float, float]]] = {1: [], 2: []}
+    split: dict[int, list[tuple[float, float, float]]] = {1: [], 2: []}  # parent CPU, workers' CPU in points, run_sweep wall
     loads = []
     for _ in range(repeats):
         for workers in (1, 2):
             loads.append(os.getloadavg()[0])
-            wall, cpu, _ = timed([PYTHON, "-m", "fpend", "sweep", "chain20.toml", *grid, "--workers", str(workers),
-                                  "-q", "-o", f"w{workers}.h5"], folder)
+            wall, cpu, proc = timed([PYTHON, "-m", "fpend", "sweep", "chain20.toml", *grid, "--workers", str(workers),
+                                     "--json", "-o", f"w{workers}.h5"], folder)
             times[workers].append((wall, cpu))
+            timing = json.loads(proc.stdout)["timing"]
+            split[workers].append((timing.get("parent_cpu_seconds", float("nan")), timing.get("worker_cpu_seconds", float("nan")),
+                                   json.loads(proc.stdout)["wall_seconds"]))
     one, two = (statistics.median(w for w, _ in times[k]) for k in (1, 2))
     cpu_one, cpu_two = (statistics.median(c for _, c in times[k]) for k in (1, 2))
     with h5py.File(folder / "w1.h5", "r") as f:
@@ -104,6 +108,14 @@ def scaling(folder: Path, repeats: int, points: int, t_end: float = 100.0) -> bo
           f" median of {repeats}; load average during the runs {min(loads):.1f}-{max(loads):.1f}")
     print(f"   --workers 1: {one:7.2f} s wall, {cpu_one:7.2f} s CPU   --workers 2: {two:7.2f} s wall, {cpu_two:7.2f} s CPU"
           f"   ratio {two / one:.3f}  (goal <= 0.6)")
+    # where the CPU went (robust on a shared machine, where a second core may not be free): the
+    # parent's own process, the workers' points, and the rest of the workers' CPU (their start-up)
+    for workers in (1, 2):
+        parent, points_cpu, sweep_wall = (statistics.median(r[i] for r in split[workers]) for i in range(3))
+        total = statistics.median(c for _, c in times[workers])
+        print(f"   --workers {workers}: CPU {total:.2f} s: the parent in run_sweep {parent:.2f} s (busy {parent / sweep_wall:.0%}"
+              f" of its wall {sweep_wall:.2f} s), the workers' points {points_cpu:.2f} s ({1e3 * points_cpu / points:.1f} ms"
+              f" a point), the rest {total - parent - points_cpu:.2f} s (start-up and exit of the parent and the workers)")
     ok = two / one <= 0.6
     print(f"   {'PASS' if ok else 'FAIL'}: 2 workers / 1 worker = {two / one:.3f}")
     return ok
@@ -123,13 +135,16 @@ def overhead(folder: Path, points: int) -> bool:
     counted = summary["points"] - int(timing["first_points"])
     solve_counted = float(solve.sum() - solve[0])  # point 0 is the worker's first (one worker, in order)
     worker_extra = timing["worker_seconds"] - solve_counted
-    parent = timing["write_seconds"] * counted / summary["points"]
+    layout = timing.get("layout_seconds", 0.0)  # once per sweep, as the workers' start-up
+    parent = (timing["write_seconds"] - layout) * counted / summary["points"]
     per_point = (worker_extra + parent) / counted
     share = per_point / (solve_counted / counted)
     print(f"\n2. per-point overhead: 20-pendulum creep chain, {steps} steps a point, {counted} points timed"
-          f" (+1 with start-up: {timing['worker_first_seconds']:.2f} s in the worker)")
+          f" (+1 with start-up: {timing['worker_first_seconds']:.2f} s in the worker); load average {load()}")
     print(f"   solve {solve_counted / counted:.3f} s a point; overhead {1e3 * per_point:.1f} ms a point"
-          f" (in the worker {1e3 * worker_extra / counted:.1f} ms, writing in the parent {1e3 * parent / counted:.1f} ms)")
+          f" (in the worker {1e3 * worker_extra / counted:.1f} ms, unpickling, journal and file in the parent {1e3 * parent / counted:.1f} ms)")
+    print(f"   once per sweep: the file's layout {1e3 * layout:.1f} ms in the parent"
+          f" ({1e3 * layout / summary['points']:.1f} ms a point over these {summary['points']} points)")
     print(f"   whole sweep {wall:.2f} s for {summary['points']} points")
     # the same from outside: marginal wall per point (the sweep of points + 1 minus a sweep of 1,
     # which carries the start-ups) minus the point's solve

@@ -1,18 +1,17 @@
 """One sweep point, run inside a worker process (a process-pool or a dask.distributed worker).
 
 A task carries the config text and the point's overrides, never a model: the worker parses,
-validates and assembles the model itself, runs the command's API function into a file in its own
-scratch folder and returns what the file holds as plain arrays (:class:`fpend.hdf5.Snapshot`).
+validates and assembles the model itself, runs the command's API function into an in-memory output
+(:class:`fpend.hdf5.MemoryOutput`: what the single-run file would hold, no file) and returns it as
+plain numpy arrays (:class:`fpend.hdf5.Snapshot`).
 A worker process is started once and runs many points: imports and the compiled kernels (numba,
 cached on disk) are loaded by its first point only.
 """
 
 from __future__ import annotations
 
-import atexit
 import os
-import shutil
-import tempfile
+import pickle
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -45,9 +44,9 @@ class PointOutcome:
     seconds: float = 0.0  # wall time of the point inside the worker
     first_in_worker: bool = False  # the worker's first point: its seconds include the imports and kernel load
     warnings: tuple[str, ...] = ()  # the run's warnings (Summary.warnings): the result may be inaccurate
+    cpu_seconds: float = 0.0  # CPU time of the point inside the worker (beside its wall time: a loaded machine)
 
 
-_scratch: str | None = None
 _points_run = 0
 
 
@@ -84,37 +83,30 @@ def _watch_parent() -> None:
     threading.Thread(target=watch, name="fpend-parent-watch", daemon=True).start()
 
 
-def _scratch_folder() -> str:
-    global _scratch
-    if _scratch is None:
-        base = "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else None
-        _scratch = tempfile.mkdtemp(prefix="fpend-sweep-", dir=base)
-        atexit.register(shutil.rmtree, _scratch, True)
-    return _scratch
-
-
 def run_point(task: PointTask) -> PointOutcome:
-    """Run one point; every failure becomes a status and a message, never an exception."""
+    """Run one point; every failure becomes a status and a message, never an exception.
+
+    The command's API function writes into a :class:`fpend.hdf5.MemoryOutput` (the groups a
+    single-run file would hold, as arrays, no file), which comes back as the outcome's snapshot."""
     global _points_run
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     first = _points_run == 0
     _points_run += 1
     from fpend.errors import EXIT_INTERNAL, FpendError
 
-    # the run count makes the name unique: a surface point runs its rows as points inside this call
-    path = os.path.join(_scratch_folder(), f"point-{os.getpid()}-{task.point}-{_points_run}.h5")
     try:
         from fpend import api
         from fpend.config import parse_config_text
-        from fpend.hdf5 import read_snapshot
+        from fpend.hdf5 import MemoryOutput
         from fpend.model import build_model
 
         from .commands import POINT_COMMANDS
 
         loaded = parse_config_text(task.config_text, task.source, task.overrides)
         run = api.Run(loaded, build_model(loaded.config))
-        summary = getattr(api, POINT_COMMANDS[task.command].api_function)(run, path)
-        snapshot = read_snapshot(path)
+        output = MemoryOutput()
+        summary = getattr(api, POINT_COMMANDS[task.command].api_function)(run, output)
+        snapshot = output.snapshot()
         # every point carries the attribute, so that /sweep/warnings exists whichever point lays out the file
         snapshot.attrs.setdefault("warnings", "")
         if task.reduce:
@@ -122,17 +114,36 @@ def run_point(task: PointTask) -> PointOutcome:
 
             snapshot = reduce_snapshot(snapshot)
         warnings = tuple(getattr(summary, "warnings", ()) or ())
-        return PointOutcome(task.point, 0, "", snapshot, time.perf_counter() - start, first, warnings)
+        return PointOutcome(task.point, 0, "", snapshot, time.perf_counter() - start, first, warnings,
+                            time.process_time() - cpu)
     except FpendError as err:
-        return PointOutcome(task.point, err.exit_code, str(err), None, time.perf_counter() - start, first)
+        return PointOutcome(task.point, err.exit_code, str(err), None, time.perf_counter() - start, first,
+                            cpu_seconds=time.process_time() - cpu)
     except Exception as err:  # a bug in one point must not stop the sweep
         return PointOutcome(task.point, EXIT_INTERNAL, f"internal error ({type(err).__name__}: {err})",
-                            None, time.perf_counter() - start, first)
-    finally:
-        try:
-            os.unlink(path)
-        except OSError:
-            pass
+                            None, time.perf_counter() - start, first, cpu_seconds=time.process_time() - cpu)
+
+
+@dataclass(frozen=True)
+class PackedOutcome:
+    """A :class:`PointOutcome` pickled once, in the worker: the parent journals these very bytes
+    (:meth:`.journal.Journal.append`) and unpickles them once to write the file, instead of
+    pickling the outcome again; ``pack_seconds`` is the worker's time to pickle it."""
+
+    point: int
+    payload: bytes
+    pack_seconds: float
+
+    def unpack(self) -> PointOutcome:
+        return pickle.loads(self.payload)
+
+
+def run_point_packed(task: PointTask) -> PackedOutcome:
+    """:func:`run_point`, its outcome pickled here (what a sweep's executor returns to the parent)."""
+    outcome = run_point(task)
+    start = time.perf_counter()
+    payload = pickle.dumps(outcome, protocol=pickle.HIGHEST_PROTOCOL)
+    return PackedOutcome(outcome.point, payload, time.perf_counter() - start)
 
 
 @dataclass(frozen=True)
