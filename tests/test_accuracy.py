@@ -127,44 +127,95 @@ def test_leading_order_of_the_pair_follows_the_model() -> None:
     assert order("A_r9_al0.90") == pytest.approx(2.0 - 0.9)
 
 
-def test_coarse_run_on_every_other_output_gives_the_plain_pair() -> None:
-    """Without creep the base step may be 2 output_dt: the pair is then the Richardson pair at
-    dt = output_dt, row for row, and the coarse pair is compared on every other row only."""
+def test_coarse_runs_on_every_fourth_output_give_the_plain_pair() -> None:
+    """Without creep the base step may be 4 output_dt: the pair is then the Richardson pair at
+    dt = output_dt, row for row; |P_2D - P| comes on every other row, the fit on every fourth."""
     text = case_config(load_case("D_1"), dt=0.025, t_end=5.0)
     pair = solve(text, extrapolate="richardson")
     loaded = parse_config_text(text, "<t>")
     model = build_model(loaded.config)
     options = api.stepper_options(api.Run(loaded, model))
-    base = dataclasses.replace(options, dt=0.05, extrapolate="none")
+    base = dataclasses.replace(options, dt=0.1, extrapolate="none")
     chunks = list(acc_module.pair_chunks(model, base, {}, None))
     t = np.concatenate([c[0][0] for c in chunks])
     q = np.concatenate([c[0][1] for c in chunks])
-    tc = np.concatenate([c[1] for c in chunks])
+    t_half = np.concatenate([c[1] for c in chunks])
+    first, first_quarter = (np.concatenate([c[k] for c in chunks]) for k in (2, 3))
     assert np.array_equal(t, pair.t) and np.array_equal(q, pair.q)
-    assert np.allclose(tc, pair.t[::2], rtol=0, atol=1e-12)
+    assert np.allclose(t_half, pair.t[::2], rtol=0, atol=1e-12)
+    assert len(first) == len(t_half) and np.array_equal(first_quarter, first[::2])
 
 
-@pytest.mark.parametrize("base, t_end, layer_end", [(0.05, 1.0, 0.3), (0.05 / 3, 1.0, 0.3), (0.0125, 1.0, 0.0),
-                                                    (0.02, 0.97, 0.3), (0.05 / 397, 2.0, 0.3)])
+def test_two_term_fit_recovers_both_terms() -> None:
+    """Pairs at D, 2D, 4D built from a D^p1 + b D^p2 exactly: the fit returns A = a D^p1 and
+    B = b D^p2 (the error model of docs/NUMERICS.md, "Accuracy on request")."""
+    from fpend.backends.accuracy_estimate import two_term_error
+
+    p1, p2, step = 2.25, 4.0, 0.01
+    a, b = np.array([[3.0, -2.0]]), np.array([[-40.0, 7.0]])
+
+    def error(h: float) -> np.ndarray:
+        return a * h**p1 + b * h**p2
+
+    first = error(2 * step) - error(step)
+    second = error(4 * step) - error(2 * step)
+    fitted_a, fitted_b = two_term_error(first, second, (p1, p2))
+    assert np.allclose(fitted_a, a * step**p1, rtol=1e-10, atol=0)
+    assert np.allclose(fitted_b, b * step**p2, rtol=1e-10, atol=0)
+
+
+def test_controller_levels_keep_the_order_of_the_first_exponent() -> None:
+    """B_3 (Riemann-Liouville, alpha = 0.75): on the controller's levels (layers graded anew) the
+    pair converges with order p1 = 3 - alpha = 2.25 against the reference (a uniform or bisected
+    start would leave 2 - alpha), and the fitted estimate is within 5 % above the true error."""
+    from accuracy_cases import chain_case
+
+    text, error_of, output_dt = chain_case("B_3")
+    loaded = parse_config_text(text(accuracy=1e-8), "<t>")
+    model = build_model(loaded.config)
+    options = api.stepper_options(api.Run(loaded, model))
+    errors = []
+    for m in (8, 16):
+        base = dataclasses.replace(options, dt=4 * output_dt / m, extrapolate="none", accuracy=None, tolerance=1e-12)
+        chunks = list(acc_module.pair_chunks(model, base, {}, None))
+        t = np.concatenate([c[0][0] for c in chunks])
+        q = np.concatenate([c[0][1] for c in chunks])
+        estimate = acc_module.PairEstimate(model)
+        for c in chunks:
+            estimate.add(c[2], c[3], c[4], c[5])
+        errors.append(error_of(t, q))
+        assert errors[-1] <= estimate.factor() * estimate.largest <= 1.05 * 1.1 * errors[-1]
+    assert acc_module.error_orders(model) == (pytest.approx(2.25), 4.0)
+    assert np.log2(errors[0] / errors[1]) == pytest.approx(2.25, abs=0.1)
+
+
+@pytest.mark.parametrize("base, t_end, layer_end", [(0.1, 1.0, 0.3), (0.1 / 3, 1.0, 0.3), (0.025, 1.0, 0.0),
+                                                    (0.04, 0.97, 0.3), (0.1 / 397, 2.0, 0.3), (0.1 / 5, 1.03, 0.0)])
 def test_thinned_plans_are_nested_and_hand_on_every_output(base: float, t_end: float, layer_end: float) -> None:
-    """The controller's runs at 2D, D, D/2 (grid.ThinnedOutputGrid): each an exact bisection of the
-    one before, the two finer ones landing on every output time, the coarse one on a subset."""
+    """The controller's runs at 4D, 2D, D, D/2 (grid.ThinnedOutputGrid of stride 4): each an exact
+    bisection of the one before outside the layer and nested in it (graded anew), the 2D run
+    landing on every other output, the two finer ones on every output, the coarse one on a subset."""
     from fpend.backends.grid import ThinnedOutputGrid, graded_layer, output_times, step_segments, with_skipped_outputs
     from fpend.backends.grid import expand_segments as _expand
 
-    output_dt = 0.025
-    layer = graded_layer(layer_end, base, 2.5) if layer_end else None
-    grid = ThinnedOutputGrid(t_end, output_dt, int(np.ceil(layer_end / output_dt)) + 1 if layer_end else 0)
+    output_dt, grading = 0.025, 2.5
+    layer = graded_layer(layer_end, base, grading) if layer_end else None
+    grid = ThinnedOutputGrid(t_end, output_dt, int(np.ceil(layer_end / output_dt)) + 1 if layer_end else 0, stride=4)
     points, outputs = {}, {}
-    for refine in (1, 2, 4):
-        segments = step_segments(t_end, base, grid, layer, refine)
-        steps = list(_expand(with_skipped_outputs(segments, grid) if refine > 1 else segments))
+    for refine, hand_on in ((1, 4), (2, 2), (4, 1), (8, 1)):
+        segments = step_segments(t_end, base, grid, layer, refine, grading if layer_end else None)
+        steps = list(_expand(with_skipped_outputs(segments, grid, hand_on) if hand_on < 4 else segments))
         points[refine] = np.array([s[0] for s in steps])
         outputs[refine] = np.array([s[0] for s in steps if s[2]])
     every = output_times(t_end, output_dt)[1:]
-    for refine in (2, 4):
+    for refine in (4, 8):
         assert len(outputs[refine]) == len(every) and np.allclose(outputs[refine], every, rtol=0, atol=1e-12)
-    assert np.allclose(points[2][1::2], points[1], rtol=0, atol=1e-12)
-    assert np.allclose(points[4][1::2], points[2], rtol=0, atol=1e-12)
-    assert set(np.round(outputs[1] / output_dt).astype(int)) <= set(np.round(every / output_dt).astype(int))
-    assert len(outputs[1]) < len(every)
+    index = set(np.round(outputs[2] / output_dt).astype(int))
+    assert {int(i) for i in np.round(every / output_dt) if i % 2 == 0} <= index
+    for refine in (1, 2, 4):
+        assert np.allclose(points[2 * refine][1::2], points[refine], rtol=0, atol=1e-12)
+    assert set(np.round(outputs[1] / output_dt).astype(int)) <= index
+    assert len(outputs[1]) < len(outputs[2]) < len(every)
+    if layer_end:  # the first step of each level is that of a graded layer of its own step
+        first = [points[r][0] for r in (1, 2, 4, 8)]
+        assert np.allclose(np.diff(np.log(first)) / np.log(0.5), grading, rtol=1e-9)

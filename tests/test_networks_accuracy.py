@@ -39,11 +39,9 @@ def test_accuracy_with_a_hereditary_node_angles():
     assert angle <= BOUND
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "known defect (pair controller, issue 8): the 2D estimate run measures every other output row, "
-    "and the node's start transient peaks at the first row (t = output_dt), which it does not see: "
-    "node error 1.8e-7 there against the 1e-7 bound"))
 def test_accuracy_with_a_hereditary_node_displacement():
+    """The node's start transient peaks at the first output row: every level of the controller
+    keeps the first outputs with massless nodes (accuracy.KEEP_FIRST_ROWS), so it is estimated."""
     _, node = _errors("N2_1", 6.0)
     assert node <= BOUND
 

@@ -30,6 +30,7 @@ import numpy as np
 
 from ..errors import NumericalError
 from ..model import Model
+from .accuracy_estimate import PairEstimate, error_orders, fitted_rows, leading_order, step_scale
 from .timestep import Progress, Sink, StepperOptions, _take, extra_columns, run_chunks
 
 DEFAULT_ACCURACY = 1e-6  # rad: what a run that sets neither dt nor accuracy is held to
@@ -40,16 +41,13 @@ TARGET = 0.8  # aim the predicted error at this share of the accuracy
 EXTEND = 4.0  # a pilot predicting at most this many times the accuracy runs on to twice its span ...
 EXTEND_WORST = 0.7  # ... if its estimate so far is at most this share of the accuracy
 ACCEPT = 0.9  # go on at the running D only if its predicted error is below this share of the accuracy
-GROWTH_RANGE = (0.25, 2.0)  # exponent of t by which the pilot's estimate is carried to t_end
+GROWTH_RANGE = (0.0, 1.0)  # exponent of t by which the pilot's estimate is carried to t_end
 STEP_SLACK = 1.5  # go on at the running D unless the predicted D is larger by more than this
-MARGIN = 1.2  # safety factor on |P_c - P| / (2^p - 1) (measured ratios up to 1.07 of 1/(2^p - 1))
-FIRST_JUMP_ORDER = 4.0  # order assumed for the first prediction (too coarse a step costs least)
-ORDER_RANGE = (1.0, 5.0)  # orders observed between pilots are clipped to [leading order, 5]
 INACCURATE_SHARE = 1e-2  # a fixed dt is flagged when its estimate exceeds 1 % of the amplitude
 RESOLUTION_LIMIT = 0.5  # ... or when omega_max dt exceeds this (fewer than ~13 steps per period)
 MAX_STEPS = 5e7  # a production run needing more steps than this is refused (exit 3), not attempted
 DEBUG = False
-COST_UNITS = 3.5  # runs at D, D/2 and 2D: 1 + 2 + 1/2 runs at D
+COST_UNITS = 3.75  # runs at D, D/2, 2D and 4D: 1 + 2 + 1/2 + 1/4 runs at D
 
 
 def memory_tolerance(tolerance: float, accuracy: float | None) -> float:
@@ -57,23 +55,6 @@ def memory_tolerance(tolerance: float, accuracy: float | None) -> float:
     accuracy/100, so that the kernel's share of the error (which the step-size estimate does not
     see) stays well below the step's."""
     return tolerance if accuracy is None else min(tolerance, 1e-2 * accuracy)
-
-
-def leading_order(model: Model) -> float:
-    """The exponent p of the leading error term of the Richardson pair (docs/NUMERICS.md,
-    "Accuracy on request"): 4 without creep (the trapezoidal scheme's error expands in even
-    powers); with creep the smallest over the groups of 3 - alpha (Caputo) and 2 - alpha
-    (Riemann-Liouville: the singular start leaves an h^(2 - alpha) term), measured on the
-    reference cases as the pair's observed order at dt = 0.025 / 2^k."""
-    orders = [4.0]
-    for group in model.creep:
-        orders.append((3.0 if group.derivative == "caputo" else 2.0) - float(group.alpha))
-    return min(orders)
-
-
-def estimate_factor(model: Model) -> float:
-    """c in ``err(P) <= c |P_c - P|``: MARGIN / (2^p - 1), p = :func:`leading_order`."""
-    return MARGIN / (2.0 ** leading_order(model) - 1.0)
 
 
 def first_guess(model: Model, options: StepperOptions, dt_given: bool) -> float:
@@ -98,21 +79,31 @@ def _check_budget(options: StepperOptions, accuracy: float, dt: float, seen: str
         f" dt = {dt:.3g} s; ask for less accuracy or a shorter t_end")
 
 
+LEVELS = 4  # runs at 4D, 2D, D, D/2: refinements 1, 2, 4, 8 of one plan
+KEEP_FIRST_ROWS = 8  # with massless nodes every level keeps the first outputs (their start transient)
+
+
 def pair_chunks(model: Model, options: StepperOptions, counters: dict, progress: Progress | None,
                 compiled: bool = True, chunk_rows: int = 4096
-                ) -> Iterator[tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray, np.ndarray]]:
-    """Runs at 2D (= options.dt), D and D/2 on nested grids (every step of the 2D plan bisected, so
-    the three grids are similar, graded layer included): yields ``((t, P, v_P), t_c, |P_c - P|)``
-    per chunk, P the pair of D and D/2 on every output row, P_c that of 2D and D on the rows t_c.
-    The 2D run outputs every other row after the graded layer (:func:`coarse_runs`).
-    ``counters['steps']`` stays current, so an abandoned run is counted."""
+                ) -> Iterator[tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray, np.ndarray,
+                                    np.ndarray, np.ndarray]]:
+    """Runs at 4D (= options.dt), 2D, D and D/2 on nested grids (every step of the 4D plan bisected
+    again and again, so the grids are similar, graded layer included): yields per chunk
+    ``((t, P, v_P), t_2, d_1, d_1', e)``: P the pair of D and D/2 on every output row; on the rows
+    t_2 of the 2D run ``d_1 = |P_2D - P|``, on the rows of the 4D run ``d_1'`` (d_1 there) and the
+    pair's error fitted from ``P_2D - P`` and ``P_4D - P_2D``
+    (:func:`.accuracy_estimate.two_term_error`; largest over the coordinates), ``P_2D = (4 q_D - q_2D)/3``, ``P_4D = (4 q_2D - q_4D)/3``.
+    The 4D run outputs every fourth row after the graded layer, the 2D run every other one
+    (:func:`coarse_runs`). ``counters['steps']`` stays current, so an abandoned run is counted."""
     # the estimate is of the coordinates, not the energy or element columns after them
     extra = extra_columns(model, options)
-    level_counters: list[dict] = [{}, {}, {}]
-    sources = [run_chunks(model, run_options, level_counters[i], progress if i == 2 else None, chunk_rows, compiled)
-               for i, run_options in enumerate(coarse_runs(options))]
-    buffers: list[list] = [[], [], []]
-    done = [False, False, False]
+    orders = error_orders(model, options.grading)
+    level_counters: list[dict] = [{} for _ in range(LEVELS)]
+    sources = [run_chunks(model, run_options, level_counters[i], progress if i == LEVELS - 1 else None,
+                          chunk_rows, compiled)
+               for i, run_options in enumerate(coarse_runs(model, options))]
+    buffers: list[list] = [[] for _ in range(LEVELS)]
+    done = [False] * LEVELS
     tolerance = 1e-9 * max(1.0, options.t_end)
 
     def rows(which: int) -> int:
@@ -127,52 +118,80 @@ def pair_chunks(model: Model, options: StepperOptions, counters: dict, progress:
     def last_time(which: int) -> float:
         return float(buffers[which][-1][0][-1]) if buffers[which] else -math.inf
 
-    while True:
-        target = max(1, rows(1), rows(2))
-        for which in (1, 2):
-            while not done[which] and rows(which) < target:
-                pull(which)
-        count = min(rows(1), rows(2))
-        if count == 0:
-            break
-        (t2, q2, v2), (t4, q4, v4) = (_take(buffers[k], count) for k in (1, 2))
-        if np.any(np.abs(t2 - t4) > tolerance):
-            raise RuntimeError("the runs of the accuracy controller are not on common output times")
-        while not done[0] and last_time(0) < t4[-1] - tolerance:
-            pull(0)
-        coarse_count = 0  # the coarse rows up to this chunk's last time
-        for chunk in buffers[0]:
-            inside = int(np.searchsorted(chunk[0], t4[-1] + tolerance))
-            coarse_count += inside
+    def take_until(which: int, t_last: float) -> tuple[np.ndarray, np.ndarray]:
+        """The rows of a coarse level up to t_last: (t, q)."""
+        while not done[which] and last_time(which) < t_last - tolerance:
+            pull(which)
+        count = 0
+        for chunk in buffers[which]:
+            inside = int(np.searchsorted(chunk[0], t_last + tolerance))
+            count += inside
             if inside < len(chunk[0]):
                 break
+        if not count:
+            return np.zeros(0), np.zeros((0, 0))
+        t, q, _ = _take(buffers[which], count)
+        return t, q
+
+    def rows_of(t_fine: np.ndarray, t_coarse: np.ndarray) -> np.ndarray:
+        where = np.minimum(np.searchsorted(t_fine, t_coarse - tolerance), len(t_fine) - 1)
+        if np.any(np.abs(t_fine[where] - t_coarse) > tolerance):
+            raise RuntimeError("a coarse run of the accuracy controller is not on the output times of the pair")
+        return where
+
+    while True:
+        target = max(1, rows(LEVELS - 2), rows(LEVELS - 1))
+        for which in (LEVELS - 2, LEVELS - 1):
+            while not done[which] and rows(which) < target:
+                pull(which)
+        count = min(rows(LEVELS - 2), rows(LEVELS - 1))
+        if count == 0:
+            break
+        (t2, q2, v2), (t4, q4, v4) = (_take(buffers[k], count) for k in (LEVELS - 2, LEVELS - 1))
+        if np.any(np.abs(t2 - t4) > tolerance):
+            raise RuntimeError("the runs of the accuracy controller are not on common output times")
         pair = (4.0 * q4 - q2) / 3.0
-        tc, difference = np.zeros(0), np.zeros(0)
-        if coarse_count:
-            tc, q1, _ = _take(buffers[0], coarse_count)
-            where = np.minimum(np.searchsorted(t4, tc - tolerance), len(t4) - 1)
-            if np.any(np.abs(t4[where] - tc) > tolerance):
-                raise RuntimeError("the coarse run is not on the output times of the pair")
-            width = q1.shape[1] - extra
-            difference = np.max(np.abs((4.0 * q2[where, :width] - q1[:, :width]) / 3.0 - pair[where, :width]), axis=1)
+        width = q2.shape[1] - extra
+        t_half, q_half = take_until(1, float(t4[-1]))  # the 2D run
+        t_quarter, q_quarter = take_until(0, float(t4[-1]))  # the 4D run
+        first = np.zeros(0)
+        first_quarter = np.zeros(0)
+        fitted = share = np.zeros(0)
+        if len(t_half):
+            where = rows_of(t4, t_half)
+            pair_half = (4.0 * q2[where, :width] - q_half[:, :width]) / 3.0
+            first = np.max(np.abs(pair_half - pair[where, :width]), axis=1)
+            if len(t_quarter):
+                inner = rows_of(t_half, t_quarter)
+                pair_quarter = (4.0 * q_half[inner, :width] - q_quarter[:, :width]) / 3.0
+                signed_first = pair_half[inner] - pair[where[inner], :width]
+                signed_second = pair_quarter - pair_half[inner]
+                first_quarter = first[inner]
+                if orders is None:
+                    fitted, share = first_quarter / (2.0**4 - 1.0), np.ones(len(first_quarter))
+                else:
+                    fitted, share = fitted_rows(signed_first, signed_second, orders)
         counters["steps"] = sum(c.get("steps", 0.0) for c in level_counters)
-        yield (t4, pair, (4.0 * v4 - v2) / 3.0), tc, difference
+        yield (t4, pair, (4.0 * v4 - v2) / 3.0), t_half, first, first_quarter, fitted, share
     counters.update(steps=sum(c.get("steps", 0.0) for c in level_counters),
-                    min_step=level_counters[2].get("min_step", 0.0))
+                    min_step=level_counters[-1].get("min_step", 0.0))
 
 
-def coarse_runs(options: StepperOptions) -> tuple[StepperOptions, StepperOptions, StepperOptions]:
-    """The options of the runs at 2D (= options.dt), D and D/2: refinements 1, 2, 4 of one plan on
-    a :class:`.grid.ThinnedOutputGrid` (every output up to the end of the graded layer, then every
-    other one), the two finer runs also stopping at the skipped outputs. With 2D = 2 output_dt / m
-    every D = output_dt / m is reachable, D = output_dt included."""
-    return (replace(options, refine=1, thinned="coarse"), replace(options, refine=2, thinned="refined"),
-            replace(options, refine=4, thinned="refined"))
+def coarse_runs(model: Model, options: StepperOptions) -> tuple[StepperOptions, ...]:
+    """The options of the runs at 4D (= options.dt), 2D, D and D/2: refinements 1, 2, 4, 8 of one
+    plan on a :class:`.grid.ThinnedOutputGrid` of stride 4 (every output up to the end of the graded
+    layer, and with massless nodes the first KEEP_FIRST_ROWS, then every fourth one), the 2D run
+    also stopping at every other output, the two finer runs at every output. With
+    4D = 4 output_dt / m every D = output_dt / m is reachable, D = output_dt included."""
+    stride = 1 << (LEVELS - 2)
+    keep = KEEP_FIRST_ROWS if model.nodes else 0
+    return tuple(replace(options, refine=1 << k, thinned=stride, hand_on=max(1, stride >> k), keep_first=keep)
+                 for k in range(LEVELS))
 
 
 def base_step(dt: float, output_dt: float) -> float:
-    """The base step 2D the plan takes for dt: 2 output_dt / m, m = ceil(2 output_dt / dt)."""
-    return effective_step(dt, 2.0 * output_dt)
+    """The base step 4D the plan takes for dt: 4 output_dt / m, m = ceil(4 output_dt / dt)."""
+    return effective_step(dt, 4.0 * output_dt)
 
 
 def predicted_error(times: np.ndarray, estimates: np.ndarray, span: float, t_end: float) -> float:
@@ -191,12 +210,11 @@ def predicted_error(times: np.ndarray, estimates: np.ndarray, span: float, t_end
     return max(worst, second * (t_end / span) ** growth)
 
 
-def predicted_step(dt: float, error: float, accuracy: float, order: float, largest: float) -> float:
-    """The step whose error is TARGET * accuracy if the error scales like dt^order (at most 8 dt
-    and ``largest``)."""
-    if error <= 0.0:
-        return min(8.0 * dt, largest)
-    return min(dt * (TARGET * accuracy / error) ** (1.0 / order), 8.0 * dt, largest)
+def predicted_step(dt: float, error: float, accuracy: float, estimate: PairEstimate, largest: float) -> float:
+    """The step whose error is TARGET * accuracy by the fitted error model (at most 8 dt and
+    ``largest``; :func:`.accuracy_estimate.step_scale`)."""
+    scale = step_scale(error, TARGET * accuracy, estimate.share, estimate.orders)
+    return min(dt * scale, 8.0 * dt, largest)
 
 
 def controlled_integrate(
@@ -211,18 +229,15 @@ def controlled_integrate(
     ``dt_used``, ``accuracy``, the steps of every run (pilot starts and repeats included),
     ``pilot_steps`` (those of the restarted starts) and ``attempts``."""
     accuracy = float(options.accuracy)
-    factor = estimate_factor(model)
-    order_low = leading_order(model)
     kernel_share = options.tolerance if model.creep else 0.0
     span = min(options.t_end, max(PILOT_FRACTION * options.t_end, 2.0 * options.output_dt))
-    # dt is the base step 2D of the three runs; D = dt/2 is the pair's coarse step (reported)
-    largest = 2.0 * options.output_dt
-    dt = base_step(2.0 * first_guess(model, options, options.dt_given), options.output_dt)
+    # dt is the base step 4D of the four runs; D = dt/4 is the pair's coarse step (reported)
+    largest = 4.0 * options.output_dt
+    dt = base_step(4.0 * first_guess(model, options, options.dt_given), options.output_dt)
     steps = pilot_steps = 0.0
     pilots = retries = runs = 0
-    probes: list[tuple[float, float]] = []  # (dt, predicted error at t_end) of each pilot
     while True:
-        _check_budget(options, accuracy, 0.5 * dt)
+        _check_budget(options, accuracy, 0.25 * dt)
         piloting = pilots < PILOTS
         counters: dict = {}
         held: list = []  # rows of the pilot span, handed on once the step is kept
@@ -230,21 +245,25 @@ def controlled_integrate(
         check_at = span
         times: list[np.ndarray] = []
         estimates: list[np.ndarray] = []
+        estimate = PairEstimate(model)
         worst, first_bad, amplitude, outcome = 0.0, None, 0.0, "done"
         seen = (0.0, 0.0)  # (t, worst) when the step was kept: the growth after it sets a retry's step
         base = replace(options, dt=dt, extrapolate="none", accuracy=None)
         extra = extra_columns(model, base)
         # chunks small enough that the pilot span ends near a chunk's end
         rows = max(16, math.ceil(span / options.output_dt / 4)) if piloting else 4096
-        for (t, q, v), tc, difference in pair_chunks(model, base, counters, progress, compiled, rows):
+        for (t, q, v), tc, difference, first_quarter, fitted, share in pair_chunks(model, base, counters, progress,
+                                                                             compiled, rows):
             amplitude = max(amplitude, float(np.max(np.abs(q[:, : q.shape[1] - extra]))))
-            # the memory kernel's error is common to the three runs, so not in their difference:
+            estimate.add(difference, first_quarter, fitted, share)
+            factor = estimate.factor()
+            # the memory kernel's error is common to the four runs, so not in their differences:
             # added as tolerance (its relative accuracy) times the amplitude so far
-            row_estimate = factor * difference + kernel_share * amplitude
-            if len(row_estimate):
-                worst = max(worst, float(np.max(row_estimate)))
-                if first_bad is None and np.any(row_estimate > accuracy):
-                    first_bad = float(tc[int(np.argmax(row_estimate > accuracy))])
+            kernel = kernel_share * amplitude
+            worst = factor * estimate.largest + kernel
+            row_estimate = factor * difference + kernel
+            if len(row_estimate) and first_bad is None and np.any(row_estimate > accuracy):
+                first_bad = float(tc[int(np.argmax(row_estimate > accuracy))])
             t_now = float(t[-1])
             if holding:
                 held.append((t, q, v))
@@ -252,23 +271,19 @@ def controlled_integrate(
                 sink(t, q, v)
             if piloting:
                 times.append(tc)
-                estimates.append(row_estimate)
+                estimates.append(difference)
                 if t_now < check_at - 1e-12 * options.t_end and t_now < options.t_end and worst <= accuracy:
                     continue
                 if t_now < check_at - 1e-12 * options.t_end and t_now < options.t_end:
                     predicted = worst  # over the bound before the pilot span: the least it will be
                 else:
-                    predicted = predicted_error(np.concatenate(times), np.concatenate(estimates), t_now, options.t_end)
+                    predicted = factor * predicted_error(np.concatenate(times), np.concatenate(estimates), t_now,
+                                                         options.t_end) + kernel
                 first_check = check_at == span
-                if first_check:
-                    probes.append((dt, predicted))
-                order = FIRST_JUMP_ORDER
-                if len(probes) > 1 and probes[-2][1] > 0.0 and predicted > 0.0 and probes[-2][0] != dt:
-                    observed = math.log(probes[-2][1] / predicted) / math.log(probes[-2][0] / dt)
-                    order = min(max(observed, order_low, ORDER_RANGE[0]), ORDER_RANGE[1])
-                proposal = base_step(predicted_step(dt, predicted, accuracy, order, largest), options.output_dt)
+                proposal = base_step(predicted_step(dt, predicted, accuracy, estimate, largest), options.output_dt)
                 if DEBUG:
-                    print(f"check dt={dt:.4g} t={t_now:.3g} predicted={predicted:.3g} order={order:.2f} -> {proposal:.4g}")
+                    print(f"check dt={dt:.4g} t={t_now:.3g} predicted={predicted:.3g} share={estimate.share:.2f}"
+                          f" factor={factor:.3g} -> {proposal:.4g}")
                 fits = predicted <= ACCEPT * accuracy
                 if fits and (proposal <= STEP_SLACK * dt or not first_check):
                     piloting = False  # the step is kept: the pilot is the start of the run
@@ -306,7 +321,7 @@ def controlled_integrate(
                 sink(*chunk)
         if outcome == "done" and worst <= accuracy:
             return {"steps": steps, "min_step": counters.get("min_step", 0.0), "estimated_error": worst,
-                    "accuracy": accuracy, "dt_used": 0.5 * dt, "pilot_steps": pilot_steps,
+                    "accuracy": accuracy, "dt_used": 0.25 * dt, "pilot_steps": pilot_steps,
                     "attempts": float(runs)}
         if retries == RETRIES or restart is None:
             break
@@ -319,11 +334,12 @@ def controlled_integrate(
             if 0.0 < seen[0] < t_now and 0.0 < seen[1] < worst:
                 growth = max(1.0, math.log(worst / seen[1]) / math.log(t_now / seen[0]))
             projected = worst * (options.t_end / max(float(t_now), span)) ** min(growth, GROWTH_RANGE[1])
-        dt = base_step(dt * (TARGET * accuracy / projected) ** (1.0 / order_low), options.output_dt)
+        dt = base_step(dt * min(1.0, step_scale(projected, TARGET * accuracy, estimate.share, estimate.orders)),
+                       options.output_dt)
         pilots = PILOTS  # no more pilots: the step is now set from a full run
     raise NumericalError(
         f"solve.accuracy = {accuracy:.3g} rad not reached: the estimated angle error exceeds it from t = "
-        f"{first_bad:.6g} s (max {worst:.3g} rad at dt = {0.5 * dt:.3g} s); ask for less accuracy or a shorter t_end"
+        f"{first_bad:.6g} s (max {worst:.3g} rad at dt = {0.25 * dt:.3g} s); ask for less accuracy or a shorter t_end"
     )
 
 

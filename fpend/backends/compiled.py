@@ -204,7 +204,7 @@ def compiled_chunks(
         counters["steps"] = float(steps)  # kept current: an abandoned run's steps are still counted
         return seg_t[seg_output], out_q[:rows].copy(), out_v[:rows].copy()
 
-    for segment in plan_segments(options, outputs, layer):
+    for segment in plan_segments(options, outputs, layer, model):
         pending.append(segment)
         batch_steps += segment[2]
         batch_outputs += segment[3]

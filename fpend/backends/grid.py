@@ -100,21 +100,42 @@ def expand_segments(
         t = t_segment_end
 
 
+def graded_substeps(start: float, end: float, count: int, layer_end: float, grading: float) -> np.ndarray:
+    """``count + 1`` points from start to end (both exact), equally spaced in ``s = (t/T0)^(1/r)``."""
+    s_start, s_end = (start / layer_end) ** (1.0 / grading), (end / layer_end) ** (1.0 / grading)
+    points = layer_end * np.linspace(s_start, s_end, count + 1) ** grading
+    points[0], points[-1] = start, end
+    return points
+
+
 def step_segments(
-    t_end: float, dt: float, outputs: np.ndarray, layer: np.ndarray | None = None, refine: int = 1
+    t_end: float, dt: float, outputs: np.ndarray, layer: np.ndarray | None = None, refine: int = 1,
+    layer_grading: float | None = None,
 ) -> Iterator[tuple[float, float, int, bool]]:
     """The steps of :func:`step_points` run-length encoded: ``(t_segment_end, h, count, is_output)``.
 
     Each segment is ``count`` equal steps of size h, the last landing exactly on
-    ``t_segment_end``; a compiled kernel walks them without a Python call per step.
+    ``t_segment_end``; a compiled kernel walks them without a Python call per step. With
+    ``layer_grading`` r (the accuracy controller's levels) a span inside the layer is not cut into
+    equal steps but equally in ``s = (t/T0)^(1/r)``, the variable in which the layer is
+    uniform: the refined layers are then graded layers themselves, nested in one another
+    (:func:`graded_substeps`).
     """
     t = 0.0
+    regraded = layer_grading is not None and layer is not None and len(layer) > 1
+    layer_last = float(layer[-1]) if regraded else -1.0
     for breaks, is_output in _breakpoint_chunks(outputs, layer):
         for t_next, out in zip(breaks, is_output):
             span = t_next - t
             if span <= 0.0:  # t = 0 itself, and a layer point equal to an output
                 continue
             count, h, last = _split(span, dt, refine)
+            if regraded and t_next <= layer_last * (1 + 1e-12):
+                points = graded_substeps(t, float(t_next), count, layer_last, float(layer_grading))
+                for k in range(1, count + 1):
+                    yield float(points[k]), float(points[k] - points[k - 1]), 1, bool(out) if k == count else False
+                t = float(t_next)
+                continue
             if last == h:
                 yield float(t_next), h, count, bool(out)
             else:
@@ -186,17 +207,21 @@ def _breakpoint_chunks(outputs: np.ndarray | OutputGrid, layer: np.ndarray | Non
 
 
 class ThinnedOutputGrid(OutputGrid):
-    """The output times up to index ``keep_until`` (even), then every other one (even indices), and
-    t_end: the plan of the accuracy controller's runs at 2D, D, D/2 (docs/NUMERICS.md, "Accuracy on
-    request"). The graded layer lies before ``keep_until``, so all three runs merge it alike."""
+    """The output times up to index ``keep_until``, then those of index a multiple of ``stride``,
+    then every one from the last multiple of ``stride`` to t_end: the plan of the accuracy
+    controller's runs at 4D, 2D, D, D/2 (docs/NUMERICS.md, "Accuracy on request"). The graded layer
+    lies before ``keep_until``, so all the runs merge it alike; between two kept outputs in the
+    thinned part lie exactly ``stride`` output intervals."""
 
-    def __init__(self, t_end: float, output_dt: float, keep_until: int, rows: int = 65536) -> None:
+    def __init__(self, t_end: float, output_dt: float, keep_until: int, rows: int = 65536, stride: int = 2) -> None:
         super().__init__(t_end, output_dt, rows)
-        self.keep_until = keep_until + keep_until % 2
+        self.stride = stride
+        self.keep_until = keep_until + (-keep_until) % stride
         self.total = output_count(t_end, output_dt)
+        self.tail_start = (self.total - 1) - (self.total - 1) % stride
 
     def _kept(self, index: np.ndarray) -> np.ndarray:
-        return (index <= self.keep_until) | (index % 2 == 0) | (index == self.total - 1)
+        return (index <= self.keep_until) | (index % self.stride == 0) | (index >= self.tail_start)
 
     def __len__(self) -> int:
         return int(np.count_nonzero(self._kept(np.arange(self.total))))
@@ -210,25 +235,29 @@ class ThinnedOutputGrid(OutputGrid):
             if len(kept):
                 yield kept
 
-    def skipped(self, start: float, end: float, count: int) -> float | None:
-        """The output time this grid skipped between two kept ones, ``start`` and ``end``, when the
-        ``count`` steps between them put a step point there (count even); None otherwise."""
+    def skipped(self, start: float, end: float, count: int, hand_on: int = 1) -> list[tuple[int, float]]:
+        """The output times this grid skipped between two kept ones, ``start`` and ``end``, that a
+        run handing on every ``hand_on``-th output must stop at, as (step position among the
+        ``count`` steps between them, time); empty when there are none or the steps miss them."""
         index = round(end / self.output_dt)
-        middle = index - 1
-        if middle <= self.keep_until or middle % 2 == 0 or middle >= self.total - 1 or count % 2:
-            return None
+        first = index - self.stride
+        if first < self.keep_until or index > self.tail_start or index % self.stride:
+            return []
         tolerance = 1e-9 * self.output_dt
-        if abs(end - self.output_dt * index) > tolerance or abs(start - self.output_dt * (index - 2)) > tolerance:
-            return None
-        return self.output_dt * middle
+        if abs(end - self.output_dt * index) > tolerance or abs(start - self.output_dt * first) > tolerance:
+            return []
+        wanted = [j for j in range(1, self.stride) if j % hand_on == 0]
+        if any(count * j % self.stride for j in wanted):
+            return []
+        return [(count * j // self.stride, self.output_dt * (first + j)) for j in wanted]
 
 
 def with_skipped_outputs(
-    segments: Iterator[tuple[float, float, int, bool]], grid: ThinnedOutputGrid
+    segments: Iterator[tuple[float, float, int, bool]], grid: ThinnedOutputGrid, hand_on: int = 1
 ) -> Iterator[tuple[float, float, int, bool]]:
-    """A plan on a :class:`ThinnedOutputGrid`, refined at least twice, handing on the skipped
-    output times too: each is the middle step point between two kept outputs, where the segment
-    holding it is split."""
+    """A plan on a :class:`ThinnedOutputGrid`, refined so that its step points include them,
+    handing on the skipped output times of index a multiple of ``hand_on`` too: each is a step
+    point between two kept outputs, where the segment holding it is split."""
     buffer: list[tuple[float, float, int, bool]] = []
     start = 0.0
     for segment in segments:
@@ -236,19 +265,20 @@ def with_skipped_outputs(
         if not segment[3]:
             continue
         total = sum(c for _, _, c, _ in buffer)
-        middle = grid.skipped(start, segment[0], total)
-        if middle is None:
+        cuts = grid.skipped(start, segment[0], total, hand_on)
+        if not cuts:
             yield from buffer
         else:
-            half, walked = total // 2, 0
+            walked, k = 0, 0
             for t_end, h, count, is_output in buffer:
-                if walked < half < walked + count:
-                    yield middle, h, half - walked, True
-                    yield t_end, h, walked + count - half, is_output
-                elif walked + count == half:
-                    yield middle, h, count, True
-                else:
-                    yield t_end, h, count, is_output
+                done = 0  # steps of this segment already handed on
+                while k < len(cuts) and cuts[k][0] <= walked + count:
+                    position, middle = cuts[k]
+                    yield middle, h, position - walked - done, True
+                    done = position - walked
+                    k += 1
+                if done < count:
+                    yield t_end, h, count - done, is_output
                 walked += count
         buffer = []
         start = segment[0]

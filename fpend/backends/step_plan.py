@@ -17,6 +17,7 @@ from .grid import (
     ThinnedOutputGrid,
     _split,
     graded_layer,
+    graded_substeps,
     step_segments,
     with_skipped_outputs,
 )
@@ -45,8 +46,10 @@ class StepperOptions:
     grading: float | None = None  # exponent r of the graded start; None: 2/(2 - alpha) * 1.25
     extrapolate: str = "none"  # "richardson": combine runs at dt and dt/2 on nested grids
     refine: int = 1  # internal: every step of the dt grid split into this many
-    thinned: str = ""  # internal (accuracy controller): "coarse" plans on every other output after the
-    # graded layer (grid.ThinnedOutputGrid); "refined" plans so too but hands on every output
+    thinned: int = 0  # internal (accuracy controller): plan on every thinned-th output after the graded
+    # layer (grid.ThinnedOutputGrid); 0: on every output
+    hand_on: int = 1  # internal, with thinned: hand on the outputs of index a multiple of this too
+    keep_first: int = 0  # internal, with thinned: the first outputs kept on every level
     accuracy: float | None = None  # rad: choose the step for this bound (backends/accuracy.py); dt is the first guess
     memory_horizon: float | None = None  # span the SOE kernel is built for (None: t_end); pilots use the run's
     dt_given: bool = True  # with accuracy: whether dt was given (then it is the first guess)
@@ -130,7 +133,8 @@ def plan_steps(model: Model, options: StepperOptions):
     layer_end = options.layer_end if options.layer_end is not None else default_layer_end(model, options.t_end)
     if options.thinned:
         layer_outputs = math.ceil(layer_end / options.output_dt) + 1 if model.creep and layer_end > 0 else 0
-        outputs: OutputGrid = ThinnedOutputGrid(options.t_end, options.output_dt, layer_outputs)
+        outputs: OutputGrid = ThinnedOutputGrid(options.t_end, options.output_dt,
+                                                max(layer_outputs, options.keep_first), stride=options.thinned)
     else:
         outputs = OutputGrid(options.t_end, options.output_dt)  # chunked: the plan does not grow with rows
     grading = options.grading if options.grading is not None else default_grading(model)
@@ -139,12 +143,18 @@ def plan_steps(model: Model, options: StepperOptions):
         # the layer of dt; refinement bisects every step of it (nested grids for Richardson)
         layer = graded_layer(layer_end, options.dt, grading)
     min_step = options.dt / options.refine
-    if layer is not None:
+    regrading = layer_grading(model, options)
+    if layer is not None and regrading is not None:
+        # the controller's levels: each graded as finely as its step (nested, docs/NUMERICS.md)
+        min_step = min(min_step, float(graded_substeps(0.0, float(layer[1]), options.refine, float(layer[-1]),
+                                                       regrading)[1]))
+    elif layer is not None:
         min_step = min(min_step, float(layer[1] - layer[0]) / options.refine)
     # the SOE must resolve every lag the run takes: short steps can only arise in the graded layer
     # and in a last output interval shorter than dt (walking those, not every segment of the run)
     taken = min_step
-    for t_segment, h, _, _ in step_segments(options.t_end, options.dt, outputs, layer, options.refine):
+    for t_segment, h, _, _ in step_segments(options.t_end, options.dt, outputs, layer, options.refine,
+                                            regrading):
         taken = min(taken, h)
         if layer is None or t_segment > layer[-1]:
             break
@@ -157,12 +167,23 @@ def plan_steps(model: Model, options: StepperOptions):
     return outputs, layer, taken
 
 
-def plan_segments(options: StepperOptions, outputs: OutputGrid, layer: np.ndarray | None):
-    """The run-length encoded steps of a run (:func:`.grid.step_segments`); a "refined" thinned
-    plan also stops at the output times its grid skipped (:func:`.grid.with_skipped_outputs`)."""
-    segments = step_segments(options.t_end, options.dt, outputs, layer, options.refine)
-    if options.thinned == "refined" and isinstance(outputs, ThinnedOutputGrid):
-        return with_skipped_outputs(segments, outputs)
+def layer_grading(model: Model, options: StepperOptions) -> float | None:
+    """The exponent r with which the accuracy controller's levels cut the spans of the layer
+    (:func:`.grid.graded_substeps`: each level a graded layer, nested in the next), or None: every
+    span of the layer cut into equal steps (a refined run bisecting those of dt)."""
+    if not options.thinned or not model.creep:
+        return None
+    return options.grading if options.grading is not None else default_grading(model)
+
+
+def plan_segments(options: StepperOptions, outputs: OutputGrid, layer: np.ndarray | None, model: Model | None = None):
+    """The run-length encoded steps of a run (:func:`.grid.step_segments`); a thinned plan handing
+    on more than its grid also stops at the output times its grid skipped
+    (:func:`.grid.with_skipped_outputs`), and with ``model`` a refined one grades its layer anew."""
+    segments = step_segments(options.t_end, options.dt, outputs, layer, options.refine,
+                             layer_grading(model, options) if model is not None else None)
+    if isinstance(outputs, ThinnedOutputGrid) and options.hand_on < outputs.stride:
+        return with_skipped_outputs(segments, outputs, options.hand_on)
     return segments
 
 

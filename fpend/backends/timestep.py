@@ -346,7 +346,7 @@ def python_chunks(
     rows: list[tuple[float, np.ndarray, np.ndarray]] = [(0.0, state(), stepper.v.copy())]
     steps = 0
     report_every = max(1, int(2e-2 * options.t_end / options.dt))
-    for t_new, h, is_output in expand_segments(plan_segments(options, outputs, layer)):
+    for t_new, h, is_output in expand_segments(plan_segments(options, outputs, layer, model)):
         stepper.step(h)
         stepper.t = t_new  # exact breakpoints, no drift
         steps += 1
