@@ -1,7 +1,7 @@
 """Benchmark of accuracy on request (`solve.accuracy`, docs/NUMERICS.md "Accuracy on request"):
 true error, estimate and cost against the cheapest fixed dt that meets the same bound.
 
-    python benchmarks/accuracy.py                 # chain + thermo reference cases, double pendulum
+    python benchmarks/accuracy.py [--full]        # chain + thermo reference cases, double pendulum
     python benchmarks/accuracy.py --quick         # one chain case per family + the double pendulum
     python benchmarks/accuracy.py --only D_1,B_2  # these cases
 
@@ -126,7 +126,7 @@ def main() -> int:
               f" | {'fixed dt':>9s} {'kind':>5s} {'steps':>9s} {'time s':>7s} | {'steps x':>7s} {'time x':>6s}")
     print(header)
     print("-" * len(header), flush=True)
-    failures, under, ratios = 0, 0, []
+    failures, under, ratios, walls, honesty = 0, 0, [], [], []
     warmed = False
     for name, text_of, error_of, output_dt in cases(quick, only):
         for accuracy in ACCURACIES:
@@ -151,6 +151,8 @@ def main() -> int:
             dt, steps, fixed_seconds, kind = fixed
             ratio = counters["steps"] / steps
             ratios.append(ratio)
+            walls.append(seconds / fixed_seconds)
+            honesty.append(counters["estimated_error"] / error if error > 0 else math.inf)
             ok = error <= accuracy and ratio <= RATIO_LIMIT
             failures += not ok
             under += error > counters["estimated_error"]
@@ -160,8 +162,10 @@ def main() -> int:
                   f" {steps:9.0f} {fixed_seconds:7.2f} | {ratio:7.2f} {seconds / fixed_seconds:6.2f}"
                   f"{'' if ok else '  FAIL'}{note}", flush=True)
     if ratios:
-        print(f"step ratio: median {np.median(ratios):.2f}, max {max(ratios):.2f} over {len(ratios)} rows;"
-              f" estimate below the true error on {under} rows")
+        print(f"step ratio: median {np.median(ratios):.2f}, max {max(ratios):.2f} over {len(ratios)} rows,"
+              f" at most {RATIO_LIMIT:g} on {sum(r <= RATIO_LIMIT for r in ratios)}; wall-time ratio median"
+              f" {np.median(walls):.2f}; estimate / true error: min {min(honesty):.3f}, median"
+              f" {np.median(honesty):.2f}, below 1 on {under} rows")
     print(("PASS" if failures == 0 else f"FAIL ({failures} rows)")
           + f": error <= accuracy and steps <= {RATIO_LIMIT:g} x the cheapest fixed dt")
     return 1 if failures else 0

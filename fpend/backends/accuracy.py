@@ -30,18 +30,26 @@ import numpy as np
 
 from ..errors import NumericalError
 from ..model import Model
-from .accuracy_estimate import PairEstimate, error_orders, fitted_rows, leading_order, step_scale
+from .accuracy_estimate import (
+    ROUNDOFF,
+    PairEstimate,
+    error_orders,
+    fitted_rows,
+    leading_order,  # noqa: F401  (re-exported: the order the estimate's factor is bounded by)
+    step_scale,
+)
 from .timestep import Progress, Sink, StepperOptions, _take, extra_columns, run_chunks
 
 DEFAULT_ACCURACY = 1e-6  # rad: what a run that sets neither dt nor accuracy is held to
-PILOT_FRACTION = 0.2  # the step is predicted after this share of the span
+PILOT_FRACTION = 0.3  # the step is predicted after this share of the span
 PILOTS = 4  # the runs restart at a predicted step at most this many times
 RETRIES = 2  # full runs repeated at most this many times after failing the bound
-TARGET = 0.8  # aim the predicted error at this share of the accuracy
+TARGET = 0.85  # aim the predicted error at this share of the accuracy
 EXTEND = 4.0  # a pilot predicting at most this many times the accuracy runs on to twice its span ...
 EXTEND_WORST = 0.7  # ... if its estimate so far is at most this share of the accuracy
 ACCEPT = 0.9  # go on at the running D only if its predicted error is below this share of the accuracy
-GROWTH_RANGE = (0.0, 1.0)  # exponent of t by which the pilot's estimate is carried to t_end
+GROWTH_RANGE = (0.0, 1.5)  # exponent of t by which the pilot's estimate is carried to t_end
+RETRY_GROWTH_MAX = 2.0  # ... and at most that of an abandoned run's (at least linear)
 STEP_SLACK = 1.5  # go on at the running D unless the predicted D is larger by more than this
 INACCURATE_SHARE = 1e-2  # a fixed dt is flagged when its estimate exceeds 1 % of the amplitude
 RESOLUTION_LIMIT = 0.5  # ... or when omega_max dt exceeds this (fewer than ~13 steps per period)
@@ -210,10 +218,16 @@ def predicted_error(times: np.ndarray, estimates: np.ndarray, span: float, t_end
     return max(worst, second * (t_end / span) ** growth)
 
 
-def predicted_step(dt: float, error: float, accuracy: float, estimate: PairEstimate, largest: float) -> float:
-    """The step whose error is TARGET * accuracy by the fitted error model (at most 8 dt and
-    ``largest``; :func:`.accuracy_estimate.step_scale`)."""
-    scale = step_scale(error, TARGET * accuracy, estimate.share, estimate.orders)
+def predicted_step(dt: float, error: float, accuracy: float, estimate: PairEstimate, largest: float,
+                   roundoff: float = 0.0) -> float:
+    """The step whose error (truncation ``error`` scaled by the fitted error model, plus the
+    round-off growing like 1/dt) is TARGET * accuracy (at most 8 dt and ``largest``;
+    :func:`.accuracy_estimate.step_scale`)."""
+    scale = step_scale(error, TARGET * accuracy, estimate.share, estimate.orders, roundoff)
+    if scale <= 0.0:
+        raise NumericalError(
+            f"solve.accuracy = {accuracy:.3g} rad cannot be met: the round-off of the steps it needs exceeds it"
+            " (about 1e-16 rad per step); ask for less accuracy or a shorter t_end")
     return min(dt * scale, 8.0 * dt, largest)
 
 
@@ -246,6 +260,7 @@ def controlled_integrate(
         times: list[np.ndarray] = []
         estimates: list[np.ndarray] = []
         estimate = PairEstimate(model)
+        kernel = roundoff = 0.0
         worst, first_bad, amplitude, outcome = 0.0, None, 0.0, "done"
         seen = (0.0, 0.0)  # (t, worst) when the step was kept: the growth after it sets a retry's step
         base = replace(options, dt=dt, extrapolate="none", accuracy=None)
@@ -260,8 +275,9 @@ def controlled_integrate(
             # the memory kernel's error is common to the four runs, so not in their differences:
             # added as tolerance (its relative accuracy) times the amplitude so far
             kernel = kernel_share * amplitude
-            worst = factor * estimate.largest + kernel
-            row_estimate = factor * difference + kernel
+            roundoff = ROUNDOFF * (2.0 * options.t_end / (0.25 * dt)) * amplitude  # steps at D/2 at t_end
+            worst = factor * estimate.largest + kernel + roundoff
+            row_estimate = factor * difference + kernel + roundoff
             if len(row_estimate) and first_bad is None and np.any(row_estimate > accuracy):
                 first_bad = float(tc[int(np.argmax(row_estimate > accuracy))])
             t_now = float(t[-1])
@@ -278,9 +294,10 @@ def controlled_integrate(
                     predicted = worst  # over the bound before the pilot span: the least it will be
                 else:
                     predicted = factor * predicted_error(np.concatenate(times), np.concatenate(estimates), t_now,
-                                                         options.t_end) + kernel
+                                                         options.t_end) + kernel + roundoff
                 first_check = check_at == span
-                proposal = base_step(predicted_step(dt, predicted, accuracy, estimate, largest), options.output_dt)
+                proposal = base_step(predicted_step(dt, max(predicted - kernel - roundoff, 0.0), accuracy - kernel, estimate,
+                                                    largest, roundoff), options.output_dt)
                 if DEBUG:
                     print(f"check dt={dt:.4g} t={t_now:.3g} predicted={predicted:.3g} share={estimate.share:.2f}"
                           f" factor={factor:.3g} -> {proposal:.4g}")
@@ -333,9 +350,10 @@ def controlled_integrate(
             growth = 1.0
             if 0.0 < seen[0] < t_now and 0.0 < seen[1] < worst:
                 growth = max(1.0, math.log(worst / seen[1]) / math.log(t_now / seen[0]))
-            projected = worst * (options.t_end / max(float(t_now), span)) ** min(growth, GROWTH_RANGE[1])
-        dt = base_step(dt * min(1.0, step_scale(projected, TARGET * accuracy, estimate.share, estimate.orders)),
-                       options.output_dt)
+            projected = worst * (options.t_end / max(float(t_now), span)) ** min(growth, RETRY_GROWTH_MAX)
+        floor = kernel + roundoff
+        dt = base_step(dt * min(1.0, predicted_step(1.0, max(projected - floor, 0.0), accuracy - kernel / TARGET,
+                                                    estimate, 1.0, roundoff)), options.output_dt)
         pilots = PILOTS  # no more pilots: the step is now set from a full run
     raise NumericalError(
         f"solve.accuracy = {accuracy:.3g} rad not reached: the estimated angle error exceeds it from t = "
