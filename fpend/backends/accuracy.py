@@ -2,22 +2,22 @@
 error of a user's fixed dt (docs/NUMERICS.md, "Accuracy on request"; the scheme is docs/MODEL.md §3).
 
 The output is the Richardson pair at D: ``P = (4 q_{D/2} - q_D)/3`` from runs at D and D/2 on
-nested grids (what ``extrapolate = "richardson"`` gives at dt = D). Its error is estimated from one
-more run at 2D, of which the D and D/2 runs are exact bisections (:func:`coarse_runs`): the coarse
-pair ``P_c = (4 q_D - q_2D)/3`` and, if the pair's error is ``e D^p``, ``err(P) = |P_c - P| / (2^p - 1)``
-(:func:`leading_order`: p = 4 for smooth models, 3 - alpha for Caputo creep, 2 - alpha for
-Riemann-Liouville creep, the largest alpha of the model), times a margin. The 2D run hands on every
-other output after the graded layer, so D may be any output_dt / m; it costs half a run at D:
-3.5 units of t_end/D against 3 for the bare pair.
+nested grids (what ``extrapolate = "richardson"`` gives at dt = D, up to the graded start). Its
+error is estimated from two more runs, at 2D and 4D, of which the finer runs are exact bisections
+(:func:`coarse_runs`; the graded layer is cut anew on every level, so each is a graded layer of its
+own step): the pairs ``P_2D``, ``P_4D`` and a two-term error model ``A D^p1 + B D^p2`` fitted on
+the rows of the 4D run (:mod:`.accuracy_estimate`). The 4D run hands on every fourth output after
+the graded layer, the 2D run every other, so D may be any output_dt / m; they cost 3/4 of a run at
+D: 3.75 units of t_end/D against 3 for the bare pair.
 
 The step: the runs start at a first guess; at PILOT_FRACTION of the span the estimate so far,
-carried to t_end by the growth seen between the two halves of that span, predicts the D whose
-error is TARGET of the accuracy. If the running D is predicted to pass and not to be wastefully
-small the runs go on (the pilot is the start of the production run); a near miss runs on and is
-looked at again at twice the span; else the runs restart at the predicted D, at most PILOTS times.
-A run whose estimate passes the accuracy is abandoned and repeated, the sink rewound, at most
-RETRIES times; after that it fails (exit 3) naming the first time the estimate exceeded the
-accuracy.
+carried to t_end by the growth seen between the two halves of that span, predicts by the fitted
+model the D whose error is TARGET of the accuracy. If the running D is predicted to pass and not to
+be wastefully small the runs go on (the pilot is the start of the production run); a near miss
+runs on and is looked at again at twice the span; else the runs restart at the predicted D, at
+most PILOTS times. A run whose estimate passes the accuracy is abandoned and repeated, the sink
+rewound, at most RETRIES times; after that it fails (exit 3) naming the first time the estimate
+exceeded the accuracy.
 """
 
 from __future__ import annotations
@@ -31,7 +31,6 @@ import numpy as np
 from ..errors import NumericalError
 from ..model import Model
 from .accuracy_estimate import (
-    ROUNDOFF,
     PairEstimate,
     error_orders,
     fitted_rows,
@@ -218,16 +217,10 @@ def predicted_error(times: np.ndarray, estimates: np.ndarray, span: float, t_end
     return max(worst, second * (t_end / span) ** growth)
 
 
-def predicted_step(dt: float, error: float, accuracy: float, estimate: PairEstimate, largest: float,
-                   roundoff: float = 0.0) -> float:
-    """The step whose error (truncation ``error`` scaled by the fitted error model, plus the
-    round-off growing like 1/dt) is TARGET * accuracy (at most 8 dt and ``largest``;
-    :func:`.accuracy_estimate.step_scale`)."""
-    scale = step_scale(error, TARGET * accuracy, estimate.share, estimate.orders, roundoff)
-    if scale <= 0.0:
-        raise NumericalError(
-            f"solve.accuracy = {accuracy:.3g} rad cannot be met: the round-off of the steps it needs exceeds it"
-            " (about 1e-16 rad per step); ask for less accuracy or a shorter t_end")
+def predicted_step(dt: float, error: float, accuracy: float, estimate: PairEstimate, largest: float) -> float:
+    """The step whose error ``error`` scaled by the fitted error model is TARGET * accuracy (at
+    most 8 dt and ``largest``; :func:`.accuracy_estimate.step_scale`)."""
+    scale = step_scale(error, TARGET * accuracy, estimate.share, estimate.orders)
     return min(dt * scale, 8.0 * dt, largest)
 
 
@@ -260,7 +253,7 @@ def controlled_integrate(
         times: list[np.ndarray] = []
         estimates: list[np.ndarray] = []
         estimate = PairEstimate(model)
-        kernel = roundoff = 0.0
+        kernel = 0.0
         worst, first_bad, amplitude, outcome = 0.0, None, 0.0, "done"
         seen = (0.0, 0.0)  # (t, worst) when the step was kept: the growth after it sets a retry's step
         base = replace(options, dt=dt, extrapolate="none", accuracy=None)
@@ -275,9 +268,8 @@ def controlled_integrate(
             # the memory kernel's error is common to the four runs, so not in their differences:
             # added as tolerance (its relative accuracy) times the amplitude so far
             kernel = kernel_share * amplitude
-            roundoff = ROUNDOFF * (2.0 * options.t_end / (0.25 * dt)) * amplitude  # steps at D/2 at t_end
-            worst = factor * estimate.largest + kernel + roundoff
-            row_estimate = factor * difference + kernel + roundoff
+            worst = factor * estimate.largest + kernel
+            row_estimate = factor * difference + kernel
             if len(row_estimate) and first_bad is None and np.any(row_estimate > accuracy):
                 first_bad = float(tc[int(np.argmax(row_estimate > accuracy))])
             t_now = float(t[-1])
@@ -294,14 +286,15 @@ def controlled_integrate(
                     predicted = worst  # over the bound before the pilot span: the least it will be
                 else:
                     predicted = factor * predicted_error(np.concatenate(times), np.concatenate(estimates), t_now,
-                                                         options.t_end) + kernel + roundoff
+                                                         options.t_end) + kernel
                 first_check = check_at == span
-                proposal = base_step(predicted_step(dt, max(predicted - kernel - roundoff, 0.0), accuracy - kernel, estimate,
-                                                    largest, roundoff), options.output_dt)
+                proposal = base_step(predicted_step(dt, max(predicted - kernel, 0.0), accuracy - kernel / TARGET,
+                                                    estimate, largest), options.output_dt)
                 if DEBUG:
                     print(f"check dt={dt:.4g} t={t_now:.3g} predicted={predicted:.3g} share={estimate.share:.2f}"
                           f" factor={factor:.3g} -> {proposal:.4g}")
-                fits = predicted <= ACCEPT * accuracy
+                # at a later look the prediction rests on more of the run: go on if it passes at all
+                fits = predicted <= (ACCEPT if first_check else 1.0) * accuracy
                 if fits and (proposal <= STEP_SLACK * dt or not first_check):
                     piloting = False  # the step is kept: the pilot is the start of the run
                     seen = (t_now, worst)
@@ -351,9 +344,8 @@ def controlled_integrate(
             if 0.0 < seen[0] < t_now and 0.0 < seen[1] < worst:
                 growth = max(1.0, math.log(worst / seen[1]) / math.log(t_now / seen[0]))
             projected = worst * (options.t_end / max(float(t_now), span)) ** min(growth, RETRY_GROWTH_MAX)
-        floor = kernel + roundoff
-        dt = base_step(dt * min(1.0, predicted_step(1.0, max(projected - floor, 0.0), accuracy - kernel / TARGET,
-                                                    estimate, 1.0, roundoff)), options.output_dt)
+        dt = base_step(dt * min(1.0, predicted_step(1.0, max(projected - kernel, 0.0), accuracy - kernel / TARGET,
+                                                    estimate, 1.0)), options.output_dt)
         pilots = PILOTS  # no more pilots: the step is now set from a full run
     raise NumericalError(
         f"solve.accuracy = {accuracy:.3g} rad not reached: the estimated angle error exceeds it from t = "

@@ -30,8 +30,6 @@ from .step_plan import default_grading
 
 MARGIN = 1.1  # safety factor on the fitted error with creep (measured: fitted / true error >= 0.97)
 SMOOTH_MARGIN = 1.1  # ... on |u_1| / 15 without creep (measured ratios up to 1.065 of 1/15)
-ROUNDOFF = 1e-16  # round-off of the pair per step of the run at D/2, times the amplitude (measured
-# 1e-11 .. 4e-11 rad at 1e5 .. 1e6 steps on the creep references; not seen by the differences)
 SMOOTH_ORDER = 4.0  # the pair's order without creep (even expansion of the trapezoidal scheme)
 
 
@@ -85,34 +83,14 @@ def scaled_error(error: float, share: float, orders: tuple[float, float] | None,
     return error * (share * scale ** orders[0] + (1.0 - share) * scale ** orders[1])
 
 
-def step_scale(error: float, wanted: float, share: float, orders: tuple[float, float] | None,
-               roundoff: float = 0.0) -> float:
-    """The largest s with ``scaled_error(error, share, orders, s) + roundoff / s <= wanted`` (the
-    round-off grows with the number of steps, 1/s); 0 where no s meets it."""
-    if error <= 0.0 and roundoff <= 0.0:
+def step_scale(error: float, wanted: float, share: float, orders: tuple[float, float] | None) -> float:
+    """The s with ``scaled_error(error, share, orders, s) = wanted`` (bisection in log s)."""
+    if error <= 0.0:
         return math.inf
-
-    def total(log_scale: float) -> float:
-        scale = math.exp(log_scale)
-        return scaled_error(error, share, orders, scale) + roundoff / scale
-
     low, high = math.log(1e-6), math.log(1e6)
-    if roundoff > 0.0:  # the sum is least where the truncation's growth meets the round-off's fall
-        for _ in range(100):
-            left, right = low + (high - low) / 3.0, high - (high - low) / 3.0
-            if total(left) <= total(right):
-                high = right
-            else:
-                low = left
-        best = 0.5 * (low + high)
-        if total(best) > wanted:
-            return 0.0
-        low, high = best, math.log(1e6)
-    if total(low) > wanted:
-        return math.exp(low)
     for _ in range(100):
         middle = 0.5 * (low + high)
-        if total(middle) > wanted:
+        if scaled_error(error, share, orders, math.exp(middle)) > wanted:
             high = middle
         else:
             low = middle
