@@ -52,6 +52,8 @@ RETRY_GROWTH_MAX = 2.0  # ... and at most that of an abandoned run's (at least l
 STEP_SLACK = 1.5  # go on at the running D unless the predicted D is larger by more than this
 INACCURATE_SHARE = 1e-2  # a fixed dt is flagged when its estimate exceeds 1 % of the amplitude
 RESOLUTION_LIMIT = 0.5  # ... or when omega_max dt exceeds this (fewer than ~13 steps per period)
+ERROR_FLOOR = 4e-11  # rad: an error the differences do not see, past FLOOR_STEPS steps of the run at D/2
+FLOOR_STEPS = 1e5  # (measured 1e-11 .. 4e-11 rad on creep and hereditary references; grows up to it)
 MAX_STEPS = 5e7  # a production run needing more steps than this is refused (exit 3), not attempted
 DEBUG = False
 COST_UNITS = 3.75  # runs at D, D/2, 2D and 4D: 1 + 2 + 1/2 + 1/4 runs at D
@@ -201,6 +203,12 @@ def base_step(dt: float, output_dt: float) -> float:
     return effective_step(dt, 4.0 * output_dt)
 
 
+def error_floor(t_end: float, step: float) -> float:
+    """The error floor added to the estimate (docs/NUMERICS.md, "Accuracy on request", limits):
+    ERROR_FLOOR, reached linearly in the steps of the run at D/2 up to FLOOR_STEPS of them."""
+    return ERROR_FLOOR * min(1.0, 2.0 * t_end / step / FLOOR_STEPS)
+
+
 def predicted_error(times: np.ndarray, estimates: np.ndarray, span: float, t_end: float) -> float:
     """The estimate at t_end from the rows up to ``span``: the largest so far, grown by the ratio of
     the second half's largest to the first half's (an exponent of t clipped to GROWTH_RANGE)."""
@@ -254,6 +262,7 @@ def controlled_integrate(
         estimates: list[np.ndarray] = []
         estimate = PairEstimate(model)
         kernel = 0.0
+        floor = error_floor(options.t_end, 0.25 * dt)
         worst, first_bad, amplitude, outcome = 0.0, None, 0.0, "done"
         seen = (0.0, 0.0)  # (t, worst) when the step was kept: the growth after it sets a retry's step
         base = replace(options, dt=dt, extrapolate="none", accuracy=None)
@@ -268,8 +277,8 @@ def controlled_integrate(
             # the memory kernel's error is common to the four runs, so not in their differences:
             # added as tolerance (its relative accuracy) times the amplitude so far
             kernel = kernel_share * amplitude
-            worst = factor * estimate.largest + kernel
-            row_estimate = factor * difference + kernel
+            worst = factor * estimate.largest + kernel + floor
+            row_estimate = factor * difference + kernel + floor
             if len(row_estimate) and first_bad is None and np.any(row_estimate > accuracy):
                 first_bad = float(tc[int(np.argmax(row_estimate > accuracy))])
             t_now = float(t[-1])
@@ -286,10 +295,11 @@ def controlled_integrate(
                     predicted = worst  # over the bound before the pilot span: the least it will be
                 else:
                     predicted = factor * predicted_error(np.concatenate(times), np.concatenate(estimates), t_now,
-                                                         options.t_end) + kernel
+                                                         options.t_end) + kernel + floor
                 first_check = check_at == span
-                proposal = base_step(predicted_step(dt, max(predicted - kernel, 0.0), accuracy - kernel / TARGET,
-                                                    estimate, largest), options.output_dt)
+                proposal = base_step(predicted_step(dt, max(predicted - kernel - floor, 0.0),
+                                                    accuracy - (kernel + floor) / TARGET, estimate, largest),
+                                     options.output_dt)
                 if DEBUG:
                     print(f"check dt={dt:.4g} t={t_now:.3g} predicted={predicted:.3g} share={estimate.share:.2f}"
                           f" factor={factor:.3g} -> {proposal:.4g}")
@@ -344,8 +354,9 @@ def controlled_integrate(
             if 0.0 < seen[0] < t_now and 0.0 < seen[1] < worst:
                 growth = max(1.0, math.log(worst / seen[1]) / math.log(t_now / seen[0]))
             projected = worst * (options.t_end / max(float(t_now), span)) ** min(growth, RETRY_GROWTH_MAX)
-        dt = base_step(dt * min(1.0, predicted_step(1.0, max(projected - kernel, 0.0), accuracy - kernel / TARGET,
-                                                    estimate, 1.0)), options.output_dt)
+        dt = base_step(dt * min(1.0, predicted_step(1.0, max(projected - kernel - floor, 0.0),
+                                                    accuracy - (kernel + floor) / TARGET, estimate, 1.0)),
+                       options.output_dt)
         pilots = PILOTS  # no more pilots: the step is now set from a full run
     raise NumericalError(
         f"solve.accuracy = {accuracy:.3g} rad not reached: the estimated angle error exceeds it from t = "

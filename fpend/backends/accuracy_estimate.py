@@ -87,6 +87,8 @@ def step_scale(error: float, wanted: float, share: float, orders: tuple[float, f
     """The s with ``scaled_error(error, share, orders, s) = wanted`` (bisection in log s)."""
     if error <= 0.0:
         return math.inf
+    if wanted <= 0.0:
+        return 1e-6
     low, high = math.log(1e-6), math.log(1e6)
     for _ in range(100):
         middle = 0.5 * (low + high)
