@@ -42,6 +42,7 @@ from .timestep import Progress, Sink, StepperOptions, _take, extra_columns, run_
 DEFAULT_ACCURACY = 1e-6  # rad: what a run that sets neither dt nor accuracy is held to
 PILOT_FRACTION = 0.3  # the step is predicted after this share of the span
 PILOTS = 4  # the runs restart at a predicted step at most this many times
+PILOT_FALL = 4.0  # ... each time at most this many times smaller
 RETRIES = 2  # full runs repeated at most this many times after failing the bound
 TARGET = 0.85  # aim the predicted error at this share of the accuracy
 EXTEND = 4.0  # a pilot predicting at most this many times the accuracy runs on to twice its span ...
@@ -297,9 +298,10 @@ def controlled_integrate(
                     predicted = factor * predicted_error(np.concatenate(times), np.concatenate(estimates), t_now,
                                                          options.t_end) + kernel + floor
                 first_check = check_at == span
-                proposal = base_step(predicted_step(dt, max(predicted - kernel - floor, 0.0),
-                                                    accuracy - (kernel + floor) / TARGET, estimate, largest),
-                                     options.output_dt)
+                # a pilot's step falls at most PILOT_FALL times: the next pilot, on more of the span, goes on
+                proposal = base_step(max(predicted_step(dt, max(predicted - kernel - floor, 0.0),
+                                                        accuracy - (kernel + floor) / TARGET, estimate, largest),
+                                         dt / PILOT_FALL), options.output_dt)
                 if DEBUG:
                     print(f"check dt={dt:.4g} t={t_now:.3g} predicted={predicted:.3g} share={estimate.share:.2f}"
                           f" factor={factor:.3g} -> {proposal:.4g}")

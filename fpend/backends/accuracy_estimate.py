@@ -29,7 +29,7 @@ from ..model import Model
 from .step_plan import default_grading
 
 MARGIN = 1.1  # safety factor on the fitted error with creep (measured: fitted / true error >= 0.97)
-SMOOTH_MARGIN = 1.1  # ... on |u_1| / 15 without creep (measured ratios up to 1.065 of 1/15)
+SMOOTH_MARGIN = 1.07  # ... on |u_1| / 15 without creep (measured ratios up to 1.065 of 1/15)
 SMOOTH_ORDER = 4.0  # the pair's order without creep (even expansion of the trapezoidal scheme)
 
 
