@@ -27,8 +27,8 @@ SAMPLE = ["A_r1by16_al0.10", "AC_r1by16_al0.90", "B_2", "C_n3", "D_5_fast", "CH_
 DOUBLE_PENDULUM = double_pendulum(10.0)
 
 
-@pytest.mark.parametrize("name", SAMPLE)
-@pytest.mark.parametrize("accuracy", [1e-6, 1e-8])
+@pytest.mark.parametrize("name, accuracy", [(name, accuracy) for name in SAMPLE for accuracy in (1e-6, 1e-8)]
+                         + [("D_5_fast", 1e-10), ("C_n3", 1e-10)])
 def test_accuracy_is_met_and_the_estimate_is_honest(name: str, accuracy: float) -> None:
     case = load_case(name)
     solution = solve(case_config(case, dt=None, tolerance=1e-8, solve_extra={"accuracy": accuracy}))
