@@ -37,7 +37,15 @@ from .accuracy_estimate import (
     leading_order,  # noqa: F401  (re-exported: the order the estimate's factor is bounded by)
     step_scale,
 )
-from .timestep import Progress, Sink, StepperOptions, _take, extra_columns, run_chunks
+from .timestep import (
+    Progress,
+    Sink,
+    StepperOptions,
+    _take,
+    default_layer_end,
+    extra_columns,
+    run_chunks,
+)
 
 DEFAULT_ACCURACY = 1e-6  # rad: what a run that sets neither dt nor accuracy is held to
 PILOT_FRACTION = 0.3  # the step is predicted after this share of the span
@@ -49,6 +57,7 @@ EXTEND = 4.0  # a pilot predicting at most this many times the accuracy runs on 
 EXTEND_WORST = 0.7  # ... if its estimate so far is at most this share of the accuracy
 ACCEPT = 0.9  # go on at the running D only if its predicted error is below this share of the accuracy
 GROWTH_RANGE = (0.0, 1.5)  # exponent of t by which the pilot's estimate is carried to t_end
+EARLY_GROWTH = 0.5  # ... and that of a pilot over the bound before its span
 RETRY_GROWTH_MAX = 2.0  # ... and at most that of an abandoned run's (at least linear)
 STEP_SLACK = 1.5  # go on at the running D unless the predicted D is larger by more than this
 INACCURATE_SHARE = 1e-2  # a fixed dt is flagged when its estimate exceeds 1 % of the amplitude
@@ -245,6 +254,8 @@ def controlled_integrate(
     ``dt_used``, ``accuracy``, the steps of every run (pilot starts and repeats included),
     ``pilot_steps`` (those of the restarted starts) and ``attempts``."""
     accuracy = float(options.accuracy)
+    if options.layer_end is None:  # the same for every run and level: set up once, not per run
+        options = replace(options, layer_end=default_layer_end(model, options.t_end))
     kernel_share = options.tolerance if model.creep else 0.0
     span = min(options.t_end, max(PILOT_FRACTION * options.t_end, 2.0 * options.output_dt))
     # dt is the base step 4D of the four runs; D = dt/4 is the pair's coarse step (reported)
@@ -293,7 +304,8 @@ def controlled_integrate(
                 if t_now < check_at - 1e-12 * options.t_end and t_now < options.t_end and worst <= accuracy:
                     continue
                 if t_now < check_at - 1e-12 * options.t_end and t_now < options.t_end:
-                    predicted = worst  # over the bound before the pilot span: the least it will be
+                    # over the bound before the pilot span: at least that, grown like t^EARLY_GROWTH
+                    predicted = worst * (options.t_end / t_now) ** EARLY_GROWTH
                 else:
                     predicted = factor * predicted_error(np.concatenate(times), np.concatenate(estimates), t_now,
                                                          options.t_end) + kernel + floor
