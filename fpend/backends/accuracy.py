@@ -305,7 +305,7 @@ def controlled_integrate(
                     continue
                 if t_now < check_at - 1e-12 * options.t_end and t_now < options.t_end:
                     # over the bound before the pilot span: at least that, grown like t^EARLY_GROWTH
-                    predicted = worst * (options.t_end / t_now) ** EARLY_GROWTH
+                    predicted = worst * (options.t_end / max(t_now, options.output_dt)) ** EARLY_GROWTH
                 else:
                     predicted = factor * predicted_error(np.concatenate(times), np.concatenate(estimates), t_now,
                                                          options.t_end) + kernel + floor
