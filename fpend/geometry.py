@@ -19,9 +19,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import scipy.sparse as sp
+
+from .incidence import Incidence
 from .jit import lazy_njit
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 WALL = 0
 
@@ -75,13 +81,17 @@ class ElementGeometry:
         """b (K x n) from the derivative pairs; wall ends contribute nothing."""
         if dense:
             return _dense_b(self.n, self.i, self.j, b_pairs)
+        return self.jacobian_triplets(b_pairs).sparse
+
+    def jacobian_triplets(self, b_pairs: np.ndarray) -> Incidence:
+        """b of :meth:`jacobian` as (row, column, value) triplets."""
         ci, cj = self._columns()
         rows = np.arange(self.count)
         keep_i, keep_j = self.i >= 0, self.j >= 0
         data = np.concatenate((b_pairs[keep_i, 0], b_pairs[keep_j, 1]))
         r = np.concatenate((rows[keep_i], rows[keep_j]))
         c = np.concatenate((ci[keep_i], cj[keep_j]))
-        return sp.csr_matrix((data, (r, c)), shape=(self.count, self.n))
+        return Incidence.from_triplets(r, c, data, (self.count, self.n))
 
     def hessian(self, parts: tuple, weights: np.ndarray, dense: bool = False) -> sp.csr_matrix | np.ndarray:
         """sum_e w_e d^2 x_e / d phi^2 (n x n, symmetric)."""
@@ -99,6 +109,8 @@ class ElementGeometry:
             out = np.zeros((self.n, self.n))
             np.add.at(out, (rows, cols), data)
             return out
+        import scipy.sparse as sp
+
         return sp.csr_matrix((data, (rows, cols)), shape=(self.n, self.n))
 
 

@@ -18,11 +18,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
 
 from .geometry import ElementGeometry, element_geometry
+from .incidence import Incidence
 from .spherical import SphericalSystem, direction, direction_rate, spatial_springs
 from . import timefunctions as tf
 from .config import (
@@ -39,15 +40,22 @@ from .config import (
     ThermoElement,
 )
 
+if TYPE_CHECKING:
+    import scipy.sparse as sp  # imported where a sparse matrix is built: it costs ~0.2 s of start-up
+
 WALL = 0
 DENSE_LIMIT = 32  # coordinates up to which a model with nodes keeps its incidence matrices dense
 
 
 @dataclass(frozen=True)
 class ElementSet:
-    """Element instances of one kind: incidence ``B`` (K x n) and per-instance parameters."""
+    """Element instances of one kind: incidence ``B`` (K x n) and per-instance parameters.
 
-    incidence: sp.csr_matrix
+    ``B`` is held as triplets (:class:`fpend.incidence.Incidence`); :attr:`incidence` is its CSR
+    form, built (and scipy.sparse imported) on first use.
+    """
+
+    coordinates: Incidence
     links: list[tuple[int | str, int | str]]
     arms: np.ndarray
     params: dict[str, np.ndarray] = field(default_factory=dict)
@@ -55,20 +63,26 @@ class ElementSet:
 
     @property
     def count(self) -> int:
-        return self.incidence.shape[0]
+        return self.coordinates.shape[0]
+
+    @property
+    def incidence(self) -> sp.csr_matrix:
+        """B as a scipy CSR matrix."""
+        return self.coordinates.sparse
 
     dense: bool = False  # small systems with massless nodes: B held dense (a sparse product costs more)
     geometry: ElementGeometry | None = None  # geometry = "exact": attachments along the true line
 
-    def elongation(self, angles: np.ndarray) -> np.ndarray:
-        """x = B q (docs/MODEL.md §3, small-angle lever geometry)."""
-        if self.dense:
+    def elongation(self, angles: np.ndarray, dense: bool = False) -> np.ndarray:
+        """x = B q (docs/MODEL.md §3, small-angle lever geometry); ``dense``: with the dense B
+        whatever the set holds (small systems: no scipy.sparse)."""
+        if self.dense or dense:
             return self._dense @ angles
         return self.incidence @ angles
 
-    @cached_property
+    @property
     def _dense(self) -> np.ndarray:
-        return self.incidence.toarray()
+        return self.coordinates.dense
 
     @property
     def elongation_matrix(self) -> np.ndarray:
@@ -80,12 +94,19 @@ class ElementSet:
         """B^T, built once (a stepper forms B^T P every step)."""
         return self._dense.T.copy() if self.dense else self.incidence.T
 
-    def moments(self, forces: np.ndarray) -> np.ndarray:
-        """Q = B^T P."""
+    def moments(self, forces: np.ndarray, dense: bool = False) -> np.ndarray:
+        """Q = B^T P (``dense`` as in :meth:`elongation`)."""
+        if dense and not self.dense:
+            return self._dense.T @ forces
         return self.transposed @ forces
 
-    def stiffness_matrix(self, per_instance: np.ndarray) -> sp.csr_matrix:
-        """B^T diag(c) B: the moment matrix of a linear law P = -c x."""
+    def stiffness_matrix(self, per_instance: np.ndarray, dense: bool = False) -> sp.csr_matrix | np.ndarray:
+        """B^T diag(c) B: the moment matrix of a linear law P = -c x; ``dense``: as a numpy array,
+        the same numbers as the sparse product (:meth:`fpend.incidence.Incidence.gram`)."""
+        if dense:
+            return self.coordinates.gram(per_instance)
+        import scipy.sparse as sp
+
         return (self.incidence.T @ sp.diags(per_instance) @ self.incidence).tocsr()
 
 
@@ -224,10 +245,10 @@ class Model:
         np.add.at(out, self.load_pendulum, loads)
         return self._on_coordinates(angles, out)  # node coordinates take none (docs/MODEL.md §5)
 
-    def thermo_tangent(self, values: np.ndarray) -> sp.csr_matrix:
+    def thermo_tangent(self, values: np.ndarray, dense: bool = False) -> sp.csr_matrix | np.ndarray:
         """``B^T diag(cT (1 + alphaT T)) B``: minus the derivative of the thermo moments."""
         temperatures, _ = self.split_values(values)
-        return self.thermo.stiffness_matrix(self.thermo_coefficient(temperatures))
+        return self.thermo.stiffness_matrix(self.thermo_coefficient(temperatures), dense)
 
     def reference_values(self) -> np.ndarray:
         """Mean value of every time function: the reference state of modes and linearization."""
@@ -260,48 +281,49 @@ class Model:
         """Diagonal of the linearized gravity moment, m g l."""
         return self.gravity_moment
 
-    def momentary_stiffness_matrix(self) -> sp.csr_matrix:
+    def momentary_stiffness_matrix(self, dense: bool = False) -> sp.csr_matrix | np.ndarray:
         """Elastic moment matrix at t = 0+: springs c, creep c0, hereditary momentary c, plus
         linearized gravity. Its generalized eigenproblem with the inertia gives the elastic
-        modes (docs/MODEL.md §3-4)."""
-        total = self.springs.stiffness_matrix(self.springs.params["stiffness"])
-        total = total + self.hereditary.stiffness_matrix(self.hereditary_momentary())
+        modes (docs/MODEL.md §3-4). ``dense``: a numpy array with the same numbers, no scipy."""
+        total = self.springs.stiffness_matrix(self.springs.params["stiffness"], dense)
+        total = total + self.hereditary.stiffness_matrix(self.hereditary_momentary(), dense)
         for group in self.creep:
-            total = total + group.elements.stiffness_matrix(group.elements.params["c0"])
+            total = total + group.elements.stiffness_matrix(group.elements.params["c0"], dense)
         if self.thermo.count:
             # thermo elements at their mean temperatures (the reference state)
-            total = total + self.thermo_tangent(self.reference_values())
+            total = total + self.thermo_tangent(self.reference_values(), dense)
         gravity = self._on_coordinates(np.zeros(self.dof), self.gravity_stiffness())
-        return (total + sp.diags(gravity)).tocsr()
+        return _plus_diagonal(total, gravity, dense)
 
-    def damping_matrix(self) -> sp.csr_matrix:
-        return self.dampers.stiffness_matrix(self.dampers.params["coefficient"])
+    def damping_matrix(self, dense: bool = False) -> sp.csr_matrix | np.ndarray:
+        return self.dampers.stiffness_matrix(self.dampers.params["coefficient"], dense)
 
     def hereditary_momentary(self) -> np.ndarray:
         h = self.hereditary.params
         return h["stiffness_long"] + h["term_stiffness"].sum(axis=1)
 
     # ---- nonlinear conservative moments (docs/MODEL.md §1-3) -------------------------------------
-    def conservative_moments(self, angles: np.ndarray) -> np.ndarray:
+    def conservative_moments(self, angles: np.ndarray, dense: bool = False) -> np.ndarray:
         """Gravity and spring moments: ``-m g l sin(phi)`` (or ``phi``) plus ``B^T P`` with
-        ``P = -c (x + cubic x^3)``."""
+        ``P = -c (x + cubic x^3)``; ``dense``: with the dense B (small systems, no scipy)."""
         gravity = self._on_coordinates(angles, -self._gravity_term(angles[: self.n]))
-        x = self.springs.elongation(angles)
+        x = self.springs.elongation(angles, dense)
         p = self.springs.params
         force = -p["stiffness"] * (x + p["cubic"] * x**3)
-        return gravity + self.springs.moments(force)
+        return gravity + self.springs.moments(force, dense)
 
-    def conservative_tangent(self, angles: np.ndarray) -> sp.csr_matrix:
-        """d(conservative moments)/d(angles), negated: the tangent stiffness (sparse, banded)."""
+    def conservative_tangent(self, angles: np.ndarray, dense: bool = False) -> sp.csr_matrix | np.ndarray:
+        """d(conservative moments)/d(angles), negated: the tangent stiffness (sparse, banded;
+        ``dense``: a numpy array with the same numbers)."""
         if self.gravity_model == "exact":
             gravity = self.gravity_moment * np.cos(angles[: self.n])
         else:
             gravity = self.gravity_moment
         gravity = self._on_coordinates(angles, gravity)
-        x = self.springs.elongation(angles)
+        x = self.springs.elongation(angles, dense)
         p = self.springs.params
         tangent = p["stiffness"] * (1.0 + 3.0 * p["cubic"] * x**2)
-        return (self.springs.stiffness_matrix(tangent) + sp.diags(gravity)).tocsr()
+        return _plus_diagonal(self.springs.stiffness_matrix(tangent, dense), gravity, dense)
 
     def potential_energy(self, angles: np.ndarray) -> float:
         """Gravity and elastic spring energy (conservative part; memory elements excluded)."""
@@ -331,6 +353,17 @@ class Model:
         return np.concatenate((pendulum_part, np.zeros(len(coordinates) - self.n)))
 
 
+def _plus_diagonal(matrix, diagonal: np.ndarray, dense: bool):
+    """matrix + diag(diagonal): CSR for a sparse matrix, a new array for a dense one."""
+    if dense:
+        out = np.array(matrix, dtype=float)
+        out[np.diag_indices_from(out)] += diagonal
+        return out
+    import scipy.sparse as sp
+
+    return (matrix + sp.diags(diagonal)).tocsr()
+
+
 # ---- assembly ------------------------------------------------------------------------------
 
 
@@ -348,7 +381,7 @@ def default_links(n: int, ends: str) -> list[tuple[int, int]]:
     return links
 
 
-def _incidence(n: int, links: list, arms: np.ndarray, nodes: tuple[str, ...] = ()) -> sp.csr_matrix:
+def _incidence(n: int, links: list, arms: np.ndarray, nodes: tuple[str, ...] = ()) -> Incidence:
     if nodes:
         return _incidence_with_nodes(n, links, arms, nodes)
     rows, cols, vals = [], [], []
@@ -360,10 +393,10 @@ def _incidence(n: int, links: list, arms: np.ndarray, nodes: tuple[str, ...] = (
             rows += [row, row]
             cols += [i - 1, j - 1]
             vals += [-h, h]
-    return sp.csr_matrix((vals, (rows, cols)), shape=(len(links), n))
+    return Incidence.from_triplets(rows, cols, vals, (len(links), n))
 
 
-def _incidence_with_nodes(n: int, links: list, arms: np.ndarray, nodes: tuple[str, ...]) -> sp.csr_matrix:
+def _incidence_with_nodes(n: int, links: list, arms: np.ndarray, nodes: tuple[str, ...]) -> Incidence:
     """x = d_j - d_i with d = h phi at a pendulum, u at a node, 0 at the wall (docs/MODEL.md §5);
     a wall link reads x = d of its other end, as a pendulum-wall link does."""
     column = {name: n + k for k, name in enumerate(nodes)}
@@ -379,7 +412,7 @@ def _incidence_with_nodes(n: int, links: list, arms: np.ndarray, nodes: tuple[st
                 cols.append(column[end]), vals.append(sign)
             else:
                 cols.append(end - 1), vals.append(sign * h)
-    return sp.csr_matrix((vals, (rows, cols)), shape=(len(links), n + len(nodes)))
+    return Incidence.from_triplets(rows, cols, vals, (len(links), n + len(nodes)))
 
 
 def _element_set(
@@ -498,8 +531,7 @@ def _with_exact_geometry(config: Config, elements: ElementSet) -> ElementSet:
     except (ValueError, ZeroDivisionError) as err:
         index = int(elements.config_index[0]) if elements.count else 0
         raise ModelError(f"{err} (with every pendulum at rest)", f"element.{index}") from None
-    incidence = geometry.jacobian(pairs)
-    return replace(elements, incidence=incidence, geometry=geometry)
+    return replace(elements, coordinates=geometry.jacobian_triplets(pairs), geometry=geometry)
 
 
 def _spherical_system(config: Config, springs: ElementSet, dampers: ElementSet) -> SphericalSystem:

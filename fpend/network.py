@@ -21,10 +21,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import scipy.sparse as sp
 
 from .model import Model
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 _RANK_TOLERANCE = 1e-12
 _NEWTON_ITERATIONS = 50
@@ -33,6 +37,8 @@ _NEWTON_ITERATIONS = 50
 def _stacked(blocks: list[sp.csr_matrix], dof: int) -> np.ndarray:
     if not blocks:
         return np.zeros((0, dof))
+    import scipy.sparse as sp
+
     return sp.vstack(blocks).toarray()
 
 

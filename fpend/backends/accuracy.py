@@ -339,7 +339,7 @@ def _estimate_eigenproblem(model: Model) -> tuple[np.ndarray, np.ndarray]:
 
         return elastic_eigenproblem(model)
     scale = 1.0 / np.sqrt(model.inertia)
-    standard = model.momentary_stiffness_matrix().toarray() * np.outer(scale, scale)
+    standard = model.momentary_stiffness_matrix(dense=True) * np.outer(scale, scale)
     values, vectors = np.linalg.eigh(0.5 * (standard + standard.T))
     return values, scale[:, None] * vectors
 

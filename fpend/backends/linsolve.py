@@ -2,14 +2,20 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import scipy.sparse as sp
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 BANDED_LIMIT = 64  # wider bands go to the sparse LU
 
 
 def to_symmetric_banded(matrix: sp.spmatrix, bandwidth: int) -> np.ndarray:
     """Upper symmetric banded storage (LAPACK 'U' form) of a symmetric sparse matrix."""
+    import scipy.sparse as sp
+
     n = matrix.shape[0]
     coo = sp.triu(matrix).tocoo()
     banded = np.zeros((bandwidth + 1, n))
@@ -34,6 +40,7 @@ class Factorization:
                 return
             except la.LinAlgError:
                 pass  # not positive definite (large angles past pi/2, big steps): use LU
+        import scipy.sparse as sp
         import scipy.sparse.linalg as spla
 
         self._lu = spla.splu(sp.csc_matrix(matrix))

@@ -36,15 +36,15 @@ def propagator_applies(model: Model, options) -> bool:
             and model.geometry == "small" and model.motion == "planar" and model.spherical is None
             and not options.energy and not options.elements and 0 < model.n <= MAX_COORDINATES):
         return False
-    return not np.any(model.conservative_moments(np.zeros(model.dof)) != 0.0)  # f(q) = -K q, no offset
+    return not np.any(model.conservative_moments(np.zeros(model.dof), dense=True) != 0.0)  # f(q) = -K q, no offset
 
 
 def step_matrix(model: Model, h: float) -> np.ndarray:
     """P_h of the module docstring: (q1, v1) = P_h (q0, v0) for one step of size h."""
     n = model.n
     inertia = np.asarray(model.coordinate_inertia, dtype=float)
-    stiffness = _dense(model.conservative_tangent(np.zeros(n)))
-    damping = _dense(model.damping_matrix())
+    stiffness = model.conservative_tangent(np.zeros(n), dense=True)  # dense: no scipy.sparse to import
+    damping = model.damping_matrix(dense=True)
     lhs = np.diag(2.0 * inertia / h) + damping + 0.5 * h * stiffness
     # [A B] = F^-1 [-h K, 2M]: dq = A q0 + B v0
     ab = np.linalg.solve(lhs, np.hstack((-h * stiffness, np.diag(2.0 * inertia))))
@@ -55,10 +55,6 @@ def step_matrix(model: Model, h: float) -> np.ndarray:
     p[n:, :n] = (2.0 / h) * a
     p[n:, n:] = (2.0 / h) * b - np.eye(n)
     return p
-
-
-def _dense(matrix) -> np.ndarray:
-    return matrix.toarray() if hasattr(matrix, "toarray") else np.asarray(matrix, dtype=float)
 
 
 def _power(matrix: np.ndarray, count: int) -> np.ndarray:

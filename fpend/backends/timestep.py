@@ -17,9 +17,9 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
 
 from ..errors import NumericalError
 from ..model import Model
@@ -47,6 +47,9 @@ from .step_plan import (  # re-exported: the names this module has always offere
     plan_steps,
 )
 from .propagator import propagator_applies, propagator_chunks
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp  # imported by the stepper that builds sparse matrices: ~0.2 s of start-up
 
 __all__ = [
     "CHUNK_BYTES",
@@ -127,6 +130,8 @@ class TimeStepper:
         return Factorization(matrix, self.bandwidth)
 
     def _memory_matrix(self, coefs: list[np.ndarray]) -> sp.csr_matrix:
+        import scipy.sparse as sp
+
         matrix = sp.csr_matrix((self.model.dof, self.model.dof))
         for (_, elements), coef in zip(self._terms, coefs):
             matrix = matrix + elements.stiffness_matrix(coef)
@@ -140,6 +145,8 @@ class TimeStepper:
             for (_, elements), coef in zip(self._terms, coefs):
                 matrix += elements.transposed @ (coef[:, None] * elements.elongation_matrix)
             return matrix
+        import scipy.sparse as sp
+
         return (sp.diags(2.0 * self.inertia / h) + self.damping + self._memory_matrix(coefs)).tocsr()
 
     def step(self, h: float) -> None:
