@@ -501,6 +501,10 @@ def validate(configs: ConfigsArg, set_: SetOpt = None, quiet: QuietOpt = False, 
 
 
 def main() -> None:
+    # pydantic plugins observe validation (tracing tools); finding them reads the entry points of
+    # every installed package (importlib.metadata, ~25 ms of start-up) and the command line only
+    # validates its own config: none are loaded unless PYDANTIC_DISABLE_PLUGINS is set otherwise
+    os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
     app(prog_name="fpend")
 
 

@@ -69,7 +69,8 @@ class Incidence:
         b = self.dense
         c = np.asarray(per_instance, dtype=float)
         # the distinct nonzero positions (k, p) of B, by row k; each row pairs all of its columns
-        position = np.unique(self.rows * n + self.cols)
+        position = np.sort(self.rows * n + self.cols)
+        position = position[np.concatenate(([True], position[1:] != position[:-1]))]  # np.unique would import numpy.ma
         rows, cols = position // n, position % n
         per_row = np.bincount(rows, minlength=self.shape[0])
         first_of_row = np.cumsum(per_row) - per_row

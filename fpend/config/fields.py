@@ -105,7 +105,7 @@ def _fail(at: str, message: str) -> NoReturn:
 
 
 class _Table(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", defer_build=True)
 
 
 def _length_message(n: int, got: int) -> str:
