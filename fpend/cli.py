@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import os
 import sys
@@ -505,7 +506,33 @@ def main() -> None:
     # every installed package (importlib.metadata, ~25 ms of start-up) and the command line only
     # validates its own config: none are loaded unless PYDANTIC_DISABLE_PLUGINS is set otherwise
     os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
-    app(prog_name="fpend")
+    _app_for(sys.argv[1:])(prog_name="fpend")
+
+
+def _app_for(args: list[str]) -> typer.Typer:
+    """The app as typer builds it for these arguments: with only the command they name.
+
+    typer turns every registered command into a click command (signatures, annotations, help)
+    before it parses anything, about 5 ms a command; a run names one command, so the group built
+    holds that one (its parsing, help and errors are those of the full app). Without a known
+    command first (``--help``, ``--version``, a typo, shell completion) the full app runs.
+    """
+    if not args or "_FPEND_COMPLETE" in os.environ:
+        return app
+    picked = [info for info in app.registered_commands if _command_name(info) == args[0]]
+    if len(picked) != 1:
+        return app
+    narrow = copy.copy(app)
+    narrow.registered_commands = picked
+    return narrow
+
+
+def _command_name(info) -> str | None:
+    """The name typer gives a registered command (its own, else the function's, dashed)."""
+    if info.name:
+        return info.name
+    callback = info.callback
+    return callback.__name__.lower().replace("_", "-") if callback is not None else None
 
 
 if __name__ == "__main__":
