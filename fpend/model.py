@@ -325,14 +325,15 @@ class Model:
         tangent = p["stiffness"] * (1.0 + 3.0 * p["cubic"] * x**2)
         return _plus_diagonal(self.springs.stiffness_matrix(tangent, dense), gravity, dense)
 
-    def potential_energy(self, angles: np.ndarray) -> float:
-        """Gravity and elastic spring energy (conservative part; memory elements excluded)."""
+    def potential_energy(self, angles: np.ndarray, dense: bool = False) -> float:
+        """Gravity and elastic spring energy (conservative part; memory elements excluded);
+        ``dense`` as in :meth:`ElementSet.elongation`."""
         phi = angles[: self.n]
         if self.gravity_model == "exact":
             gravity = np.sum(self.gravity_moment * (1.0 - np.cos(phi)))
         else:
             gravity = np.sum(0.5 * self.gravity_moment * phi**2)
-        x = self.springs.elongation(angles)
+        x = self.springs.elongation(angles, dense)
         p = self.springs.params
         elastic = np.sum(p["stiffness"] * (0.5 * x**2 + 0.25 * p["cubic"] * x**4))
         return float(gravity + elastic)

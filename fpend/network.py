@@ -21,25 +21,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
+from .incidence import Incidence
 from .model import Model
 
-if TYPE_CHECKING:
-    import scipy.sparse as sp
 
 _RANK_TOLERANCE = 1e-12
 _NEWTON_ITERATIONS = 50
 
 
-def _stacked(blocks: list[sp.csr_matrix], dof: int) -> np.ndarray:
+def _stacked(blocks: list[Incidence], dof: int) -> np.ndarray:
+    """The incidence matrices of ``blocks`` one under the other, dense (no scipy.sparse)."""
     if not blocks:
         return np.zeros((0, dof))
-    import scipy.sparse as sp
-
-    return sp.vstack(blocks).toarray()
+    return np.vstack([block.dense for block in blocks])
 
 
 def _rigid_rows(model: Model) -> tuple[np.ndarray, np.ndarray]:
@@ -47,10 +43,10 @@ def _rigid_rows(model: Model) -> tuple[np.ndarray, np.ndarray]:
     blocks, weights = [], []
     for group in model.creep:
         if group.derivative != "caputo":
-            blocks.append(group.elements.incidence)
+            blocks.append(group.elements.coordinates)
             weights.append(group.elements.params["c_alpha"])
     if model.dampers.count:
-        blocks.append(model.dampers.incidence)
+        blocks.append(model.dampers.coordinates)
         weights.append(model.dampers.params["coefficient"])
     return _stacked(blocks, model.dof), np.concatenate(weights) if weights else np.zeros(0)
 
@@ -60,16 +56,16 @@ def _compliant_rows(model: Model) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     cubic coefficient (springs only)."""
     blocks, stiffness, cubic = [], [], []
     if model.springs.count:
-        blocks.append(model.springs.incidence)
+        blocks.append(model.springs.coordinates)
         stiffness.append(model.springs.params["stiffness"])
         cubic.append(model.springs.params["cubic"])
     if model.hereditary.count:
-        blocks.append(model.hereditary.incidence)
+        blocks.append(model.hereditary.coordinates)
         stiffness.append(model.hereditary_momentary())
         cubic.append(np.zeros(model.hereditary.count))
     for group in model.creep:
         if group.derivative == "caputo":
-            blocks.append(group.elements.incidence)
+            blocks.append(group.elements.coordinates)
             stiffness.append(group.elements.params["c0"])
             cubic.append(np.zeros(group.elements.count))
     if not blocks:
@@ -172,7 +168,7 @@ def _kinds_at(model: Model) -> dict[str, dict[str, list[float]]]:
 def classify(model: Model) -> Classification:
     """Dynamically defined (no massless node, K <= n, b of full rank K) or undefined (docs/MODEL.md §5)."""
     n = model.n
-    memory = [model.hereditary.incidence] + [group.elements.incidence for group in model.creep]
+    memory = [model.hereditary.coordinates] + [group.elements.coordinates for group in model.creep]
     b = _stacked([m for m in memory if m.shape[0]], model.dof)
     k = b.shape[0]
     rank = int(np.linalg.matrix_rank(b[:, :n])) if k else 0

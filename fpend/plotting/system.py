@@ -12,7 +12,7 @@ import numpy as np
 
 from fpend.errors import FpendError
 from fpend.hdf5 import FileContents
-from fpend.model import Model
+from fpend.model import DENSE_LIMIT, Model
 
 __all__ = ["mechanical_energy", "model_of"]
 
@@ -41,5 +41,6 @@ def mechanical_energy(model: Model, angle: np.ndarray, velocity: np.ndarray) -> 
     phi = np.asarray(angle, dtype=float)
     omega = np.asarray(velocity, dtype=float)
     kinetic = 0.5 * np.sum(model.inertia * omega**2, axis=1)
-    potential = np.array([model.potential_energy(row) for row in phi])
+    dense = model.dof <= DENSE_LIMIT  # small chains: the dense B, no scipy.sparse to import for a plot
+    potential = np.array([model.potential_energy(row, dense) for row in phi])
     return kinetic, potential
