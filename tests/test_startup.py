@@ -143,3 +143,62 @@ def test_simulate_of_the_demo_config_loads_no_compiler_and_no_heavy_scipy(tmp_pa
 def test_validate_loads_no_compiler(tmp_path):
     seen = _imports_of("validate", str(DEMO), cwd=tmp_path)
     assert seen["exit"] == 0 and "numba" not in seen["imported"]
+
+
+_MODULES_PROBE = """
+import runpy, sys, json
+sys.argv = ["fpend"] + sys.argv[1:]
+try:
+    runpy.run_module("fpend", run_name="__main__")
+except SystemExit as stop:
+    code = stop.code
+heavy = ("scipy", "numba", "matplotlib", "mpmath", "rich", "numpy.ma", "numpy.f2py")
+print(json.dumps({"exit": code, "imported": sorted(m for m in sys.modules
+                                                     if any(m == h or m.startswith(h + ".") for h in heavy))}))
+"""
+
+
+def _modules_after(*args: str, cwd: Path) -> dict:
+    """The command run in a fresh interpreter; the heavy modules it left in sys.modules."""
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    proc = subprocess.run([sys.executable, "-c", _MODULES_PROBE, *args], cwd=cwd, capture_output=True, text=True,
+                          env=env, timeout=300)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize("source", ["demo", "damped"])
+def test_simulate_of_a_small_linear_model_imports_no_scipy_at_all(source, tmp_path):
+    """docs/ARCHITECTURE.md, "Start-up": the step-matrix route, its a-priori estimate and the file
+    it writes need numpy and h5py only (scipy.sparse alone costs about 0.2 s)."""
+    config = DEMO
+    if source == "damped":
+        config = tmp_path / "d.toml"
+        config.write_text(DAMPED_FIXED)
+    seen = _modules_after("simulate", str(config), "-q", "-o", str(tmp_path / "s.h5"), cwd=tmp_path)
+    assert seen == {"exit": 0, "imported": []}
+    assert (tmp_path / "s.h5").stat().st_size > 0
+
+
+def test_plot_of_a_small_chain_imports_no_scipy(tmp_path):
+    """The energy panel of a small chain takes the dense incidence: matplotlib, but no scipy."""
+    code = subprocess.run([sys.executable, "-m", "fpend", "simulate", str(DEMO), "-q", "-o", str(tmp_path / "s.h5")],
+                          cwd=tmp_path, env={**os.environ, "MPLBACKEND": "Agg"}, timeout=300).returncode
+    assert code == 0
+    seen = _modules_after("plot", str(tmp_path / "s.h5"), "-q", "-o", str(tmp_path / "s.png"), cwd=tmp_path)
+    assert seen["exit"] == 0 and (tmp_path / "s.png").stat().st_size > 0
+    assert not [m for m in seen["imported"] if m.startswith("scipy")]
+    assert "matplotlib" in seen["imported"]  # the probe sees imports
+
+
+def test_a_run_names_its_command_to_typer_alone():
+    """typer builds only the command a run names; help, version and unknown names get the full app."""
+    from fpend import cli
+
+    assert [c.callback.__name__ for c in cli._app_for(["simulate", "x.toml"]).registered_commands] == ["simulate"]
+    assert cli._app_for(["--help"]) is cli.app
+    assert cli._app_for([]) is cli.app
+    assert cli._app_for(["simulat"]) is cli.app
+    names = {cli._command_name(c) for c in cli.app.registered_commands}
+    assert {"simulate", "modes", "sweep", "plot", "validate"} <= names
+    for name in names:
+        assert [cli._command_name(c) for c in cli._app_for([name]).registered_commands] == [name]
