@@ -145,33 +145,73 @@ def overhead(folder: Path, points: int) -> bool:
     return ok
 
 
+def startup_env(folder: Path, bytecode: bool = True) -> dict[str, str]:
+    """The environment of a start-up run: this repository's fpend first on the path and, with
+    ``bytecode``, a bytecode cache (in ``folder``) that the first run fills, as an installed package
+    has its .pyc files; without, every run compiles fpend's sources again (PYTHONDONTWRITEBYTECODE,
+    as this machine's sessions set it, and no __pycache__ in the source tree)."""
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), *filter(None, [os.environ.get("PYTHONPATH")])])
+    if bytecode:
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
+        env["PYTHONPYCACHEPREFIX"] = str(folder / "bytecode")
+    else:
+        env["PYTHONDONTWRITEBYTECODE"] = "1"
+        env.pop("PYTHONPYCACHEPREFIX", None)
+    return env
+
+
+def timed_in(args: list[str], cwd: Path, env: dict[str, str]) -> tuple[float, float]:
+    """(wall s, CPU s) of one run of ``args``; the run must succeed (exit 0)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    proc = subprocess.run(args, check=False, cwd=cwd, capture_output=True, text=True, env=env)
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if proc.returncode != 0:
+        raise SystemExit(f"failed: {' '.join(args)}\n{proc.stderr}")
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
 def startup(folder: Path, repeats: int) -> bool:
     config = REPO / "configs" / "three_pendula.toml"
-    subprocess.run([PYTHON, "-m", "fpend", "simulate", str(config), "-q", "-o", "p.h5"], cwd=folder, check=True)
+    cached, uncached = startup_env(folder), startup_env(folder, bytecode=False)
+    load_start = load()
+    fpend = [PYTHON, "-m", "fpend"]
     cases = {
         "python -c pass": [PYTHON, "-c", "pass"],
-        "fpend --help": [PYTHON, "-m", "fpend", "--help"],
-        "fpend validate": [PYTHON, "-m", "fpend", "validate", str(config)],
-        "fpend modes": [PYTHON, "-m", "fpend", "modes", str(config), "-q", "-o", "m.h5"],
-        "fpend simulate": [PYTHON, "-m", "fpend", "simulate", str(config), "-q", "-o", "s.h5"],
-        "fpend plot": [PYTHON, "-m", "fpend", "plot", "p.h5", "-q", "-o", "p.png"],
-        "fpend sweep --help": [PYTHON, "-m", "fpend", "sweep", "--help"],
+        "fpend --help": [*fpend, "--help"],
+        "fpend validate": [*fpend, "validate", str(config)],
+        "fpend modes": [*fpend, "modes", str(config), "-q", "-o", "m.h5"],
+        "fpend simulate": [*fpend, "simulate", str(config), "-q", "-o", "s.h5"],
+        "fpend plot": [*fpend, "plot", "p.h5", "-q", "-o", "p.png"],
+        "fpend sweep --help": [*fpend, "sweep", "--help"],
     }
     batch = [folder / f"b{i}.toml" for i in range(10)]
     for path in batch:
         path.write_text(config.read_text())
-    cases["fpend simulate x10 (batch)"] = [PYTHON, "-m", "fpend", "simulate", *map(str, batch), "-q"]
-    results: dict[str, list[tuple[float, float]]] = {name: [] for name in cases}
+    cases["fpend simulate x10 (batch)"] = [*fpend, "simulate", *map(str, batch), "-q"]
+    runs = {name: (args, cached) for name, args in cases.items()}
+    runs["fpend simulate, no .pyc"] = (cases["fpend simulate"], uncached)
+    subprocess.run([*fpend, "simulate", str(config), "-q", "-o", "p.h5"], cwd=folder, check=True, env=cached)
+    for args, env in runs.values():  # fill the bytecode cache: every timed run then reads .pyc files
+        timed_in(args, folder, env)
+    for output in ("s.h5", "m.h5", "p.png"):
+        (folder / output).unlink(missing_ok=True)
+    results: dict[str, list[tuple[float, float]]] = {name: [] for name in runs}
     for _ in range(repeats):
-        for name, args in cases.items():
-            wall, cpu, _ = timed(args, folder)
-            results[name].append((wall, cpu))
-    print(f"\n3. start-up: median of {repeats} (wall = elapsed, CPU = user + sys of the process)")
+        for name, (args, env) in runs.items():
+            results[name].append(timed_in(args, folder, env))
+        if not (folder / "s.h5").stat().st_size:
+            raise SystemExit("fpend simulate wrote no file")
+    print(f"\n3. start-up: median of {repeats} (wall = elapsed, CPU = user + sys of the process); fpend from"
+          f" {REPO}, bytecode cached (an installed package's .pyc) unless marked; load average"
+          f" {load_start} at start, {load()} at end")
     base = statistics.median(r[0] for r in results["python -c pass"])
     print(f"   {'command':30s} {'wall s':>8s} {'CPU s':>8s} {'x pass':>8s}")
-    for name, runs in results.items():
-        wall = statistics.median(r[0] for r in runs)
-        cpu = statistics.median(r[1] for r in runs)
+    for name, timings in results.items():
+        wall = statistics.median(r[0] for r in timings)
+        cpu = statistics.median(r[1] for r in timings)
         print(f"   {name:30s} {wall:8.3f} {cpu:8.3f} {wall / base:8.1f}")
     sim = statistics.median(r[0] for r in results["fpend simulate"])
     per_config = statistics.median(r[0] for r in results["fpend simulate x10 (batch)"]) / 10

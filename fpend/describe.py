@@ -213,9 +213,9 @@ def describe(config, model: Model) -> list[str]:
     if model.motion == "spherical":
         lines.append("elastic eigenfrequencies: not computed for spherical motion (fpend modes poses planar pendula)")
     else:
-        from .backends.modal import elastic_eigenproblem
+        from .backends.modal import elastic_eigenvalues
 
-        values, _ = elastic_eigenproblem(frozen(model))
+        values = elastic_eigenvalues(frozen(model))
         freqs = np.sqrt(np.clip(values, 0, None))
         shown = ", ".join(f"{w:.6g}" for w in freqs[:10]) + (" ..." if n > 10 else "")
         about = ", linearized about rest" if model.geometry == "exact" else ""

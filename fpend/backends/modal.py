@@ -9,7 +9,6 @@ returned with unit Euclidean norm, first nonzero entry positive (README.md, "Out
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg as la
 
 from ..model import Model
 from ..result import ModeQuantity, Modes, normalize_shapes
@@ -18,6 +17,8 @@ from .linsolve import BANDED_LIMIT, to_symmetric_banded
 
 def elastic_eigenproblem(model: Model) -> tuple[np.ndarray, np.ndarray]:
     """Eigenvalues omega^2 (ascending) and M-orthonormal eigenvectors (columns) of (K, M)."""
+    import scipy.linalg as la  # here, not at import: scipy costs start-up (`fpend validate` needs none)
+
     if model.nodes:
         return _condensed_eigenproblem(model)
     stiffness = model.momentary_stiffness_matrix()
@@ -40,6 +41,8 @@ def _condensed_eigenproblem(model: Model) -> tuple[np.ndarray, np.ndarray]:
     (Creep elements between two pendula keep c0, the chain's convention of docs/MODEL.md §3.)
     Where the rigid elements cannot all stay unstretched, the nodes take the weighted
     least-squares positions of the start."""
+    import scipy.linalg as la
+
     from ..network import _compliant_rows, _rigid_rows
 
     n, dof = model.n, model.dof
@@ -74,6 +77,20 @@ def _condensed_eigenproblem(model: Model) -> tuple[np.ndarray, np.ndarray]:
     scale = 1.0 / np.sqrt(model.inertia)
     values, vectors = la.eigh(0.5 * (condensed + condensed.T) * np.outer(scale, scale))
     return values, scale[:, None] * vectors
+
+
+def elastic_eigenvalues(model: Model) -> np.ndarray:
+    """omega^2 of :func:`elastic_eigenproblem` (ascending), for a description: numpy's dense
+    symmetric eigensolver for small models without nodes (no scipy to import; the values agree to
+    round-off), else :func:`elastic_eigenproblem`."""
+    if model.nodes or model.n > SMALL_DENSE:
+        return elastic_eigenproblem(model)[0]
+    scale = 1.0 / np.sqrt(model.inertia)
+    standard = model.momentary_stiffness_matrix(dense=True) * np.outer(scale, scale)
+    return np.linalg.eigvalsh(0.5 * (standard + standard.T))
+
+
+SMALL_DENSE = 64  # pendula: elastic_eigenvalues takes numpy's dense solver up to here
 
 
 def elastic_modes(model: Model) -> Modes:

@@ -56,9 +56,26 @@ r > e^-700, and root sets the count and the searches cannot reconcile.
 
 from __future__ import annotations
 
-from .evaluate import _analyse, _solve, _spectrum, principal_roots, solve, solve_chunks
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from .spectrum import BlockInfo, Root, Spectrum
 from .system import CAPUTO, RIEMANN_LIOUVILLE, LinearSystem, linear_system, refusal, static_load
+
+if TYPE_CHECKING:
+    from .evaluate import _analyse, _solve, _spectrum, principal_roots, solve, solve_chunks
+
+# the solver (scipy.linalg, scipy.special, scipy.sparse.csgraph) is imported when first used:
+# `fpend validate` and back-end choice ask only `refusal`, which needs numpy alone
+_LAZY = {name: "evaluate" for name in ("_analyse", "_solve", "_spectrum", "principal_roots", "solve", "solve_chunks")}
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
+    globals()[name] = value
+    return value
 
 __all__ = [
     "BlockInfo",

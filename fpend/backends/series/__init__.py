@@ -56,11 +56,31 @@ and refuses anything else with a :class:`SeriesRefusal` that names the back end 
 
 from __future__ import annotations
 
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from .common import CAPUTO, DEFINITIONS, MAX_SECONDS, RIEMANN_LIOUVILLE, SeriesRefusal
-from .modes import creep_mode_surface, creep_mode_surface_rows, creep_modes
 from .plan import SeriesPlan, decompose, laplacian_modes, path_laplacian, refusal
 from .poles import growth_rate, principal_poles
-from .solve import estimate_cost, solve, solve_chunks
+
+if TYPE_CHECKING:
+    from .modes import creep_mode_surface, creep_mode_surface_rows, creep_modes
+    from .solve import estimate_cost, solve, solve_chunks
+
+# the summation (scipy.special, mpmath) is imported when first used: `fpend validate` and
+# back-end choice ask only `refusal` (the mode decomposition), which needs numpy alone
+_LAZY = {
+    **{name: "modes" for name in ("creep_mode_surface", "creep_mode_surface_rows", "creep_modes")},
+    **{name: "solve" for name in ("estimate_cost", "solve", "solve_chunks")},
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
+    globals()[name] = value
+    return value
 
 __all__ = [
     "CAPUTO",

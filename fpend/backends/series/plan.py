@@ -104,11 +104,11 @@ def decompose(model: Model) -> SeriesPlan:
         raise _refuse("the chain is inhomogeneous (masses or lengths differ), so the modes of L do not decouple it", "modal")
     m_l2 = float(inertia[0])
     w0t2 = float(gmom[0]) / m_l2
-    k_spring = model.springs.stiffness_matrix(model.springs.params["stiffness"]).toarray() / m_l2
+    k_spring = model.springs.stiffness_matrix(model.springs.params["stiffness"], dense=True) / m_l2
     group = model.creep[0] if model.creep else None
     if group is not None:
-        k_c0 = group.elements.stiffness_matrix(group.elements.params["c0"]).toarray() / m_l2
-        k_ca = group.elements.stiffness_matrix(group.elements.params["c_alpha"]).toarray() / m_l2
+        k_c0 = group.elements.stiffness_matrix(group.elements.params["c0"], dense=True) / m_l2
+        k_ca = group.elements.stiffness_matrix(group.elements.params["c_alpha"], dense=True) / m_l2
     else:
         k_c0 = np.zeros((n, n))
         k_ca = np.zeros((n, n))
