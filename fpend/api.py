@@ -28,7 +28,6 @@ from .model import Model, ModelError, build_model
 from .outputs import check_target
 from .provenance import resolved_text, system_table
 from .result import Modes, Streamed, Trajectory
-from .spherical import SphericalSamples
 from .energy import parts as energy_parts
 
 
@@ -236,7 +235,11 @@ def simulate(
         io_seconds = 0.0  # the sink's I/O time is taken off, so solve_seconds is the solve alone
 
         n = run.model.n
-        spatial = SphericalSamples(n) if run.model.spherical is not None else None
+        spatial = None
+        if run.model.spherical is not None:
+            from .spherical import SphericalSamples  # spherical motion only
+
+            spatial = SphericalSamples(n)
         with_energy = run.config.output.energy
 
         table = element_table(run.model) if run.config.output.elements else None
@@ -348,6 +351,8 @@ def solve_trajectory(run: Run, progress: Callable[[float], None] | None = None) 
     q, energy, elements = _split_columns(run, t, q, v)
     table = element_table(run.model) if elements is not None else None
     if run.model.spherical is not None:
+        from .spherical import SphericalSamples
+
         samples = SphericalSamples(n)(q, v)
         traj = Trajectory(t, samples["angle"], samples["angular_velocity"], spherical=samples, energy=energy)
     elif run.model.nodes:

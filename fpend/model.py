@@ -22,9 +22,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .geometry import ElementGeometry, element_geometry
 from .incidence import Incidence
-from .spherical import SphericalSystem, direction, direction_rate, spatial_springs
 from . import timefunctions as tf
 from .config import (
     Config,
@@ -42,6 +40,9 @@ from .config import (
 
 if TYPE_CHECKING:
     import scipy.sparse as sp  # imported where a sparse matrix is built: it costs ~0.2 s of start-up
+
+    from .geometry import ElementGeometry  # exact geometry and spherical motion: imported by their builders
+    from .spherical import SphericalSystem
 
 WALL = 0
 DENSE_LIMIT = 32  # coordinates up to which a model with nodes keeps its incidence matrices dense
@@ -520,6 +521,8 @@ class ModelError(ValueError):
 def _with_exact_geometry(config: Config, elements: ElementSet) -> ElementSet:
     """Attach the exact geometry (docs/MODEL.md §5) to an element set; its incidence becomes b at
     rest, the linearization the modal analysis and validate use."""
+    from .geometry import element_geometry
+
     system = config.system
     picked = [config.element[k] for k in elements.config_index]
     rest = [e.rest_length for e in picked]
@@ -537,6 +540,8 @@ def _with_exact_geometry(config: Config, elements: ElementSet) -> ElementSet:
 
 def _spherical_system(config: Config, springs: ElementSet, dampers: ElementSet) -> SphericalSystem:
     """Pendula in space coupled by springs and dampers along the true line (docs/MODEL.md §5)."""
+    from .spherical import SphericalSystem, direction, direction_rate, spatial_springs
+
     system, initial = config.system, config.initial
     n = system.pendula
     pivots = system.pivot_points()
