@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import json
 import os
 import sys
 from collections.abc import Callable, Iterator
@@ -50,6 +49,13 @@ SetOpt = Annotated[
 ]
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar, notes or summary line (errors still print).")]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print a machine-readable summary on stdout, nothing else.")]
+
+
+def _json_text(value) -> str:
+    """One JSON line (``--json``); the json module is imported only by the runs that print one."""
+    import json
+
+    return json.dumps(value)
 
 
 def _count(number: int, singular: str, plural: str | None = None) -> str:
@@ -104,7 +110,7 @@ def _fail(message: str, code: int, json_output: bool) -> None:
     for line in lines:
         print(f"fpend: error: {line}", file=sys.stderr)
     if json_output:
-        _print_stdout(json.dumps({"error": lines[0], "errors": lines, "exit_status": code}))
+        _print_stdout(_json_text({"error": lines[0], "errors": lines, "exit_status": code}))
     raise typer.Exit(code)
 
 
@@ -152,7 +158,7 @@ def _notes(run, quiet: bool) -> None:
 
 def _finish(summary, json_output: bool, quiet: bool, text: str) -> None:
     if json_output:
-        _print_stdout(json.dumps(summary.as_dict()))
+        _print_stdout(_json_text(summary.as_dict()))
     else:
         _say(text, quiet)
 
@@ -351,7 +357,7 @@ def sweep(
             print(f"fpend: warning: {summary.warnings_dropped} more warnings ({summary.warned_points} points with"
                   f" warnings in all); each point's are in /sweep/warnings of {summary.output}", file=sys.stderr)
         if json_output:
-            print(json.dumps(summary.as_dict()))
+            print(_json_text(summary.as_dict()))
         else:
             info = summary.as_dict()
             failed = ", ".join(f"{v} with status {k}" for k, v in info["failures_by_status"].items()) or "none failed"
@@ -413,7 +419,7 @@ def plot(
         target = output if output is not None else str(file.with_suffix(".png"))
         written = plot_file(file, target, options)
         if json_output:
-            _print_stdout(json.dumps({"command": "plot", "input": str(file), "output": str(written)}))
+            _print_stdout(_json_text({"command": "plot", "input": str(file), "output": str(written)}))
         else:
             _say(f"plot: wrote {written}", quiet)
 
@@ -444,7 +450,7 @@ def animate(
         for text in result.notes:
             _say(f"fpend: note: {text}", quiet or json_output)
         if json_output:
-            _print_stdout(json.dumps({"command": "animate", "input": str(file), "output": str(result.output),
+            _print_stdout(_json_text({"command": "animate", "input": str(file), "output": str(result.output),
                               "frames": result.frames, "width": result.size[0], "height": result.size[1],
                               "writer": result.writer}))
         else:
@@ -477,7 +483,7 @@ def export(
                 raise UsageError("--group: a NetCDF copy holds every group; --group is for csv")
             written = [export_netcdf(file, output)]
         if json_output:
-            _print_stdout(json.dumps({"command": "export", "input": str(file), "format": fmt,
+            _print_stdout(_json_text({"command": "export", "input": str(file), "format": fmt,
                               "outputs": [str(p) for p in written]}))
         else:
             _say(f"export: wrote {', '.join(str(p) for p in written)}", quiet)
@@ -494,7 +500,7 @@ def validate(configs: ConfigsArg, set_: SetOpt = None, quiet: QuietOpt = False, 
             run = api.load(config, set_ or ())
             lines = describe(run.config, run.model)
             if json_output:
-                _print_stdout(json.dumps({"command": "validate", "config": str(config), "valid": 1, "description": lines}))
+                _print_stdout(_json_text({"command": "validate", "config": str(config), "valid": 1, "description": lines}))
             else:
                 _print_stdout(f"{config}: valid\n" + "\n".join(lines))
 
