@@ -16,7 +16,9 @@ solve, and what each command costs to start (beside `python -c pass`).
    Goal: below 5 % of the solve.
 3. Start-up: wall and CPU time of `fpend CMD` per command (validate, modes, simulate, plot,
    sweep --help) on configs/three_pendula.toml, beside `python -c pass` and as a multiple of it
-   (the ratio is what survives a loaded machine), and per config in a batch of 10 in one process.
+   (the ratio is what survives a loaded machine), beside a bare import of the libraries simulate
+   needs (numpy, h5py, typer, pydantic: the floor), per config in a batch of 10 in one process,
+   and simulate once more without a bytecode cache (every run compiles fpend's sources).
 """
 
 from __future__ import annotations
@@ -180,6 +182,8 @@ def startup(folder: Path, repeats: int) -> bool:
     fpend = [PYTHON, "-m", "fpend"]
     cases = {
         "python -c pass": [PYTHON, "-c", "pass"],
+        # the libraries every simulate needs, imported and nothing else: the floor of its start-up
+        "import numpy h5py typer pydantic": [PYTHON, "-c", "import numpy, h5py, typer, typer._adapters, pydantic.main"],
         "fpend --help": [*fpend, "--help"],
         "fpend validate": [*fpend, "validate", str(config)],
         "fpend modes": [*fpend, "modes", str(config), "-q", "-o", "m.h5"],
