@@ -85,18 +85,41 @@ def elastic_eigenvalues(model: Model) -> np.ndarray:
     round-off), else :func:`elastic_eigenproblem`."""
     if model.nodes or model.n > SMALL_DENSE:
         return elastic_eigenproblem(model)[0]
+    return np.linalg.eigvalsh(_dense_standard(model)[0])
+
+
+SMALL_DENSE = 64  # pendula: elastic_eigenvalues and elastic_modes take numpy's dense solver up to here
+DISTINCT_GAP = 1e-6  # relative gap between eigenvalues above which numpy's eigenvectors are used
+
+
+def _dense_standard(model: Model) -> tuple[np.ndarray, np.ndarray]:
+    """(M^-1/2 K M^-1/2 symmetrized, M^-1/2 as a vector), dense, for small models without nodes."""
     scale = 1.0 / np.sqrt(model.inertia)
     standard = model.momentary_stiffness_matrix(dense=True) * np.outer(scale, scale)
-    return np.linalg.eigvalsh(0.5 * (standard + standard.T))
+    return 0.5 * (standard + standard.T), scale
 
 
-SMALL_DENSE = 64  # pendula: elastic_eigenvalues takes numpy's dense solver up to here
+def _small_eigenproblem(model: Model) -> tuple[np.ndarray, np.ndarray] | None:
+    """:func:`elastic_eigenproblem` by numpy's dense symmetric solver (LAPACK's syevd) for small
+    models without nodes whose eigenvalues are distinct (relative gaps above DISTINCT_GAP): the
+    eigenvectors are then unique up to sign, which :func:`fpend.result.normalize_shapes` fixes, and
+    agree with the banded solver's to round-off. None otherwise (the banded route decides)."""
+    if model.nodes or not 1 < model.n <= SMALL_DENSE:
+        return None
+    standard, scale = _dense_standard(model)
+    values, vectors = np.linalg.eigh(standard)
+    spread = max(float(np.max(np.abs(values))), 1e-300)
+    if np.min(np.diff(values)) <= DISTINCT_GAP * spread:
+        return None
+    return values, scale[:, None] * vectors
 
 
 def elastic_modes(model: Model) -> Modes:
     """Undamped eigenfrequencies and shapes of the elastic part (springs, creep c0, hereditary
-    momentary stiffness, linearized gravity), lowest first."""
-    values, vectors = elastic_eigenproblem(model)
+    momentary stiffness, linearized gravity), lowest first. Small models with distinct frequencies
+    take numpy's solver (:func:`_small_eigenproblem`: no scipy to import), the others
+    :func:`elastic_eigenproblem`."""
+    values, vectors = _small_eigenproblem(model) or elastic_eigenproblem(model)
     frequency = np.sqrt(np.clip(values, 0.0, None))
     shapes = normalize_shapes(vectors.T)
     extra = {
