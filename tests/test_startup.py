@@ -202,3 +202,59 @@ def test_a_run_names_its_command_to_typer_alone():
     assert {"simulate", "modes", "sweep", "plot", "validate"} <= names
     for name in names:
         assert [cli._command_name(c) for c in cli._app_for([name]).registered_commands] == [name]
+
+
+TWO_ALIKE = """\
+[system]
+pendula = 2
+gravity = 9.81
+gravity_model = "linear"
+ends = "free"
+
+[[element]]
+kind = "spring"
+arm = 0.5
+stiffness = 3.0
+links = [[0, 1], [2, 0]]
+
+[initial]
+angle = [0.1, 0.0]
+
+[solve]
+backend = "timestep"
+t_end = 1.0
+dt = 1e-3
+"""
+
+
+@pytest.mark.parametrize("source", ["demo", "damped"])
+def test_small_modes_by_numpy_agree_with_the_banded_solver(source, tmp_path):
+    """fpend modes of a small model with distinct frequencies takes numpy's dense solver (no scipy
+    to import): frequencies and normalized shapes those of LAPACK's banded solver to round-off."""
+    from fpend.backends import modal
+    from fpend.result import normalize_shapes
+
+    if source == "demo":
+        model = api.load(DEMO).model
+    else:
+        (tmp_path / "d.toml").write_text(DAMPED_FIXED)
+        model = api.load(tmp_path / "d.toml").model
+    small = modal._small_eigenproblem(model)
+    assert small is not None
+    values, vectors = modal.elastic_eigenproblem(model)
+    np.testing.assert_allclose(small[0], values, rtol=1e-13, atol=0)
+    np.testing.assert_allclose(normalize_shapes(small[1].T), normalize_shapes(vectors.T), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(modal.elastic_eigenvalues(model), values, rtol=1e-13, atol=0)
+
+
+def test_equal_frequencies_keep_the_banded_solver(tmp_path):
+    """Two alike pendula on their own wall springs share one frequency: the shapes are not unique,
+    so the dense shortcut steps aside and the modes are those the banded solver always gave."""
+    from fpend.backends import modal
+
+    (tmp_path / "alike.toml").write_text(TWO_ALIKE)
+    model = api.load(tmp_path / "alike.toml").model
+    assert modal._small_eigenproblem(model) is None
+    modes = modal.elastic_modes(model)
+    values, _ = modal.elastic_eigenproblem(model)
+    assert np.array_equal(modes.frequency, np.sqrt(np.clip(values, 0.0, None)))
