@@ -22,7 +22,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .incidence import Incidence
 from . import timefunctions as tf
 from .config import (
     Config,
@@ -37,11 +36,13 @@ from .config import (
     TableFunction,
     ThermoElement,
 )
+from .incidence import Incidence
 
 if TYPE_CHECKING:
     import scipy.sparse as sp  # imported where a sparse matrix is built: it costs ~0.2 s of start-up
 
-    from .geometry import ElementGeometry  # exact geometry and spherical motion: imported by their builders
+    # exact geometry and spherical motion: imported by the functions that build them
+    from .geometry import ElementGeometry
     from .spherical import SphericalSystem
 
 WALL = 0

@@ -26,7 +26,6 @@ import numpy as np
 from .incidence import Incidence
 from .model import Model
 
-
 _RANK_TOLERANCE = 1e-12
 _NEWTON_ITERATIONS = 50
 

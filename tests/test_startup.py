@@ -161,7 +161,7 @@ print(json.dumps({"exit": code, "imported": sorted(m for m in sys.modules
 def _modules_after(*args: str, cwd: Path) -> dict:
     """The command run in a fresh interpreter; the heavy modules it left in sys.modules."""
     env = {**os.environ, "MPLBACKEND": "Agg"}
-    proc = subprocess.run([sys.executable, "-c", _MODULES_PROBE, *args], cwd=cwd, capture_output=True, text=True,
+    proc = subprocess.run([sys.executable, "-c", _MODULES_PROBE, *args], check=False, cwd=cwd, capture_output=True, text=True,
                           env=env, timeout=300)
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
@@ -181,7 +181,7 @@ def test_simulate_of_a_small_linear_model_imports_no_scipy_at_all(source, tmp_pa
 
 def test_plot_of_a_small_chain_imports_no_scipy(tmp_path):
     """The energy panel of a small chain takes the dense incidence: matplotlib, but no scipy."""
-    code = subprocess.run([sys.executable, "-m", "fpend", "simulate", str(DEMO), "-q", "-o", str(tmp_path / "s.h5")],
+    code = subprocess.run([sys.executable, "-m", "fpend", "simulate", str(DEMO), "-q", "-o", str(tmp_path / "s.h5")], check=False,
                           cwd=tmp_path, env={**os.environ, "MPLBACKEND": "Agg"}, timeout=300).returncode
     assert code == 0
     seen = _modules_after("plot", str(tmp_path / "s.h5"), "-q", "-o", str(tmp_path / "s.png"), cwd=tmp_path)
