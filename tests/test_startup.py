@@ -258,3 +258,27 @@ def test_equal_frequencies_keep_the_banded_solver(tmp_path):
     modes = modal.elastic_modes(model)
     values, _ = modal.elastic_eigenproblem(model)
     assert np.array_equal(modes.frequency, np.sqrt(np.clip(values, 0.0, None)))
+
+
+_LAZY_PROBE = """
+import inspect, json, sys
+from fpend.backends import laplace, series
+light = sorted(m for m in sys.modules if m.startswith("scipy"))
+first = getattr(series, sys.argv[1]), getattr(laplace, sys.argv[2])
+print(json.dumps({"scipy_before": light, "series_solve_is_function": inspect.isfunction(series.solve),
+                  "laplace_solve_is_function": inspect.isfunction(laplace.solve),
+                  "refusal": inspect.isfunction(series.refusal) and inspect.isfunction(laplace.refusal)}))
+"""
+
+
+@pytest.mark.parametrize("series_first, laplace_first", [("solve_chunks", "solve_chunks"), ("creep_modes", "principal_roots"),
+                                                         ("solve", "solve")])
+def test_the_lazy_solver_packages_give_the_same_names(series_first, laplace_first):
+    """backends/series and backends/laplace load their solvers on first use: importing the packages
+    loads no scipy, and whichever name comes first, `solve` is the function (not the submodule
+    `series/solve.py` that the import of its module sets as the package attribute)."""
+    proc = subprocess.run([sys.executable, "-c", _LAZY_PROBE, series_first, laplace_first], check=False,
+                          capture_output=True, text=True, timeout=300)
+    seen = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert seen == {"scipy_before": [], "series_solve_is_function": True, "laplace_solve_is_function": True,
+                    "refusal": True}

@@ -73,9 +73,11 @@ _LAZY = {name: "evaluate" for name in ("_analyse", "_solve", "_spectrum", "princ
 def __getattr__(name: str) -> Any:
     if name not in _LAZY:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
-    globals()[name] = value
-    return value
+    module = importlib.import_module(f"{__name__}.{_LAZY[name]}")
+    # every name of that module at once: importing the submodule set the package attribute of its
+    # own name (``solve``) to the module, and the function of that name must replace it
+    globals().update({key: getattr(module, key) for key, source in _LAZY.items() if source == _LAZY[name]})
+    return globals()[name]
 
 __all__ = [
     "BlockInfo",
