@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import json
+import copy
 import os
 import sys
 from collections.abc import Callable, Iterator
@@ -49,6 +49,13 @@ SetOpt = Annotated[
 ]
 QuietOpt = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar, notes or summary line (errors still print).")]
 JsonOpt = Annotated[bool, typer.Option("--json", help="Print a machine-readable summary on stdout, nothing else.")]
+
+
+def _json_text(value) -> str:
+    """One JSON line (``--json``); the json module is imported only by the runs that print one."""
+    import json
+
+    return json.dumps(value)
 
 
 def _count(number: int, singular: str, plural: str | None = None) -> str:
@@ -103,7 +110,7 @@ def _fail(message: str, code: int, json_output: bool) -> None:
     for line in lines:
         print(f"fpend: error: {line}", file=sys.stderr)
     if json_output:
-        _print_stdout(json.dumps({"error": lines[0], "errors": lines, "exit_status": code}))
+        _print_stdout(_json_text({"error": lines[0], "errors": lines, "exit_status": code}))
     raise typer.Exit(code)
 
 
@@ -151,7 +158,7 @@ def _notes(run, quiet: bool) -> None:
 
 def _finish(summary, json_output: bool, quiet: bool, text: str) -> None:
     if json_output:
-        _print_stdout(json.dumps(summary.as_dict()))
+        _print_stdout(_json_text(summary.as_dict()))
     else:
         _say(text, quiet)
 
@@ -350,7 +357,7 @@ def sweep(
             print(f"fpend: warning: {summary.warnings_dropped} more warnings ({summary.warned_points} points with"
                   f" warnings in all); each point's are in /sweep/warnings of {summary.output}", file=sys.stderr)
         if json_output:
-            print(json.dumps(summary.as_dict()))
+            print(_json_text(summary.as_dict()))
         else:
             info = summary.as_dict()
             failed = ", ".join(f"{v} with status {k}" for k, v in info["failures_by_status"].items()) or "none failed"
@@ -412,7 +419,7 @@ def plot(
         target = output if output is not None else str(file.with_suffix(".png"))
         written = plot_file(file, target, options)
         if json_output:
-            _print_stdout(json.dumps({"command": "plot", "input": str(file), "output": str(written)}))
+            _print_stdout(_json_text({"command": "plot", "input": str(file), "output": str(written)}))
         else:
             _say(f"plot: wrote {written}", quiet)
 
@@ -443,7 +450,7 @@ def animate(
         for text in result.notes:
             _say(f"fpend: note: {text}", quiet or json_output)
         if json_output:
-            _print_stdout(json.dumps({"command": "animate", "input": str(file), "output": str(result.output),
+            _print_stdout(_json_text({"command": "animate", "input": str(file), "output": str(result.output),
                               "frames": result.frames, "width": result.size[0], "height": result.size[1],
                               "writer": result.writer}))
         else:
@@ -476,7 +483,7 @@ def export(
                 raise UsageError("--group: a NetCDF copy holds every group; --group is for csv")
             written = [export_netcdf(file, output)]
         if json_output:
-            _print_stdout(json.dumps({"command": "export", "input": str(file), "format": fmt,
+            _print_stdout(_json_text({"command": "export", "input": str(file), "format": fmt,
                               "outputs": [str(p) for p in written]}))
         else:
             _say(f"export: wrote {', '.join(str(p) for p in written)}", quiet)
@@ -493,7 +500,7 @@ def validate(configs: ConfigsArg, set_: SetOpt = None, quiet: QuietOpt = False, 
             run = api.load(config, set_ or ())
             lines = describe(run.config, run.model)
             if json_output:
-                _print_stdout(json.dumps({"command": "validate", "config": str(config), "valid": 1, "description": lines}))
+                _print_stdout(_json_text({"command": "validate", "config": str(config), "valid": 1, "description": lines}))
             else:
                 _print_stdout(f"{config}: valid\n" + "\n".join(lines))
 
@@ -501,7 +508,37 @@ def validate(configs: ConfigsArg, set_: SetOpt = None, quiet: QuietOpt = False, 
 
 
 def main() -> None:
-    app(prog_name="fpend")
+    # pydantic plugins observe validation (tracing tools); finding them reads the entry points of
+    # every installed package (importlib.metadata, ~25 ms of start-up) and the command line only
+    # validates its own config: none are loaded unless PYDANTIC_DISABLE_PLUGINS is set otherwise
+    os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
+    _app_for(sys.argv[1:])(prog_name="fpend")
+
+
+def _app_for(args: list[str]) -> typer.Typer:
+    """The app as typer builds it for these arguments: with only the command they name.
+
+    typer turns every registered command into a click command (signatures, annotations, help)
+    before it parses anything, about 5 ms a command; a run names one command, so the group built
+    holds that one (its parsing, help and errors are those of the full app). Without a known
+    command first (``--help``, ``--version``, a typo, shell completion) the full app runs.
+    """
+    if not args or "_FPEND_COMPLETE" in os.environ:
+        return app
+    picked = [info for info in app.registered_commands if _command_name(info) == args[0]]
+    if len(picked) != 1:
+        return app
+    narrow = copy.copy(app)
+    narrow.registered_commands = picked
+    return narrow
+
+
+def _command_name(info) -> str | None:
+    """The name typer gives a registered command (its own, else the function's, dashed)."""
+    if info.name:
+        return info.name
+    callback = info.callback
+    return callback.__name__.lower().replace("_", "-") if callback is not None else None
 
 
 if __name__ == "__main__":

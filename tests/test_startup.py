@@ -143,3 +143,142 @@ def test_simulate_of_the_demo_config_loads_no_compiler_and_no_heavy_scipy(tmp_pa
 def test_validate_loads_no_compiler(tmp_path):
     seen = _imports_of("validate", str(DEMO), cwd=tmp_path)
     assert seen["exit"] == 0 and "numba" not in seen["imported"]
+
+
+_MODULES_PROBE = """
+import runpy, sys, json
+sys.argv = ["fpend"] + sys.argv[1:]
+try:
+    runpy.run_module("fpend", run_name="__main__")
+except SystemExit as stop:
+    code = stop.code
+heavy = ("scipy", "numba", "matplotlib", "mpmath", "rich", "numpy.ma", "numpy.f2py")
+print(json.dumps({"exit": code, "imported": sorted(m for m in sys.modules
+                                                     if any(m == h or m.startswith(h + ".") for h in heavy))}))
+"""
+
+
+def _modules_after(*args: str, cwd: Path) -> dict:
+    """The command run in a fresh interpreter; the heavy modules it left in sys.modules."""
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    proc = subprocess.run([sys.executable, "-c", _MODULES_PROBE, *args], check=False, cwd=cwd, capture_output=True, text=True,
+                          env=env, timeout=300)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize("source", ["demo", "damped"])
+def test_simulate_of_a_small_linear_model_imports_no_scipy_at_all(source, tmp_path):
+    """docs/ARCHITECTURE.md, "Start-up": the step-matrix route, its a-priori estimate and the file
+    it writes need numpy and h5py only (scipy.sparse alone costs about 0.2 s)."""
+    config = DEMO
+    if source == "damped":
+        config = tmp_path / "d.toml"
+        config.write_text(DAMPED_FIXED)
+    seen = _modules_after("simulate", str(config), "-q", "-o", str(tmp_path / "s.h5"), cwd=tmp_path)
+    assert seen == {"exit": 0, "imported": []}
+    assert (tmp_path / "s.h5").stat().st_size > 0
+
+
+def test_plot_of_a_small_chain_imports_no_scipy(tmp_path):
+    """The energy panel of a small chain takes the dense incidence: matplotlib, but no scipy."""
+    code = subprocess.run([sys.executable, "-m", "fpend", "simulate", str(DEMO), "-q", "-o", str(tmp_path / "s.h5")], check=False,
+                          cwd=tmp_path, env={**os.environ, "MPLBACKEND": "Agg"}, timeout=300).returncode
+    assert code == 0
+    seen = _modules_after("plot", str(tmp_path / "s.h5"), "-q", "-o", str(tmp_path / "s.png"), cwd=tmp_path)
+    assert seen["exit"] == 0 and (tmp_path / "s.png").stat().st_size > 0
+    assert not [m for m in seen["imported"] if m.startswith("scipy")]
+    assert "matplotlib" in seen["imported"]  # the probe sees imports
+
+
+def test_a_run_names_its_command_to_typer_alone():
+    """typer builds only the command a run names; help, version and unknown names get the full app."""
+    from fpend import cli
+
+    assert [c.callback.__name__ for c in cli._app_for(["simulate", "x.toml"]).registered_commands] == ["simulate"]
+    assert cli._app_for(["--help"]) is cli.app
+    assert cli._app_for([]) is cli.app
+    assert cli._app_for(["simulat"]) is cli.app
+    names = {cli._command_name(c) for c in cli.app.registered_commands}
+    assert {"simulate", "modes", "sweep", "plot", "validate"} <= names
+    for name in names:
+        assert [cli._command_name(c) for c in cli._app_for([name]).registered_commands] == [name]
+
+
+TWO_ALIKE = """\
+[system]
+pendula = 2
+gravity = 9.81
+gravity_model = "linear"
+ends = "free"
+
+[[element]]
+kind = "spring"
+arm = 0.5
+stiffness = 3.0
+links = [[0, 1], [2, 0]]
+
+[initial]
+angle = [0.1, 0.0]
+
+[solve]
+backend = "timestep"
+t_end = 1.0
+dt = 1e-3
+"""
+
+
+@pytest.mark.parametrize("source", ["demo", "damped"])
+def test_small_modes_by_numpy_agree_with_the_banded_solver(source, tmp_path):
+    """fpend modes of a small model with distinct frequencies takes numpy's dense solver (no scipy
+    to import): frequencies and normalized shapes those of LAPACK's banded solver to round-off."""
+    from fpend.backends import modal
+    from fpend.result import normalize_shapes
+
+    if source == "demo":
+        model = api.load(DEMO).model
+    else:
+        (tmp_path / "d.toml").write_text(DAMPED_FIXED)
+        model = api.load(tmp_path / "d.toml").model
+    small = modal._small_eigenproblem(model)
+    assert small is not None
+    values, vectors = modal.elastic_eigenproblem(model)
+    np.testing.assert_allclose(small[0], values, rtol=1e-13, atol=0)
+    np.testing.assert_allclose(normalize_shapes(small[1].T), normalize_shapes(vectors.T), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(modal.elastic_eigenvalues(model), values, rtol=1e-13, atol=0)
+
+
+def test_equal_frequencies_keep_the_banded_solver(tmp_path):
+    """Two alike pendula on their own wall springs share one frequency: the shapes are not unique,
+    so the dense shortcut steps aside and the modes are those the banded solver always gave."""
+    from fpend.backends import modal
+
+    (tmp_path / "alike.toml").write_text(TWO_ALIKE)
+    model = api.load(tmp_path / "alike.toml").model
+    assert modal._small_eigenproblem(model) is None
+    modes = modal.elastic_modes(model)
+    values, _ = modal.elastic_eigenproblem(model)
+    assert np.array_equal(modes.frequency, np.sqrt(np.clip(values, 0.0, None)))
+
+
+_LAZY_PROBE = """
+import inspect, json, sys
+from fpend.backends import laplace, series
+light = sorted(m for m in sys.modules if m.startswith("scipy"))
+first = getattr(series, sys.argv[1]), getattr(laplace, sys.argv[2])
+print(json.dumps({"scipy_before": light, "series_solve_is_function": inspect.isfunction(series.solve),
+                  "laplace_solve_is_function": inspect.isfunction(laplace.solve),
+                  "refusal": inspect.isfunction(series.refusal) and inspect.isfunction(laplace.refusal)}))
+"""
+
+
+@pytest.mark.parametrize("series_first, laplace_first", [("solve_chunks", "solve_chunks"), ("creep_modes", "principal_roots"),
+                                                         ("solve", "solve")])
+def test_the_lazy_solver_packages_give_the_same_names(series_first, laplace_first):
+    """backends/series and backends/laplace load their solvers on first use: importing the packages
+    loads no scipy, and whichever name comes first, `solve` is the function (not the submodule
+    `series/solve.py` that the import of its module sets as the package attribute)."""
+    proc = subprocess.run([sys.executable, "-c", _LAZY_PROBE, series_first, laplace_first], check=False,
+                          capture_output=True, text=True, timeout=300)
+    seen = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert seen == {"scipy_before": [], "series_solve_is_function": True, "laplace_solve_is_function": True,
+                    "refusal": True}
