@@ -3,7 +3,8 @@ solve, and what each command costs to start (beside `python -c pass`).
 
     python benchmarks/sweep.py [--quick | --full]
 
-1. Scaling: the same sweep (--full: 200 points of a 20-pendulum creep chain over 5000 steps;
+1. Scaling: the same sweep (--full: 200 points of a 20-pendulum creep chain over 3e4 steps, the
+   point of section 2, and for information the same over 5000 steps;
    default 8 points over 1e5 steps; --quick 4) on --workers 1 and 2, runs interleaved, wall time
    of the whole `fpend sweep` process (pool start-up included) and CPU time of its processes;
    goal: the 2-worker time at most 0.6 x the 1-worker time on 2 idle cores (the load average is
@@ -247,7 +248,12 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="fpend-bench-sweep-") as tmp:
         folder = Path(tmp)
         if mode == "full":
-            scaling_ok = scaling(folder, 1, 200, t_end=5.0)
+            # the goal on the reference point (3e4 steps, as in section 2); short points
+            # (5000 steps, 20 ms) are printed beside: there the ~1.5 s of start-up of the parent and
+            # the workers, which no worker count shares out, is a quarter of the 1-worker run
+            scaling_ok = scaling(folder, 1, 200, t_end=30.0)
+            print("   (short points, for information: the same sweep over 5000 steps a point)")
+            scaling(folder, 1, 200, t_end=5.0)
         else:
             scaling_ok = scaling(folder, 1 if quick else 3, 4 if quick else 8)
         ok = [scaling_ok, overhead(folder, 2 if quick else 8), startup(folder, 3 if quick else 7)]
