@@ -56,9 +56,9 @@ r > e^-700, and root sets the count and the searches cannot reconcile.
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from ...lazy import lazy_attributes
 from .spectrum import BlockInfo, Root, Spectrum
 from .system import CAPUTO, RIEMANN_LIOUVILLE, LinearSystem, linear_system, refusal, static_load
 
@@ -70,14 +70,7 @@ if TYPE_CHECKING:
 _LAZY = {name: "evaluate" for name in ("_analyse", "_solve", "_spectrum", "principal_roots", "solve", "solve_chunks")}
 
 
-def __getattr__(name: str) -> Any:
-    if name not in _LAZY:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    module = importlib.import_module(f"{__name__}.{_LAZY[name]}")
-    # every name of that module at once: importing the submodule set the package attribute of its
-    # own name (``solve``) to the module, and the function of that name must replace it
-    globals().update({key: getattr(module, key) for key, source in _LAZY.items() if source == _LAZY[name]})
-    return globals()[name]
+__getattr__ = lazy_attributes(__name__, globals(), _LAZY)
 
 __all__ = [
     "BlockInfo",

@@ -56,9 +56,9 @@ and refuses anything else with a :class:`SeriesRefusal` that names the back end 
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from ...lazy import lazy_attributes
 from .common import CAPUTO, DEFINITIONS, MAX_SECONDS, RIEMANN_LIOUVILLE, SeriesRefusal
 from .plan import SeriesPlan, decompose, laplacian_modes, path_laplacian, refusal
 from .poles import growth_rate, principal_poles
@@ -75,14 +75,7 @@ _LAZY = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    if name not in _LAZY:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    module = importlib.import_module(f"{__name__}.{_LAZY[name]}")
-    # every name of that module at once: importing the submodule set the package attribute of its
-    # own name (``solve``) to the module, and the function of that name must replace it
-    globals().update({key: getattr(module, key) for key, source in _LAZY.items() if source == _LAZY[name]})
-    return globals()[name]
+__getattr__ = lazy_attributes(__name__, globals(), _LAZY)
 
 __all__ = [
     "CAPUTO",
