@@ -13,7 +13,6 @@ import pytest
 from typer.testing import CliRunner
 
 from fpend import resources
-from fpend.api import load
 from fpend.cli import app
 from fpend.config import parse_config_text
 from fpend.errors import ConfigError

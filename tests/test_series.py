@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,7 +21,6 @@ from fpend.backends.series import SeriesRefusal
 from fpend.config import parse_config_text
 from fpend.model import build_model
 
-from reference import REFERENCE_DIR as REFERENCE
 from reference import case_params as _cases
 from reference import load_arrays as _load
 
