@@ -56,7 +56,9 @@ TARGET = 0.85  # aim the predicted error at this share of the accuracy
 EXTEND = 4.0  # a pilot predicting at most this many times the accuracy runs on to twice its span ...
 EXTEND_WORST = 0.7  # ... if its estimate so far is at most this share of the accuracy
 ACCEPT = 0.9  # go on at the running D only if its predicted error is below this share of the accuracy
-GROWTH_RANGE = (0.0, 1.5)  # exponent of t by which the pilot's estimate is carried to t_end
+# exponent of t by which the pilot's estimate is carried to t_end: up to 2, the pair's error of an
+# undamped oscillation (the square of the plain scheme's phase drift, h^4 t^2: docs/NUMERICS.md)
+GROWTH_RANGE = (0.0, 2.0)
 EARLY_GROWTH = 0.5  # ... and that of a pilot over the bound before its span
 RETRY_GROWTH_MAX = 2.0  # ... and at most that of an abandoned run's (at least linear)
 STEP_SLACK = 1.5  # go on at the running D unless the predicted D is larger by more than this
