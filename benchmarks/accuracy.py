@@ -51,11 +51,13 @@ def timed(text: str, **overrides):
 
 
 def smallest_m(meets, upper: int) -> int | None:
-    """The smallest m in [1, upper] with meets(m), assuming meets is monotone in m (None if none)."""
-    if not meets(upper):
-        return None
+    """The smallest m in [1, upper] with meets(m) (None if none): doubling from m = 1 to the first m
+    that meets the bound, then bisection between it and the last that did not. The fine end is not
+    asked first: near the error floor (about 4e-11 rad, docs/NUMERICS.md) a finer m can fail again."""
     low, m = 0, 1
-    while m < upper and not meets(m):  # doubling, then bisection between the last two
+    while not meets(m):  # doubling, then bisection between the last two
+        if m >= upper:
+            return None
         low, m = m, min(2 * m, upper)
     high = m
     while high - low > 1:
