@@ -308,16 +308,23 @@ class _RecentStates:
 
 
 class _DenseFactorization:
-    """LU of a small dense step matrix (models of at most DENSE_LIMIT coordinates)."""
+    """LU of a small dense step matrix (models of at most DENSE_LIMIT coordinates): LAPACK's getrf
+    and getrs called directly, what scipy.linalg.lu_factor / lu_solve call, without their argument
+    handling (for a 2 x 2 system that handling cost more than the solve, every step)."""
 
     def __init__(self, matrix: np.ndarray) -> None:
-        import scipy.linalg as la
+        from scipy.linalg import lapack
 
-        self._la = la
-        self._lu = la.lu_factor(matrix, check_finite=False)
+        self._getrs = lapack.dgetrs
+        self._lu, self._pivots, info = lapack.dgetrf(np.array(matrix, dtype=float))
+        if info < 0:
+            raise ValueError(f"illegal value in argument {-info} of getrf")
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
-        return self._la.lu_solve(self._lu, rhs, check_finite=False)
+        solution, info = self._getrs(self._lu, self._pivots, rhs)
+        if info != 0:
+            raise ValueError(f"illegal value in argument {-info} of getrs")
+        return solution
 
 def python_chunks(
     model: Model, options: StepperOptions, counters: dict, progress: Progress | None, chunk_rows: int
