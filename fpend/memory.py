@@ -277,8 +277,15 @@ def fractional_step_weights(alpha: float, step: float) -> tuple[float, float]:
     With ``k = tau^-alpha/Gamma(1-alpha)`` and x linear on the step:
     ``a_old = (1-alpha) h^(1-alpha) / Gamma(3-alpha)``, ``a_new = h^(1-alpha) / Gamma(3-alpha)``.
     """
-    base = step ** (1.0 - alpha) / gamma_fn(3.0 - alpha)
+    base = step ** (1.0 - alpha) / _gamma_of_three_minus(alpha)
     return (1.0 - alpha) * base, base
+
+
+@functools.lru_cache(maxsize=64)
+def _gamma_of_three_minus(alpha: float) -> float:
+    """Gamma(3 - alpha), the same value as :func:`gamma_fn` gives, computed once per alpha (the
+    Python stepper asks for it twice a step)."""
+    return float(gamma_fn(3.0 - alpha))
 
 
 def _ramp_integrals(alpha: float, lag_near: np.ndarray, lag_far: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
