@@ -416,11 +416,14 @@ def _modes_and_relaxation(run: Run) -> tuple[Modes, np.ndarray]:
     if run.model.motion == "spherical":
         raise run.loaded.error("system.motion", 'modes of spherical pendula are not implemented (use motion = "planar")')
     from .backends.modal import dissipative_modes, elastic_modes, is_dissipative  # scipy.linalg: not at import
-    from .model import frozen
+    from .model import frozen, geometry_at_rest
 
     model = frozen(run.model)  # temperatures at their means, loads off
     if model.geometry == "exact":
-        model = _geometry_at_rest(run, model)
+        try:
+            model = geometry_at_rest(model)
+        except ModelError as err:
+            raise run.loaded.error(err.key, str(err)) from None
     try:
         if is_dissipative(model):
             return dissipative_modes(model, run.config.solve.tolerance)
@@ -428,31 +431,6 @@ def _modes_and_relaxation(run: Run) -> tuple[Modes, np.ndarray]:
     except np.linalg.LinAlgError as err:  # LAPACK gave up (ggev, SVD): a numerical failure, exit 3
         raise NumericalError(f"the eigenvalue problem of the modes could not be solved ({err}); "
                              "values that span many orders of magnitude can cause this") from None
-
-
-def _geometry_at_rest(run: Run, model: Model) -> Model:
-    """Exact element geometry linearized about rest (docs/MODEL.md §5): the element sets' incidence
-    already holds b at rest, so with every element unstretched at rest (no force there, hence no
-    geometric stiffness) the linearization is the small-angle model with that b. A pre-stretched
-    element (``rest_length`` other than its length at rest) is refused: its force at rest adds a
-    geometric stiffness, and rest need not be an equilibrium."""
-    from dataclasses import replace
-
-    for elements in model.element_sets():
-        if elements.geometry is None or not elements.count:
-            continue
-        stretch = elements.geometry.evaluate(np.zeros(model.n))[0]
-        scale = max(1.0, float(np.max(np.abs(elements.geometry.rest_length))))
-        stretched = np.flatnonzero(np.abs(stretch) > 1e-12 * scale)
-        if stretched.size:
-            index = int(elements.config_index[stretched[0]])
-            raise run.loaded.error(
-                f"element.{index}.rest_length",
-                f"modes of exact geometry are taken about rest and need every element unstretched there; this one is "
-                f"stretched by {stretch[stretched[0]]:.6g} m at rest (its geometric stiffness is not linearized): "
-                "use simulate, or leave rest_length out",
-            )
-    return replace(model, geometry="small")
 
 
 def modes(run: Run, output: str | os.PathLike | None = None) -> Summary:

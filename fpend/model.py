@@ -609,6 +609,28 @@ def frozen(model: Model) -> Model:
                    load_pendulum=np.zeros(0, dtype=int))
 
 
+def geometry_at_rest(model: Model) -> Model:
+    """Exact element geometry linearized about rest (docs/MODEL.md §5): the element sets' incidence
+    already holds b at rest, so with every element unstretched at rest (no force there, hence no
+    geometric stiffness) the linearization is the small-angle model with that b. A pre-stretched
+    element (``rest_length`` other than its length at rest) is a ModelError: its force at rest adds
+    a geometric stiffness, and rest need not be an equilibrium."""
+    for elements in model.element_sets():
+        if elements.geometry is None or not elements.count:
+            continue
+        stretch = elements.geometry.evaluate(np.zeros(model.n))[0]
+        scale = max(1.0, float(np.max(np.abs(elements.geometry.rest_length))))
+        stretched = np.flatnonzero(np.abs(stretch) > 1e-12 * scale)
+        if stretched.size:
+            raise ModelError(
+                f"modes of exact geometry are taken about rest and need every element unstretched there; this one is "
+                f"stretched by {stretch[stretched[0]]:.6g} m at rest (its geometric stiffness is not linearized): "
+                "use simulate, or leave rest_length out",
+                f"element.{int(elements.config_index[stretched[0]])}.rest_length",
+            )
+    return replace(model, geometry="small")
+
+
 def linearized(model: Model) -> Model:
     """The model linearized about rest: sin(phi) -> phi, cubic springs -> linear (docs/MODEL.md §1-3)."""
     springs = model.springs
