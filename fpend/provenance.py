@@ -13,6 +13,7 @@ import numpy as np
 
 from .config import Config, HereditaryElement
 from .config.loading import plain_toml
+from .config.tablewise import dump_config
 from .model import default_links
 from .result import SystemTable
 
@@ -43,7 +44,7 @@ def resolved_config(config: Config) -> dict[str, Any]:
     angles and velocities); optional keys whose absence is itself the meaning stay absent
     (``links``: every chain link and the walls of ``ends``; ``surface.mode``: the first creeping mode).
     """
-    data = config.model_dump(mode="python")  # None kept until the end: derived values keep their place
+    data = dump_config(config)  # None kept until the end: derived values keep their place
     n = config.system.pendula
     data["solve"]["output_dt"] = config.solve.output_step
     data["initial"]["angle"] = [float(a) for a in config.initial.angles(n)]

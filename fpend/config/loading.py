@@ -20,6 +20,7 @@ from .functions import TableFunction
 from .messages import _collect, _located_error, _pendula_problems
 from .overrides import _apply_override, _parse_override
 from .root import Config
+from .tablewise import validate_by_table
 
 
 @dataclass(frozen=True)
@@ -96,7 +97,11 @@ def _validate(data: dict[str, Any], text: str, source: str, overrides: Sequence[
     if parsed:
         _check_nesting(data, source, text, paths)
     try:
-        config = Config.model_validate(data)
+        # the tables present, each by its own validator (built on first use); any error, or a
+        # shape that path does not take, goes through the whole schema, which reports every error
+        config = validate_by_table(data)
+        if config is None:
+            config = Config.model_validate(data)
     except ValidationError as exc:
         # the checks against system.pendula run in the schema only once every key is valid on its
         # own; on the raw data they report their errors together with the others

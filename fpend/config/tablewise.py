@@ -1,0 +1,126 @@
+"""Validation table by table: the validators of the tables a config holds, built on first use.
+
+``Config.model_validate`` builds one validator for the whole schema the first time it runs: every
+table and every element, time-function and load kind, about three times the work of the few tables
+a typical config holds (docs/ARCHITECTURE.md, "Start-up"). :func:`validate_by_table` validates each
+table present with its own model (each builds its validator on its first use) and assembles the
+``Config`` from them, then runs the checks that span tables (``Config._check_against_pendula``).
+
+It is a fast path only, and the whole schema stays the reference: the config it accepts is the
+one ``Config.model_validate`` gives (same values, same ``model_fields_set`` at every level;
+tests/test_config_tablewise.py), and whenever anything is not plain (a key or shape the fast path
+does not handle, or any error at all) it answers None and the caller validates with the whole schema,
+whose errors are reported as before (every error at once, with its location and "did you mean").
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, ValidationError
+from pydantic_core import PydanticCustomError
+
+from .elements import ELEMENT_KINDS, NodeConfig
+from .functions import LOAD_KINDS, TIME_FUNCTION_KINDS
+from .root import Config
+from .tables import (
+    ChartConfig,
+    EnsembleConfig,
+    InitialConfig,
+    LimitsConfig,
+    OutputConfig,
+    SolveConfig,
+    SurfaceConfig,
+    SweepConfig,
+    SystemConfig,
+)
+
+# Config's fields that hold one table: required ones (system, solve), defaulted ones and optional ones
+_TABLES: dict[str, type[BaseModel]] = {
+    "system": SystemConfig,
+    "initial": InitialConfig,
+    "solve": SolveConfig,
+    "output": OutputConfig,
+    "surface": SurfaceConfig,
+    "ensemble": EnsembleConfig,
+    "chart": ChartConfig,
+    "sweep": SweepConfig,
+    "limits": LimitsConfig,
+}
+# Config's fields that hold a list of tables ([[element]], [[load]]: tagged by kind; [[node]])
+_KINDS: dict[str, dict[str, type[BaseModel]]] = {"element": ELEMENT_KINDS, "load": LOAD_KINDS}
+
+
+class _NotPlain(Exception):
+    """The input is not of the shapes the fast path handles: the whole schema decides."""
+
+
+def validate_by_table(data: dict[str, Any]) -> Config | None:
+    """The validated ``Config`` of ``data`` (the shape ``tomllib`` gives), or None when the whole
+    schema must decide: a shape the fast path does not handle, or any validation error."""
+    if not {"system", "solve"} <= data.keys() or not data.keys() <= Config.model_fields.keys():
+        return None  # a missing or unknown top-level key: an error, reported by the whole schema
+    try:
+        values = {name: _field(name, value) for name, value in data.items()}
+        config = Config.model_construct(**values)  # model_fields_set: the keys given, as validation sets it
+        config._check_against_pendula()
+    except (_NotPlain, ValidationError, PydanticCustomError, ValueError, AssertionError):
+        return None  # the errors a validator raises, which pydantic reports: the whole schema reports them
+    return config
+
+
+def _field(name: str, value: Any) -> Any:
+    """One top-level value, validated as the field ``name`` of ``Config`` validates it."""
+    if name == "title":
+        if type(value) is not str:  # Text | None: strict str
+            raise _NotPlain
+        return value
+    if name in _TABLES:
+        return _table(_TABLES[name], value)
+    if name == "node":
+        return [_table(NodeConfig, item) for item in _list(value)]
+    if name in _KINDS:
+        return [_tagged(_KINDS[name], item) for item in _list(value)]
+    if name == "temperature":
+        if type(value) is not dict or any(type(key) is not str for key in value):
+            raise _NotPlain
+        return {key: _tagged(TIME_FUNCTION_KINDS, item) for key, item in value.items()}
+    raise _NotPlain
+
+
+def _list(value: Any) -> list[Any]:
+    if type(value) is not list:
+        raise _NotPlain
+    return value
+
+
+def _table(model: type[BaseModel], value: Any) -> BaseModel:
+    if type(value) is not dict:
+        raise _NotPlain  # None for an optional table, a model instance, a wrong type: the whole schema
+    return model.model_validate(value)
+
+
+def _tagged(kinds: dict[str, type[BaseModel]], value: Any) -> BaseModel:
+    """A member of a union discriminated by ``kind``: the model its tag names."""
+    if type(value) is not dict:
+        raise _NotPlain
+    kind = value.get("kind")
+    if type(kind) is not str or kind not in kinds:
+        raise _NotPlain
+    return kinds[kind].model_validate(value)
+
+
+def dump_config(config: Config) -> dict[str, Any]:
+    """``config.model_dump()`` (mode "python") table by table: the serializers of the tables
+    present, not one of the whole schema (which building ``Config``'s would take)."""
+    return {name: _dump(getattr(config, name)) for name in Config.model_fields}
+
+
+def _dump(value: Any) -> Any:
+    if isinstance(value, BaseModel):
+        return value.model_dump()
+    if isinstance(value, list):
+        return [_dump(item) for item in value]
+    if isinstance(value, dict):
+        return {key: _dump(item) for key, item in value.items()}
+    return value
