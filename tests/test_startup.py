@@ -110,6 +110,27 @@ def test_the_step_matrix_is_only_for_linear_memory_free_models(override, tmp_pat
     assert propagator_applies(run.model, options) is expected
 
 
+@pytest.mark.parametrize("chunk_rows", [1, 7, 4096])
+def test_a_diverging_step_matrix_is_refused_at_its_first_non_finite_segment(chunk_rows, monkeypatch):
+    """The finiteness check runs once per chunk, yet the refusal names the first segment whose
+    state overflows and counts the steps up to it: with P_h = 10 I and 10 steps a segment, the
+    angle 0.1 * 1e10^k first overflows at segment k = 31 (t = 0.31 s, 310 steps); the rows before
+    it are handed on, none after it."""
+    from fpend.backends import propagator
+    from fpend.errors import NumericalError
+
+    run = api.load(DEMO)  # dt = 1e-3, output_dt = 1e-2: 10 steps a segment, angle 0.1 at the start
+    monkeypatch.setattr(propagator, "step_matrix", lambda model, h: 10.0 * np.eye(2 * model.n))
+    counters: dict = {}
+    times = []
+    with pytest.raises(NumericalError, match=r"diverged \(non-finite angles\) at t = 0\.31 s"):
+        for t, q, _ in propagator_chunks(run.model, api.stepper_options(run), counters, chunk_rows=chunk_rows):
+            assert np.isfinite(q).all()
+            times.extend(t)
+    assert counters["steps"] == 310.0
+    assert len(times) == 1 + (30 // chunk_rows) * chunk_rows  # whole chunks before the failing one
+
+
 def test_creep_models_keep_the_compiled_loop():
     run = api.load(REPO / "configs" / "creep_double_pendulum.toml", ["solve.backend=\"timestep\""])
     assert not propagator_applies(run.model, api.stepper_options(run))

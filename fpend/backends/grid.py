@@ -125,7 +125,7 @@ def step_segments(
     regraded = layer_grading is not None and layer is not None and len(layer) > 1
     layer_last = float(layer[-1]) if regraded else -1.0
     for breaks, is_output in _breakpoint_chunks(outputs, layer):
-        for t_next, out in zip(breaks, is_output):
+        for t_next, out in zip(breaks.tolist(), is_output.tolist()):  # floats: no numpy scalar per step
             span = t_next - t
             if span <= 0.0:  # t = 0 itself, and a layer point equal to an output
                 continue

@@ -73,7 +73,13 @@ def _power(matrix: np.ndarray, count: int) -> np.ndarray:
 
 def propagator_chunks(model: Model, options, counters: dict, progress=None, chunk_rows: int = 4096) -> Iterator[Chunk]:
     """Output rows of the run (as :func:`fpend.backends.timestep.run_chunks`), one product per
-    segment of equal steps (:func:`fpend.backends.grid.step_segments`)."""
+    segment of equal steps (:func:`fpend.backends.grid.step_segments`).
+
+    The segments' states are checked finite once per chunk, before it is handed on: a run that
+    diverges is refused at the first segment whose state is not finite, with the steps up to it
+    counted, as a check after every segment refuses it (only the segments after it, to the end of
+    their chunk, are computed in vain).
+    """
     outputs, layer, min_step = plan_steps(model, options)
     n = model.n
     state = np.concatenate((np.asarray(model.initial_coordinates, dtype=float),
@@ -81,39 +87,61 @@ def propagator_chunks(model: Model, options, counters: dict, progress=None, chun
     yield np.array([0.0]), state[None, :n].copy(), state[None, n:].copy()
     single: dict[float, np.ndarray] = {}
     powers: dict[tuple[float, int], np.ndarray] = {}
-    times: list[float] = []
-    rows: list[np.ndarray] = []
+    key: tuple[float, int] | None = None
+    matrix = state  # replaced at the first segment
+    # every segment of the chunk being gathered: its state, end time, output flag, steps up to it
+    states: list[np.ndarray] = []
+    ends: list[float] = []
+    is_row: list[bool] = []
+    taken: list[int] = []
+    rows = 0
     steps = 0
     report_every = max(1, chunk_rows // 4)
     for t_segment, h, count, is_output in plan_segments(options, outputs, layer):
-        matrix = powers.get((h, count))
-        if matrix is None:
-            if h not in single:
-                single[h] = step_matrix(model, h)
-            matrix = _power(single[h], count)
-            if len(powers) > 16:
-                powers.clear()
-            powers[(h, count)] = matrix
+        if key != (h, count):
+            key = (h, count)
+            matrix = powers.get(key)
+            if matrix is None:
+                if h not in single:
+                    single[h] = step_matrix(model, h)
+                matrix = _power(single[h], count)
+                if len(powers) > 16:
+                    powers.clear()
+                powers[key] = matrix
         state = matrix @ state
         steps += count
-        counters["steps"] = float(steps)  # kept current: an abandoned controlled run is still counted
-        if not np.isfinite(state).all():  # the array method: a third of np.all's cost per row
-            from ..errors import NumericalError
-
-            raise NumericalError(f"the solution diverged (non-finite angles) at t = {t_segment:.6g} s")
+        states.append(state)
+        ends.append(t_segment)
+        is_row.append(is_output)
+        taken.append(steps)
         if is_output:
-            times.append(t_segment)
-            rows.append(state)
-            if len(rows) == chunk_rows:
-                yield _stack(times, rows, n)
-                times, rows = [], []
-            if progress is not None and len(rows) % report_every == 0:
+            rows += 1
+            if rows == chunk_rows:
+                yield _checked_rows(states, ends, is_row, taken, n, counters)
+                states, ends, is_row, taken, rows = [], [], [], [], 0
+            if progress is not None and rows % report_every == 0:
                 progress(t_segment)
-    if rows:
-        yield _stack(times, rows, n)
+    if states:
+        chunk = _checked_rows(states, ends, is_row, taken, n, counters)
+        if rows:
+            yield chunk
     counters.update(steps=float(steps), min_step=float(min_step))
 
 
-def _stack(times: list[float], rows: list[np.ndarray], n: int) -> Chunk:
-    block = np.array(rows)
-    return np.array(times), block[:, :n].copy(), block[:, n:].copy()
+def _checked_rows(states: list[np.ndarray], ends: list[float], is_row: list[bool], taken: list[int], n: int,
+                  counters: dict) -> Chunk:
+    """The output rows among the segments ``states``, once all are finite; else the divergence
+    error at the first that is not (``counters["steps"]``: the steps up to it, as the run's)."""
+    block = np.array(states)
+    finite = np.isfinite(block).all(axis=1)  # one check of the chunk, not one per segment
+    if not finite.all():
+        from ..errors import NumericalError
+
+        first = int(np.argmin(finite))
+        counters["steps"] = float(taken[first])
+        raise NumericalError(f"the solution diverged (non-finite angles) at t = {ends[first]:.6g} s")
+    counters["steps"] = float(taken[-1])  # kept current: an abandoned controlled run is still counted
+    if not all(is_row):
+        block = block[np.array(is_row)]
+        ends = [t for t, out in zip(ends, is_row) if out]
+    return np.array(ends), block[:, :n].copy(), block[:, n:].copy()
