@@ -1,6 +1,7 @@
 """``[[element]]`` tables (docs/MODEL.md §2) and ``[[node]]`` massless nodes (docs/MODEL.md §5)."""
 
-from __future__ import annotations
+# annotations evaluated as written (no __future__ import): pydantic would otherwise compile every
+# field's annotation string when the class is made (docs/ARCHITECTURE.md, "Start-up")
 
 from typing import Annotated, Literal, Union
 
@@ -32,7 +33,7 @@ class _ElementBase(_Table):
     anchor: Annotated[list[Number], Field(min_length=3, max_length=3)] | None = None
 
     @model_validator(mode="after")
-    def _check_links(self) -> _ElementBase:
+    def _check_links(self) -> "_ElementBase":
         seen: set[frozenset[int]] = set()
         for k, (i, j) in enumerate(self.links or ()):
             if i == j:
@@ -69,7 +70,7 @@ class CreepElement(_ElementBase):
     derivative: Literal["riemann-liouville", "caputo"] = "riemann-liouville"
 
     @model_validator(mode="after")
-    def _check_alpha(self) -> CreepElement:
+    def _check_alpha(self) -> "CreepElement":
         if not ALPHA_EPS <= self.alpha <= 1 - ALPHA_EPS:  # the memory kernels' tested range
             _fail("alpha", f"must be in [{ALPHA_EPS:g}, 1 - {ALPHA_EPS:g}] (use a spring or a damper "
                            "for the limits 0 and 1)")
@@ -93,7 +94,7 @@ class HereditaryElement(_ElementBase):
     terms: Annotated[list[PronyTerm], Field(min_length=1)] | None = None
 
     @model_validator(mode="after")
-    def _check_form(self) -> HereditaryElement:
+    def _check_form(self) -> "HereditaryElement":
         if self.terms is not None:
             for name in ("stiffness", "relaxation_time"):
                 if getattr(self, name) is not None:

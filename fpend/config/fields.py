@@ -1,7 +1,8 @@
 """Value types of the config schema: numbers, ranges, link ends, the base table, and the
 helpers every table's validators share (README.md, "Limits"; docs/MODEL.md §5 for link ends)."""
 
-from __future__ import annotations
+# annotations evaluated as written (no __future__ import): pydantic would otherwise compile every
+# field's annotation string when the class is made (docs/ARCHITECTURE.md, "Start-up")
 
 from typing import Annotated, Any, NoReturn, Union
 

@@ -1,6 +1,7 @@
 """Time functions: ``[temperature.NAME]`` tables and ``[[load]]`` moments (docs/MODEL.md §2-3)."""
 
-from __future__ import annotations
+# annotations evaluated as written (no __future__ import): pydantic would otherwise compile every
+# field's annotation string when the class is made (docs/ARCHITECTURE.md, "Start-up")
 
 from typing import Annotated, Literal, Union
 
@@ -46,7 +47,7 @@ class RandomFunction(_Table):
     correlation_time: Positive | None = None
 
     @model_validator(mode="after")
-    def _check_process(self) -> RandomFunction:
+    def _check_process(self) -> "RandomFunction":
         needed = ("intensity",) if self.process == "white" else ("std", "correlation_time")
         other = ("std", "correlation_time") if self.process == "white" else ("intensity",)
         for name in needed:

@@ -18,7 +18,6 @@ from fpend.errors import ConfigError
 from .fields import _describe
 from .functions import TableFunction
 from .messages import _collect, _located_error, _pendula_problems
-from .overrides import _apply_override, _parse_override
 from .root import Config
 from .tablewise import validate_by_table
 
@@ -88,8 +87,11 @@ def parse_config_data(data: dict[str, Any], source: str = "<dict>", overrides: S
 
 def _validate(data: dict[str, Any], text: str, source: str, overrides: Sequence[str], verbatim: bool) -> LoadedConfig:
     """Apply the overrides to ``data`` and validate it; ``text`` (may be empty) locates errors."""
-    parsed = [_parse_override(item, source) for item in overrides]
-    if parsed:
+    parsed = []
+    if overrides:
+        from .overrides import _apply_override, _parse_override  # --set only
+
+        parsed = [_parse_override(item, source) for item in overrides]
         data = copy.deepcopy(data)
         for override in parsed:
             _apply_override(data, override, source)

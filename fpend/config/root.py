@@ -1,7 +1,8 @@
 """The whole validated ``Config`` and the checks that span its tables (lists and links against
 ``system.pendula``, node and temperature names, what is not implemented together)."""
 
-from __future__ import annotations
+# annotations evaluated as written (no __future__ import): pydantic would otherwise compile every
+# field's annotation string when the class is made (docs/ARCHITECTURE.md, "Start-up")
 
 from typing import Any
 
@@ -52,7 +53,7 @@ class Config(_Table):
         return any(isinstance(f, RandomFunction) for _, f in self.time_functions())
 
     @model_validator(mode="after")
-    def _check_against_pendula(self) -> Config:
+    def _check_against_pendula(self) -> "Config":
         n = self.system.pendula
         for name in ("angle", "velocity", "azimuth", "azimuth_velocity"):
             value = getattr(self.initial, name)

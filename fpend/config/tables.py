@@ -1,7 +1,8 @@
 """The single tables of a config: ``[system]``, ``[initial]``, ``[solve]``, ``[output]``, ``[surface]``,
 ``[chart]``, ``[ensemble]``, ``[sweep]`` and ``[limits]``."""
 
-from __future__ import annotations
+# annotations evaluated as written (no __future__ import): pydantic would otherwise compile every
+# field's annotation string when the class is made (docs/ARCHITECTURE.md, "Start-up")
 
 from typing import TYPE_CHECKING, Annotated, Any, Literal
 
@@ -46,7 +47,7 @@ class SystemConfig(_Table):
     motion: Literal["planar", "spherical"] = "planar"
 
     @model_validator(mode="after")
-    def _check_lengths(self) -> SystemConfig:
+    def _check_lengths(self) -> "SystemConfig":
         for name in ("mass", "length"):
             value = getattr(self, name)
             if isinstance(value, list) and len(value) != self.pendula:
@@ -68,7 +69,7 @@ class SystemConfig(_Table):
                 _fail("pivots", f"expected {self.pendula} points [x, y, z] (system.pendula = {self.pendula}), got {len(self.pivots)}")
         return self
 
-    def pivot_points(self) -> np.ndarray:
+    def pivot_points(self) -> "np.ndarray":
         """Pivot positions (n, 3), m: explicit, or ((i - 1) * spacing, 0, 0) (docs/MODEL.md §5)."""
         import numpy as np
 
@@ -88,18 +89,18 @@ class SystemConfig(_Table):
             return float(np.linalg.norm(np.subtract(self.pivots[1], self.pivots[0])))
         return None
 
-    def _array(self, value: float | list[float]) -> np.ndarray:
+    def _array(self, value: float | list[float]) -> "np.ndarray":
         import numpy as np
 
         if isinstance(value, list):
             return np.asarray(value, dtype=float)
         return np.full(self.pendula, float(value))
 
-    def masses(self) -> np.ndarray:
+    def masses(self) -> "np.ndarray":
         """Masses (kg), one per pendulum."""
         return self._array(self.mass)
 
-    def lengths(self) -> np.ndarray:
+    def lengths(self) -> "np.ndarray":
         """Rod lengths (m), one per pendulum."""
         return self._array(self.length)
 
@@ -117,7 +118,7 @@ class ChartConfig(_Table):
     settle: Annotated[Number, Field(ge=0, lt=1)] = 0.5
 
     @model_validator(mode="after")
-    def _check(self) -> ChartConfig:
+    def _check(self) -> "ChartConfig":
         if self.kind == "stability" and self.amplitude is None:
             _fail("amplitude", "missing required key (a stability chart needs amplitude = [low, high], K)")
         return self
@@ -149,24 +150,24 @@ class InitialConfig(_Table):
     azimuth_velocity: list[State] | None = None
 
     @staticmethod
-    def _array(value: list[float] | None, n: int) -> np.ndarray:
+    def _array(value: list[float] | None, n: int) -> "np.ndarray":
         import numpy as np
 
         return np.zeros(n) if value is None else np.asarray(value, dtype=float)
 
-    def angles(self, n: int) -> np.ndarray:
+    def angles(self, n: int) -> "np.ndarray":
         """Initial angles, zeros when not given."""
         return self._array(self.angle, n)
 
-    def velocities(self, n: int) -> np.ndarray:
+    def velocities(self, n: int) -> "np.ndarray":
         """Initial angular velocities, zeros when not given."""
         return self._array(self.velocity, n)
 
-    def azimuths(self, n: int) -> np.ndarray:
+    def azimuths(self, n: int) -> "np.ndarray":
         """Initial azimuths psi (spherical motion), zeros when not given."""
         return self._array(self.azimuth, n)
 
-    def azimuth_velocities(self, n: int) -> np.ndarray:
+    def azimuth_velocities(self, n: int) -> "np.ndarray":
         """Initial azimuth rates psi' (spherical motion), zeros when not given."""
         return self._array(self.azimuth_velocity, n)
 
@@ -185,7 +186,7 @@ class SolveConfig(_Table):
     seed: Annotated[Int, Field(ge=0)] = 0
 
     @model_validator(mode="after")
-    def _check_output_dt(self) -> SolveConfig:
+    def _check_output_dt(self) -> "SolveConfig":
         if self.output_dt is not None and self.output_dt < self.dt and self.dt_given:
             _fail("output_dt", f"must be >= dt ({self.dt:g})")
         return self
@@ -211,7 +212,7 @@ class OutputConfig(_Table):
     elements: Annotated[bool, Strict()] = False
 
     @model_validator(mode="after")
-    def _check_name(self) -> OutputConfig:
+    def _check_name(self) -> "OutputConfig":
         from fpend.outputs import check_name
 
         why = check_name(self.file) if self.file is not None else None
@@ -228,7 +229,7 @@ class SurfaceConfig(_Table):
     alphas: Annotated[list[Annotated[Number, Field(ge=0, le=1)]], Field(max_length=ALPHAS_MAX)] | None = None
     mode: Annotated[Int, Field(ge=1)] | None = None
 
-    def alpha_values(self) -> np.ndarray:
+    def alpha_values(self) -> "np.ndarray":
         """The alphas: the list if given, else alpha_count values evenly over [0, 1], ends included."""
         import numpy as np
 
@@ -245,7 +246,7 @@ class SweepDimConfig(_Table):
     values: Annotated[list[Any], Field(min_length=1)] | None = None
 
     @model_validator(mode="after")
-    def _one_form(self) -> SweepDimConfig:
+    def _one_form(self) -> "SweepDimConfig":
         if (self.grid is None) == (self.values is None):
             _fail("grid", "give exactly one of grid = \"START:STOP:NUM\" and values = [...]")
         return self
