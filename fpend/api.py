@@ -21,7 +21,6 @@ import numpy as np
 
 from .backends import REGISTRY, choose_backend
 from .errors import FpendError, NumericalError, UsageError
-from .element_output import element_table
 from .backends.accuracy import DEFAULT_ACCURACY, fixed_dt_warning, memory_tolerance
 from .backends.timestep import StepperOptions
 from .config import LoadedConfig, load_config, parse_config_data, parse_config_text
@@ -189,9 +188,11 @@ def stepper_options(run: Run) -> StepperOptions:
 def _stepper_elements(run: Run) -> bool:
     """`[output] elements` on a model whose element forces need the stepper's history (memory
     elements, dampers at nodes); other models are sampled from the solution (fpend.element_output)."""
+    if not run.config.output.elements:
+        return False
     from .element_output import has_sampled_forces
 
-    return run.config.output.elements and not has_sampled_forces(run.model)
+    return not has_sampled_forces(run.model)
 
 
 def step_warnings(run: Run, backend_name: str) -> tuple[list[str], dict[str, float]]:
@@ -257,7 +258,11 @@ def simulate(
             spatial = SphericalSamples(n)
         with_energy = run.config.output.energy
 
-        table = element_table(run.model) if run.config.output.elements else None
+        table = None
+        if run.config.output.elements:
+            from .element_output import element_table  # [output] elements only
+
+            table = element_table(run.model)
 
         def sink(t: np.ndarray, q: np.ndarray, v: np.ndarray) -> None:
             nonlocal io_seconds, writer
@@ -364,7 +369,11 @@ def solve_trajectory(run: Run, progress: Callable[[float], None] | None = None) 
     t, q, v = (np.concatenate([c[i] for c in chunks]) for i in range(3))
     n = run.model.n
     q, energy, elements = _split_columns(run, t, q, v)
-    table = element_table(run.model) if elements is not None else None
+    table = None
+    if elements is not None:
+        from .element_output import element_table
+
+        table = element_table(run.model)
     if run.model.spherical is not None:
         from .spherical import SphericalSamples
 
@@ -386,8 +395,6 @@ def _split_columns(run: Run, t: np.ndarray, q: np.ndarray, v: np.ndarray):
     The stepper appends the absorbed work (`[output] energy`) and, for models with memory
     elements, the elongations and tensions of every element instance; other models' element
     columns are sampled here from the solution (:mod:`fpend.element_output`)."""
-    from .element_output import sample_memory_free
-
     width = run.model.dof if run.model.spherical is None else 3 * run.model.n
     coordinates = q[:, :width]
     energy = None
@@ -401,6 +408,8 @@ def _split_columns(run: Run, t: np.ndarray, q: np.ndarray, v: np.ndarray):
             k = (q.shape[1] - at) // 2
             elements = (q[:, at : at + k], q[:, at + k : at + 2 * k])
         else:
+            from .element_output import sample_memory_free  # [output] elements only
+
             elements = sample_memory_free(run.model, t, coordinates, v)
     return coordinates, energy, elements
 

@@ -7,7 +7,6 @@ import numpy as np
 from .backends import REGISTRY, choose_backend
 from .config import CreepElement, DamperElement, HereditaryElement, SpringElement, ThermoElement
 from .model import WALL, Model, default_links, frozen
-from .network import classify
 
 
 def hereditary_kernels(stiffness_long: float, terms: list[tuple[float, float]]) -> dict[str, object]:
@@ -120,6 +119,8 @@ def warnings(config, model: Model) -> list[str]:
 def network_lines(model: Model) -> list[str]:
     """[H2]'s classification (docs/MODEL.md §5): defined or undefined, internal coordinates,
     the order of the equations, and for nodes their consistent start."""
+    from .network import classify  # the network's classification: imported where it is described
+
     kind = classify(model)
     lines = [
         f"system class: dynamically {'defined' if kind.defined else 'undefined'} ({kind.reason})",

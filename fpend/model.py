@@ -22,7 +22,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import timefunctions as tf
 from .config import (
     Config,
     ConstantFunction,
@@ -44,6 +43,10 @@ if TYPE_CHECKING:
     # exact geometry and spherical motion: imported by the functions that build them
     from .geometry import ElementGeometry
     from .spherical import SphericalSystem
+
+    # temperatures and loads: imported where a model with time functions is built (five frozen
+    # dataclasses, ~5 ms of start-up that a model without them does not need)
+    from . import timefunctions as tf
 
 WALL = 0
 DENSE_LIMIT = 32  # coordinates up to which a model keeps its incidence matrices dense (sparse products cost more)
@@ -584,6 +587,8 @@ def _spherical_system(config: Config, springs: ElementSet, dampers: ElementSet) 
 
 def time_function(spec) -> tf.TimeFunction:
     """The time function of a validated ``[temperature.NAME]`` or ``[[load]]`` table."""
+    from . import timefunctions as tf
+
     if isinstance(spec, ConstantFunction):
         return tf.Constant(spec.value)
     if isinstance(spec, HarmonicFunction):
@@ -604,6 +609,8 @@ def frozen(model: Model) -> Model:
     """The model at its reference state: every temperature constant at its mean, no loads (what
     `fpend modes` analyses; docs/MODEL.md §3)."""
     from dataclasses import replace
+
+    from . import timefunctions as tf
 
     return replace(model, temperatures=[tf.Constant(f.mean) for f in model.temperatures], loads=[],
                    load_pendulum=np.zeros(0, dtype=int))

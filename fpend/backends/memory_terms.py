@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..memory import ExponentialHistory, FractionalIntegral
 from ..model import CreepGroup, ElementSet
 
 
@@ -29,6 +28,8 @@ class HereditaryTerm:
         params = elements.params
         self.stiffness_long = params["stiffness_long"]
         self.term_stiffness = params["term_stiffness"]
+        from ..memory import ExponentialHistory  # models with memory only: not on a memory-free run's start-up
+
         self.history = ExponentialHistory(1.0 / params["term_relaxation_time"], elements.count)
         self._pending: np.ndarray | None = None
 
@@ -76,6 +77,8 @@ class CreepTerm:
         self.c_alpha = params["c_alpha"]
         caputo = group.derivative == "caputo"
         self.offset = np.array(initial_elongation if caputo else np.zeros_like(initial_elongation))
+        from ..memory import FractionalIntegral  # creep models only
+
         self.integral = FractionalIntegral(
             group.alpha,
             group.elements.count,

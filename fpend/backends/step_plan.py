@@ -11,7 +11,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model import Model
-from ..network import creep_orders_loaded_at_start
 from .grid import (
     OutputGrid,
     ThinnedOutputGrid,
@@ -99,6 +98,8 @@ def default_grading(model: Model) -> float:
         return 1.0
     alpha = max(group.alpha for group in model.creep)
     grading = 1.25 * 2.0 / (2.0 - alpha)
+    from ..network import creep_orders_loaded_at_start  # creep models only: not on a memory-free run's start-up
+
     loaded = creep_orders_loaded_at_start(model)
     if loaded:
         grading = max(grading, min(2.0 / min(loaded), MAX_NODE_GRADING))

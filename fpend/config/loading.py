@@ -134,11 +134,11 @@ def _read_tables(config: Config, source: str, text: str, overrides: Sequence[tup
     """Read and check every ``kind = "table"`` time function (files relative to the config's folder):
     a missing or unreadable file, too few rows, NaN, unsorted times or a table that ends before
     ``solve.t_end`` is refused with the key of its ``file``."""
-    from fpend import timefunctions
-
     for key, function in config.time_functions():
         if not isinstance(function, TableFunction):
             continue
+        from fpend import timefunctions  # a table function's reader and checks: not imported without one
+
         where = key + ".file"
 
         def refuse(message: str, at: str = where) -> NoReturn:

@@ -15,17 +15,38 @@ re-exported here; no module outside this package knows the layout.
 
 from __future__ import annotations
 
-from .groups import GroupWriters
-from .output_file import OutputFile
-from .memory import MemoryOutput
-from .reading import FileContents, read_file, read_time_table
+from typing import TYPE_CHECKING
+
+from fpend.lazy import lazy_attributes
 from fpend.result import Streamed
 
+from .groups import GroupWriters
+from .output_file import OutputFile
 from .streamed import STREAM_ROWS, StreamedGroup
-from .snapshot import GroupSnapshot, Snapshot, Variable, read_snapshot, snapshot_of
-from .sweep_file import SweepFile
 from .trajectory import TrajectoryWriter
 from .values import MODES, SWEEP, SYSTEM, TRAJECTORY
+
+if TYPE_CHECKING:
+    from .memory import MemoryOutput
+    from .reading import FileContents, read_file, read_time_table
+    from .snapshot import GroupSnapshot, Snapshot, Variable, read_snapshot, snapshot_of
+    from .sweep_file import SweepFile
+
+# reading files, in-memory outputs and sweep files are loaded on first use (docs/ARCHITECTURE.md,
+# "Start-up"): a single run writes its file with the modules above
+_LAZY = {
+    "MemoryOutput": "memory",
+    "FileContents": "reading",
+    "read_file": "reading",
+    "read_time_table": "reading",
+    "GroupSnapshot": "snapshot",
+    "Snapshot": "snapshot",
+    "Variable": "snapshot",
+    "read_snapshot": "snapshot",
+    "snapshot_of": "snapshot",
+    "SweepFile": "sweep_file",
+}
+__getattr__ = lazy_attributes(__name__, globals(), _LAZY)
 
 __all__ = [
     "MODES",
