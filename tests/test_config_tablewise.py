@@ -195,6 +195,12 @@ def test_fuzzed_configs_agree_with_the_whole_schema(data):
     _same_as_whole_schema(data)
 
 
+def test_configs_defaults_take_no_validated_data():
+    """The fast path calls Config's default factories with no argument (as pydantic does for these)."""
+    for field in Config.model_fields.values():
+        assert field.default_factory is None or not field.default_factory_takes_validated_data
+
+
 def test_errors_still_come_from_the_whole_schema():
     """A config with errors in several tables reports all of them at once, located and with
     'did you mean' (the fast path defers on the first error it meets)."""

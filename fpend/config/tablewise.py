@@ -15,6 +15,8 @@ whose errors are reported as before (every error at once, with its location and 
 
 from __future__ import annotations
 
+import copy
+from collections.abc import Iterable
 from typing import Any
 
 from pydantic import BaseModel, ValidationError
@@ -62,11 +64,24 @@ def validate_by_table(data: dict[str, Any]) -> Config | None:
         return None  # a missing or unknown top-level key: an error, reported by the whole schema
     try:
         values = {name: _field(name, value) for name, value in data.items()}
-        config = Config.model_construct(**values)  # model_fields_set: the keys given, as validation sets it
+        # model_fields_set: the keys given, as validation sets it; the defaults of the others as
+        # validation fills them in
+        config = Config.model_construct(_fields_set=set(values), **_defaults(values.keys()), **values)
         config._check_against_pendula()
     except (_NotPlain, ValidationError, PydanticCustomError, ValueError, AssertionError):
         return None  # the errors a validator raises, which pydantic reports: the whole schema reports them
     return config
+
+
+def _defaults(given: Iterable[str]) -> dict[str, Any]:
+    """The defaults of Config's fields not ``given``: the factory's product, else the default.
+
+    (What ``model_construct`` fills in by itself, without asking each factory's signature whether
+    it takes the validated data: Config's factories take no argument, tests/test_config_tablewise.py.)
+    """
+    fields = Config.model_fields
+    return {name: field.default_factory() if field.default_factory is not None else copy.deepcopy(field.default)
+            for name, field in fields.items() if name not in given}
 
 
 def _field(name: str, value: Any) -> Any:
