@@ -12,6 +12,7 @@ from typing import Annotated, Optional
 
 import typer
 
+from . import collector
 from .errors import EXIT_INTERNAL, EXIT_INTERRUPTED, FpendError, UsageError
 
 app = typer.Typer(
@@ -79,6 +80,8 @@ def _reported(json_output: bool = False, quiet: bool = False) -> Iterator[None]:
     import warnings
 
     from .outputs import Terminated, acknowledge_termination, signals_as_exceptions
+
+    collector.resume_after_startup()  # the command's modules are loaded: its work collects as usual
 
     try:
         with signals_as_exceptions(), warnings.catch_warnings(record=True) as caught:
@@ -512,7 +515,11 @@ def main() -> None:
     # every installed package (importlib.metadata, ~25 ms of start-up) and the command line only
     # validates its own config: none are loaded unless PYDANTIC_DISABLE_PLUGINS is set otherwise
     os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
-    _app_for(sys.argv[1:])(prog_name="fpend")
+    collector.pause_for_startup()  # until the command's work starts (_reported): fpend/collector.py
+    try:
+        _app_for(sys.argv[1:])(prog_name="fpend")
+    finally:
+        collector.freeze_for_exit()
 
 
 def _app_for(args: list[str]) -> typer.Typer:

@@ -303,3 +303,62 @@ def test_the_lazy_solver_packages_give_the_same_names(series_first, laplace_firs
     seen = json.loads(proc.stdout.strip().splitlines()[-1])
     assert seen == {"scipy_before": [], "series_solve_is_function": True, "laplace_solve_is_function": True,
                     "refusal": True}
+
+
+_GC_PROBE = """
+import gc, json, runpy, sys
+import fpend.api
+seen = {"enabled_before": gc.isenabled()}
+original = fpend.api.simulate
+def simulate(*args, **kwargs):
+    seen["enabled_in_run"] = gc.isenabled()
+    return original(*args, **kwargs)
+fpend.api.simulate = simulate
+sys.argv = ["fpend"] + sys.argv[1:]
+try:
+    runpy.run_module("fpend", run_name="__main__")
+except SystemExit as stop:
+    seen["exit"] = stop.code
+seen["enabled_at_exit"] = gc.isenabled()
+seen["frozen_at_exit"] = gc.get_freeze_count()
+print(json.dumps(seen))
+"""
+
+
+def test_the_command_line_collects_during_the_run_and_not_at_exit(tmp_path):
+    """fpend/collector.py: the collector is paused while a command imports, on again (with the
+    start-up heap frozen) while it runs, and what is alive when it returns is frozen."""
+    out = tmp_path / "s.h5"
+    proc = subprocess.run([sys.executable, "-c", _GC_PROBE, "simulate", str(DEMO), "-q", "-o", str(out)], check=False,
+                          cwd=tmp_path, capture_output=True, text=True, env={**os.environ, "MPLBACKEND": "Agg"},
+                          timeout=300)
+    seen = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert seen["exit"] == 0 and out.stat().st_size > 0
+    assert seen["enabled_before"] and seen["enabled_in_run"] and seen["enabled_at_exit"]
+    assert seen["frozen_at_exit"] > 10_000  # numpy, h5py, pydantic and fpend at least
+
+
+def test_the_collector_pause_is_the_command_lines_own():
+    """A pause only lifts what pause_for_startup paused: a collector the caller switched off stays
+    off, and resuming without a pause (the library, typer's test runner) does nothing."""
+    import gc
+
+    from fpend import collector
+
+    assert gc.isenabled()
+    before = gc.get_freeze_count()
+    collector.resume_after_startup()
+    assert gc.isenabled() and gc.get_freeze_count() == before
+    gc.disable()
+    try:
+        collector.pause_for_startup()
+        collector.resume_after_startup()
+        assert not gc.isenabled() and gc.get_freeze_count() == before
+    finally:
+        gc.enable()
+    collector.pause_for_startup()
+    assert not gc.isenabled()
+    collector.resume_after_startup()
+    assert gc.isenabled()
+    assert gc.get_freeze_count() > before
+    gc.unfreeze()  # this test process goes on: give its objects back to the collector
