@@ -110,6 +110,7 @@ def test_the_step_matrix_is_only_for_linear_memory_free_models(override, tmp_pat
     assert propagator_applies(run.model, options) is expected
 
 
+@pytest.mark.filterwarnings("ignore:overflow encountered:RuntimeWarning", "ignore:invalid value encountered:RuntimeWarning")
 @pytest.mark.parametrize("chunk_rows", [1, 7, 4096])
 def test_a_diverging_step_matrix_is_refused_at_its_first_non_finite_segment(chunk_rows, monkeypatch):
     """The finiteness check runs once per chunk, yet the refusal names the first segment whose
