@@ -234,6 +234,12 @@ def startup(folder: Path, repeats: int) -> bool:
         cpu = statistics.median(r[1] for r in timings)
         print(f"   {name:30s} {wall:8.3f} {cpu:8.3f} {wall / base:8.1f}")
     sim = statistics.median(r[0] for r in results["fpend simulate"])
+    floor = "import numpy h5py typer pydantic"
+    share_wall = sim - statistics.median(r[0] for r in results[floor])
+    share_cpu = (statistics.median(r[1] for r in results["fpend simulate"])
+                 - statistics.median(r[1] for r in results[floor]))
+    print(f"   fpend's share of simulate (its time beyond the bare import of the libraries): {share_wall:.3f} s wall,"
+          f" {share_cpu:.3f} s CPU")
     per_config = statistics.median(r[0] for r in results["fpend simulate x10 (batch)"]) / 10
     print(f"   batch: {per_config:.3f} s per config when 10 run in one process")
     ok = sim <= 0.5
