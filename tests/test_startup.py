@@ -363,3 +363,29 @@ def test_the_collector_pause_is_the_command_lines_own():
     assert gc.isenabled()
     assert gc.get_freeze_count() > before
     gc.unfreeze()  # this test process goes on: give its objects back to the collector
+
+
+_FPEND_MODULES_PROBE = """
+import runpy, sys, json
+sys.argv = ["fpend"] + sys.argv[1:]
+try:
+    runpy.run_module("fpend", run_name="__main__")
+except SystemExit as stop:
+    code = stop.code
+print(json.dumps({"exit": code, "modules": sorted(m for m in sys.modules if m.startswith("fpend"))}))
+"""
+
+
+def test_simulate_of_the_demo_imports_only_the_fpend_modules_it_runs(tmp_path):
+    """docs/ARCHITECTURE.md, "Start-up": a memory-free model without time functions, nodes or
+    element output, written to a file, loads none of the modules that serve those."""
+    proc = subprocess.run([sys.executable, "-c", _FPEND_MODULES_PROBE, "simulate", str(DEMO), "-q", "-o",
+                           str(tmp_path / "s.h5")], check=False, cwd=tmp_path, capture_output=True, text=True,
+                          env={**os.environ, "MPLBACKEND": "Agg"}, timeout=300)
+    seen = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert seen["exit"] == 0
+    unneeded = {"fpend.timefunctions", "fpend.memory", "fpend.network", "fpend.element_output",
+                "fpend.config.overrides", "fpend.hdf5.reading", "fpend.hdf5.snapshot", "fpend.hdf5.memory",
+                "fpend.hdf5.sweep_file", "fpend.backends.compiled", "fpend.backends.kernel"}
+    assert not unneeded & set(seen["modules"])
+    assert {"fpend.config.tablewise", "fpend.backends.propagator", "fpend.collector"} <= set(seen["modules"])
