@@ -4,71 +4,63 @@ error of a user's fixed dt (docs/NUMERICS.md, "Accuracy on request"; the scheme 
 The output is the Richardson pair at D: ``P = (4 q_{D/2} - q_D)/3`` from runs at D and D/2 on
 nested grids (what ``extrapolate = "richardson"`` gives at dt = D, up to the graded start). Its
 error is estimated from two more runs, at 2D and 4D, of which the finer runs are exact bisections
-(:func:`coarse_runs`; the graded layer is cut anew on every level, so each is a graded layer of its
-own step): the pairs ``P_2D``, ``P_4D`` and a two-term error model ``A D^p1 + B D^p2`` fitted on
-the rows of the 4D run (:mod:`.accuracy_estimate`). The 4D run hands on every fourth output after
-the graded layer, the 2D run every other, so D may be any output_dt / m; they cost 3/4 of a run at
-D: 3.75 units of t_end/D against 3 for the bare pair.
+(:mod:`.accuracy_levels`; the graded layer is cut anew on every level, so each is a graded layer of
+its own step): the pairs ``P_2D``, ``P_4D`` and a two-term error model ``A D^p1 + B D^p2`` fitted
+on the rows of the 4D run (:mod:`.accuracy_estimate`). The 4D run hands on every fourth output
+after the graded layer, the 2D run every other, so D may be any output_dt / m; they cost 3/4 of a
+run at D: 3.75 units of t_end/D against 3 for the bare pair.
 
-The step: the runs start at a first guess; at PILOT_FRACTION of the span the estimate so far,
-carried to t_end by the growth seen between the two halves of that span, predicts by the fitted
-model the D whose error is TARGET of the accuracy. If the running D is predicted to pass and not to
-be wastefully small the runs go on (the pilot is the start of the production run); a near miss
-runs on and is looked at again at twice the span; else the runs restart at the predicted D, at
-most PILOTS times. A run whose estimate passes the accuracy is abandoned and repeated, the sink
-rewound, at most RETRIES times; after that it fails (exit 3) naming the first time the estimate
-exceeded the accuracy.
+The step: a probe at the first guess B runs the four levels over the whole span. If its estimate
+meets the accuracy it is the output. Else the error model, fitted on every row of the probe, predicts
+the estimate at any step D1 = output_dt / M (:mod:`.accuracy_probe`), and the production run takes the
+cheapest M predicted to reach TARGET of the accuracy: at D1 = B/2, B/4, B/8 it reuses three, two or
+one of the probe's levels. A production run whose estimate passes the accuracy is abandoned and
+repeated, the sink rewound, at most RETRIES times; after that it fails (exit 3) naming the first
+time the estimate exceeded the accuracy.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterator
-from dataclasses import replace
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from ..errors import NumericalError
 from ..model import Model
-from .accuracy_estimate import (
+from .accuracy_estimate import (  # noqa: F401  (leading_order, error_orders re-exported)
     PairEstimate,
     error_orders,
-    fitted_rows,
-    leading_order,  # noqa: F401  (re-exported: the order the estimate's factor is bounded by)
+    leading_order,
     step_scale,
 )
+from .accuracy_levels import KEEP_FIRST_ROWS, LEVELS, coarse_runs, pair_chunks  # noqa: F401  (re-exported)
+from .accuracy_probe import (
+    PROBE_REFINES,
+    ProbeModel,
+    choose_production,
+    dyadic_refinement,
+)
 from .timestep import (
+    Chunk,
     Progress,
     Sink,
     StepperOptions,
-    _take,
     default_layer_end,
     extra_columns,
-    run_chunks,
 )
 
 DEFAULT_ACCURACY = 1e-6  # rad: what a run that sets neither dt nor accuracy is held to
-PILOT_FRACTION = 0.3  # the step is predicted after this share of the span
-PILOTS = 4  # the runs restart at a predicted step at most this many times
-PILOT_FALL = 4.0  # ... each time at most this many times smaller
-RETRIES = 2  # full runs repeated at most this many times after failing the bound
+RETRIES = 2  # production runs repeated at most this many times after failing the bound
 TARGET = 0.85  # aim the predicted error at this share of the accuracy
-EXTEND = 4.0  # a pilot predicting at most this many times the accuracy runs on to twice its span ...
-EXTEND_WORST = 0.7  # ... if its estimate so far is at most this share of the accuracy
-ACCEPT = 0.9  # go on at the running D only if its predicted error is below this share of the accuracy
-# exponent of t by which the pilot's estimate is carried to t_end: up to 2, the pair's error of an
-# undamped oscillation (the square of the plain scheme's phase drift, h^4 t^2: docs/NUMERICS.md)
-GROWTH_RANGE = (0.0, 2.0)
-EARLY_GROWTH = 0.5  # ... and that of a pilot over the bound before its span
-RETRY_GROWTH_MAX = 2.0  # ... and at most that of an abandoned run's (at least linear)
-STEP_SLACK = 1.5  # go on at the running D unless the predicted D is larger by more than this
 INACCURATE_SHARE = 1e-2  # a fixed dt is flagged when its estimate exceeds 1 % of the amplitude
 RESOLUTION_LIMIT = 0.5  # ... or when omega_max dt exceeds this (fewer than ~13 steps per period)
 ERROR_FLOOR = 4e-11  # rad: an error the differences do not see, past FLOOR_STEPS steps of the run at D/2
 FLOOR_STEPS = 1e5  # (measured 1e-11 .. 4e-11 rad on creep and hereditary references; grows up to it)
 MAX_STEPS = 5e7  # a production run needing more steps than this is refused (exit 3), not attempted
-DEBUG = False
 COST_UNITS = 3.75  # runs at D, D/2, 2D and 4D: 1 + 2 + 1/2 + 1/4 runs at D
+DEBUG = False
 
 
 def memory_tolerance(tolerance: float, accuracy: float | None) -> float:
@@ -86,9 +78,19 @@ def first_guess(model: Model, options: StepperOptions, dt_given: bool) -> float:
     return min(options.output_dt, 1.0 / omega) if omega > 0 else options.output_dt
 
 
+def steps_per_output(dt: float, output_dt: float) -> int:
+    """m = ceil(output_dt / dt): the plan's step for dt is output_dt / m."""
+    return max(1, math.ceil(output_dt / dt * (1 - 1e-10)))
+
+
 def effective_step(dt: float, output_dt: float) -> float:
     """The step the plan takes for dt: output_dt split into ceil(output_dt/dt) equal steps."""
-    return output_dt / max(1, math.ceil(output_dt / dt * (1 - 1e-10)))
+    return output_dt / steps_per_output(dt, output_dt)
+
+
+def base_step(dt: float, output_dt: float) -> float:
+    """The base step 4D the plan takes for dt: 4 output_dt / m, m = ceil(4 output_dt / dt)."""
+    return effective_step(dt, 4.0 * output_dt)
 
 
 def _check_budget(options: StepperOptions, accuracy: float, dt: float, seen: str = "") -> None:
@@ -100,148 +102,114 @@ def _check_budget(options: StepperOptions, accuracy: float, dt: float, seen: str
         f" dt = {dt:.3g} s; ask for less accuracy or a shorter t_end")
 
 
-LEVELS = 4  # runs at 4D, 2D, D, D/2: refinements 1, 2, 4, 8 of one plan
-KEEP_FIRST_ROWS = 8  # with massless nodes every level keeps the first outputs (their start transient)
-
-
-def pair_chunks(model: Model, options: StepperOptions, counters: dict, progress: Progress | None,
-                compiled: bool = True, chunk_rows: int = 4096
-                ) -> Iterator[tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray, np.ndarray,
-                                    np.ndarray, np.ndarray]]:
-    """Runs at 4D (= options.dt), 2D, D and D/2 on nested grids (every step of the 4D plan bisected
-    again and again, so the grids are similar, graded layer included): yields per chunk
-    ``((t, P, v_P), t_2, d_1, d_1', e)``: P the pair of D and D/2 on every output row; on the rows
-    t_2 of the 2D run ``d_1 = |P_2D - P|``, on the rows of the 4D run ``d_1'`` (d_1 there) and the
-    pair's error fitted from ``P_2D - P`` and ``P_4D - P_2D``
-    (:func:`.accuracy_estimate.two_term_error`; largest over the coordinates), ``P_2D = (4 q_D - q_2D)/3``, ``P_4D = (4 q_2D - q_4D)/3``.
-    The 4D run outputs every fourth row after the graded layer, the 2D run every other one
-    (:func:`coarse_runs`). ``counters['steps']`` stays current, so an abandoned run is counted."""
-    # the estimate is of the coordinates, not the energy or element columns after them
-    extra = extra_columns(model, options)
-    orders = error_orders(model, options.grading)
-    level_counters: list[dict] = [{} for _ in range(LEVELS)]
-    sources = [run_chunks(model, run_options, level_counters[i], progress if i == LEVELS - 1 else None,
-                          chunk_rows, compiled)
-               for i, run_options in enumerate(coarse_runs(model, options))]
-    buffers: list[list] = [[] for _ in range(LEVELS)]
-    done = [False] * LEVELS
-    tolerance = 1e-9 * max(1.0, options.t_end)
-
-    def rows(which: int) -> int:
-        return sum(len(c[0]) for c in buffers[which])
-
-    def pull(which: int) -> None:
-        try:
-            buffers[which].append(next(sources[which]))
-        except StopIteration:
-            done[which] = True
-
-    def last_time(which: int) -> float:
-        return float(buffers[which][-1][0][-1]) if buffers[which] else -math.inf
-
-    def take_until(which: int, t_last: float) -> tuple[np.ndarray, np.ndarray]:
-        """The rows of a coarse level up to t_last: (t, q)."""
-        while not done[which] and last_time(which) < t_last - tolerance:
-            pull(which)
-        count = 0
-        for chunk in buffers[which]:
-            inside = int(np.searchsorted(chunk[0], t_last + tolerance))
-            count += inside
-            if inside < len(chunk[0]):
-                break
-        if not count:
-            return np.zeros(0), np.zeros((0, 0))
-        t, q, _ = _take(buffers[which], count)
-        return t, q
-
-    def rows_of(t_fine: np.ndarray, t_coarse: np.ndarray) -> np.ndarray:
-        where = np.minimum(np.searchsorted(t_fine, t_coarse - tolerance), len(t_fine) - 1)
-        if np.any(np.abs(t_fine[where] - t_coarse) > tolerance):
-            raise RuntimeError("a coarse run of the accuracy controller is not on the output times of the pair")
-        return where
-
-    while True:
-        target = max(1, rows(LEVELS - 2), rows(LEVELS - 1))
-        for which in (LEVELS - 2, LEVELS - 1):
-            while not done[which] and rows(which) < target:
-                pull(which)
-        count = min(rows(LEVELS - 2), rows(LEVELS - 1))
-        if count == 0:
-            break
-        (t2, q2, v2), (t4, q4, v4) = (_take(buffers[k], count) for k in (LEVELS - 2, LEVELS - 1))
-        if np.any(np.abs(t2 - t4) > tolerance):
-            raise RuntimeError("the runs of the accuracy controller are not on common output times")
-        pair = (4.0 * q4 - q2) / 3.0
-        width = q2.shape[1] - extra
-        t_half, q_half = take_until(1, float(t4[-1]))  # the 2D run
-        t_quarter, q_quarter = take_until(0, float(t4[-1]))  # the 4D run
-        first = np.zeros(0)
-        first_quarter = np.zeros(0)
-        fitted = share = np.zeros(0)
-        if len(t_half):
-            where = rows_of(t4, t_half)
-            pair_half = (4.0 * q2[where, :width] - q_half[:, :width]) / 3.0
-            first = np.max(np.abs(pair_half - pair[where, :width]), axis=1)
-            if len(t_quarter):
-                inner = rows_of(t_half, t_quarter)
-                pair_quarter = (4.0 * q_half[inner, :width] - q_quarter[:, :width]) / 3.0
-                signed_first = pair_half[inner] - pair[where[inner], :width]
-                signed_second = pair_quarter - pair_half[inner]
-                first_quarter = first[inner]
-                if orders is None:
-                    fitted, share = first_quarter / (2.0**4 - 1.0), np.ones(len(first_quarter))
-                else:
-                    fitted, share = fitted_rows(signed_first, signed_second, orders)
-        counters["steps"] = sum(c.get("steps", 0.0) for c in level_counters)
-        yield (t4, pair, (4.0 * v4 - v2) / 3.0), t_half, first, first_quarter, fitted, share
-    counters.update(steps=sum(c.get("steps", 0.0) for c in level_counters),
-                    min_step=level_counters[-1].get("min_step", 0.0))
-
-
-def coarse_runs(model: Model, options: StepperOptions) -> tuple[StepperOptions, ...]:
-    """The options of the runs at 4D (= options.dt), 2D, D and D/2: refinements 1, 2, 4, 8 of one
-    plan on a :class:`.grid.ThinnedOutputGrid` of stride 4 (every output up to the end of the graded
-    layer, and with massless nodes the first KEEP_FIRST_ROWS, then every fourth one), the 2D run
-    also stopping at every other output, the two finer runs at every output. With
-    4D = 4 output_dt / m every D = output_dt / m is reachable, D = output_dt included."""
-    stride = 1 << (LEVELS - 2)
-    keep = KEEP_FIRST_ROWS if model.nodes else 0
-    return tuple(replace(options, refine=1 << k, thinned=stride, hand_on=max(1, stride >> k), keep_first=keep)
-                 for k in range(LEVELS))
-
-
-def base_step(dt: float, output_dt: float) -> float:
-    """The base step 4D the plan takes for dt: 4 output_dt / m, m = ceil(4 output_dt / dt)."""
-    return effective_step(dt, 4.0 * output_dt)
-
-
 def error_floor(t_end: float, step: float) -> float:
     """The error floor added to the estimate (docs/NUMERICS.md, "Accuracy on request", limits):
     ERROR_FLOOR, reached linearly in the steps of the run at D/2 up to FLOOR_STEPS of them."""
     return ERROR_FLOOR * min(1.0, 2.0 * t_end / step / FLOOR_STEPS)
 
 
-def predicted_error(times: np.ndarray, estimates: np.ndarray, span: float, t_end: float) -> float:
-    """The estimate at t_end from the rows up to ``span``: the largest so far, grown by the ratio of
-    the second half's largest to the first half's (an exponent of t clipped to GROWTH_RANGE)."""
-    if not len(estimates):
-        return 0.0
-    worst = float(np.max(estimates))
-    early = estimates[times <= 0.5 * span]
-    late = estimates[times > 0.5 * span]
-    if not len(early) or not len(late) or worst <= 0.0:
-        return worst
-    first, second = float(np.max(early)), float(np.max(late))
-    growth = 1.0 if first <= 0.0 else math.log(max(second, 1e-300) / first) / math.log(2.0)
-    growth = min(max(growth, GROWTH_RANGE[0]), GROWTH_RANGE[1])
-    return max(worst, second * (t_end / span) ** growth)
+@dataclass
+class Attempt:
+    """What one run of the four levels found: the estimate over its rows (``worst``, the largest,
+    non-finite rows counted as infinite), where it first passed the accuracy, and how it ended."""
+
+    estimate: PairEstimate
+    step: float  # D
+    worst: float = 0.0
+    kernel: float = 0.0  # the memory kernel's share of the estimate
+    floor: float = 0.0
+    first_bad: float | None = None
+    t_last: float = 0.0
+    outcome: str = "done"  # or "abandoned"
+    steps: float = 0.0
+    min_step: float = 0.0
+    held: list[Chunk] = field(default_factory=list)  # output rows not yet handed to the sink
+    probe: ProbeModel | None = None
 
 
-def predicted_step(dt: float, error: float, accuracy: float, estimate: PairEstimate, largest: float) -> float:
-    """The step whose error ``error`` scaled by the fitted error model is TARGET * accuracy (at
-    most 8 dt and ``largest``; :func:`.accuracy_estimate.step_scale`)."""
-    scale = step_scale(error, TARGET * accuracy, estimate.share, estimate.orders)
-    return min(dt * scale, 8.0 * dt, largest)
+def run_levels(model: Model, options: StepperOptions, step: int, probe_m: int, progress: Progress | None,
+               compiled: bool, sink: Sink | None, abandon: bool, recorded: dict[int, list[Chunk]],
+               probing: bool, reuse: bool = True) -> Attempt:
+    """One run of the four levels at D = output_dt / step (``sink`` None: the rows are held). At
+    D = B / 2^j, j = 1, 2, 3 (B = output_dt / probe_m) the levels are those of the probe's plan
+    and the probe's recorded ones are reused (``reuse`` False: run again, on the same plan); the
+    probe itself records its levels 2, 4, 8."""
+    accuracy = float(options.accuracy)
+    output_dt, t_end = options.output_dt, options.t_end
+    dyadic = dyadic_refinement(step, probe_m) if recorded or not reuse else None
+    if probing or dyadic is not None:  # the probe's plan, base step 4B
+        base_dt, first = 4.0 * output_dt / probe_m, dyadic or 1
+    else:
+        base_dt, first = 4.0 * output_dt / step, 1
+    replay = {r: recorded[r] for r in (first << k for k in range(LEVELS)) if r in recorded} if dyadic and reuse else None
+    record = {r: [] for r in PROBE_REFINES[1:]} if probing else None
+    attempt = Attempt(PairEstimate(model), output_dt / step)
+    attempt.floor = error_floor(t_end, attempt.step)
+    attempt.probe = ProbeModel(attempt.estimate) if probing else None
+    kernel_share = options.tolerance if model.creep else 0.0
+    base = replace(options, dt=base_dt, extrapolate="none", accuracy=None)
+    extra = extra_columns(model, base)
+    counters: dict = {}
+    amplitude = 0.0
+    for (t, q, v), tc, difference, first_quarter, fitted, share, terms in pair_chunks(
+            model, base, counters, progress, compiled, first_refine=first, replay=replay, record=record):
+        coordinates = q[:, : q.shape[1] - extra]
+        amplitude = max(amplitude, float(np.max(np.abs(coordinates))))
+        estimate = attempt.estimate
+        estimate.add(difference, first_quarter, fitted, share)
+        factor = estimate.factor()
+        # the memory kernel's error is common to the four runs, so not in their differences:
+        # added as tolerance (its relative accuracy) times the amplitude so far
+        attempt.kernel = kernel_share * amplitude
+        attempt.worst = factor * estimate.largest + attempt.kernel + attempt.floor
+        blown = not (np.all(np.isfinite(coordinates)) and np.all(np.isfinite(difference)))
+        if blown or not math.isfinite(attempt.worst):
+            attempt.worst = math.inf
+        row_estimate = factor * difference + attempt.kernel + attempt.floor
+        if attempt.first_bad is None and len(tc) and (blown or np.any(row_estimate > accuracy)):
+            bad = ~(row_estimate <= accuracy)
+            attempt.first_bad = float(tc[int(np.argmax(bad))]) if np.any(bad) else float(t[0])
+        if attempt.probe is not None:
+            attempt.probe.add(tc, difference, terms)
+        if sink is None:
+            attempt.held.append((t, q, v))
+        else:
+            sink(t, q, v)
+        attempt.t_last = float(t[-1])
+        # abandon as soon as the bound is certainly missed
+        if abandon and attempt.t_last < t_end and attempt.worst > accuracy:
+            attempt.outcome = "abandoned"
+            break
+    if record is not None:
+        recorded.clear()
+        recorded.update(record)
+    attempt.steps = counters.get("steps", 0.0)
+    attempt.min_step = counters.get("min_step", 0.0)
+    if DEBUG:
+        print(f"run D={attempt.step:.4g} (M={step}, base m={probe_m}, levels from {first}"
+              f"{', reused ' + str(sorted(replay)) if replay else ''}) {attempt.outcome} worst={attempt.worst:.3g}"
+              f" steps={attempt.steps:.0f}")
+    return attempt
+
+
+def production_step(probe: Attempt, probe_m: int, options: StepperOptions, accuracy: float) -> int:
+    """M of the first production step D1 = output_dt / M (:func:`.accuracy_probe.choose_production`):
+    the probe's error model predicts the estimate at D1, memory kernel and error floor included; it
+    is to be at most TARGET of the accuracy. Refused (exit 3) beyond the step budget."""
+    output_dt, t_end = options.output_dt, options.t_end
+    largest_m = max(probe_m + 1, int(MAX_STEPS * output_dt / (COST_UNITS * t_end)))
+    if not math.isfinite(probe.worst) or probe.probe is None:
+        return min(4 * probe_m, largest_m)  # nothing to fit: a step four times smaller
+
+    def predicted(m: int) -> float:
+        return probe.probe.step_error(probe_m / m) + probe.kernel + error_floor(t_end, output_dt / m)
+
+    m = choose_production(probe_m, lambda m: predicted(m) <= TARGET * accuracy, largest_m)
+    if DEBUG:
+        print(f"probe m={probe_m} estimate={probe.worst:.3g} -> M={m} predicted={predicted(m):.3g}")
+    if predicted(m) > TARGET * accuracy:
+        _check_budget(options, accuracy, output_dt / (2 * largest_m), " (the probe's error model finds none within it)")
+    return m
 
 
 def controlled_integrate(
@@ -253,130 +221,56 @@ def controlled_integrate(
     compiled: bool = True,
 ) -> dict[str, float]:
     """Integrate to ``options.accuracy`` (rad); returns counters with ``estimated_error``,
-    ``dt_used``, ``accuracy``, the steps of every run (pilot starts and repeats included),
-    ``pilot_steps`` (those of the restarted starts) and ``attempts``."""
+    ``dt_used``, ``accuracy``, the steps of every run (probe and repeats included), ``probe_steps``
+    and ``attempts`` (runs of the four levels)."""
     accuracy = float(options.accuracy)
     if options.layer_end is None:  # the same for every run and level: set up once, not per run
         options = replace(options, layer_end=default_layer_end(model, options.t_end))
-    kernel_share = options.tolerance if model.creep else 0.0
-    span = min(options.t_end, max(PILOT_FRACTION * options.t_end, 2.0 * options.output_dt))
-    # dt is the base step 4D of the four runs; D = dt/4 is the pair's coarse step (reported)
-    largest = 4.0 * options.output_dt
-    dt = base_step(4.0 * first_guess(model, options, options.dt_given), options.output_dt)
-    steps = pilot_steps = 0.0
-    pilots = retries = runs = 0
+    output_dt = options.output_dt
+    probe_m = steps_per_output(first_guess(model, options, options.dt_given), output_dt)
+    _check_budget(options, accuracy, output_dt / probe_m)
+    recorded: dict[int, list[Chunk]] = {}
+    probe = run_levels(model, options, probe_m, probe_m, progress, compiled, None, False, recorded, True)
+    steps, attempts = probe.steps, 1
+
+    def result(attempt: Attempt, m: int) -> dict[str, float]:
+        return {"steps": steps, "min_step": attempt.min_step, "estimated_error": attempt.worst,
+                "accuracy": accuracy, "dt_used": output_dt / m, "probe_steps": probe.steps,
+                "attempts": float(attempts)}
+
+    if probe.worst <= accuracy:  # the probe is the output
+        for chunk in probe.held:
+            sink(*chunk)
+        return result(probe, probe_m)
+    probe.held = []
+    m = production_step(probe, probe_m, options, accuracy)
+    retries = 0
     while True:
-        _check_budget(options, accuracy, 0.25 * dt)
-        piloting = pilots < PILOTS
-        counters: dict = {}
-        held: list = []  # rows of the pilot span, handed on once the step is kept
-        holding = True
-        check_at = span
-        times: list[np.ndarray] = []
-        estimates: list[np.ndarray] = []
-        estimate = PairEstimate(model)
-        kernel = 0.0
-        floor = error_floor(options.t_end, 0.25 * dt)
-        worst, first_bad, amplitude, outcome = 0.0, None, 0.0, "done"
-        seen = (0.0, 0.0)  # (t, worst) when the step was kept: the growth after it sets a retry's step
-        base = replace(options, dt=dt, extrapolate="none", accuracy=None)
-        extra = extra_columns(model, base)
-        # chunks small enough that the pilot span ends near a chunk's end
-        rows = max(16, math.ceil(span / options.output_dt / 4)) if piloting else 4096
-        for (t, q, v), tc, difference, first_quarter, fitted, share in pair_chunks(model, base, counters, progress,
-                                                                             compiled, rows):
-            amplitude = max(amplitude, float(np.max(np.abs(q[:, : q.shape[1] - extra]))))
-            estimate.add(difference, first_quarter, fitted, share)
-            factor = estimate.factor()
-            # the memory kernel's error is common to the four runs, so not in their differences:
-            # added as tolerance (its relative accuracy) times the amplitude so far
-            kernel = kernel_share * amplitude
-            worst = factor * estimate.largest + kernel + floor
-            row_estimate = factor * difference + kernel + floor
-            if len(row_estimate) and first_bad is None and np.any(row_estimate > accuracy):
-                first_bad = float(tc[int(np.argmax(row_estimate > accuracy))])
-            t_now = float(t[-1])
-            if holding:
-                held.append((t, q, v))
-            else:
-                sink(t, q, v)
-            if piloting:
-                times.append(tc)
-                estimates.append(difference)
-                if t_now < check_at - 1e-12 * options.t_end and t_now < options.t_end and worst <= accuracy:
-                    continue
-                if t_now < check_at - 1e-12 * options.t_end and t_now < options.t_end:
-                    # over the bound before the pilot span: at least that, grown like t^EARLY_GROWTH
-                    predicted = worst * (options.t_end / max(t_now, options.output_dt)) ** EARLY_GROWTH
-                else:
-                    predicted = factor * predicted_error(np.concatenate(times), np.concatenate(estimates), t_now,
-                                                         options.t_end) + kernel + floor
-                first_check = check_at == span
-                # a pilot's step falls at most PILOT_FALL times: the next pilot, on more of the span, goes on
-                proposal = base_step(max(predicted_step(dt, max(predicted - kernel - floor, 0.0),
-                                                        accuracy - (kernel + floor) / TARGET, estimate, largest),
-                                         dt / PILOT_FALL), options.output_dt)
-                if DEBUG:
-                    print(f"check dt={dt:.4g} t={t_now:.3g} predicted={predicted:.3g} share={estimate.share:.2f}"
-                          f" factor={factor:.3g} -> {proposal:.4g}")
-                # at a later look the prediction rests on more of the run: go on if it passes at all
-                fits = predicted <= (ACCEPT if first_check else 1.0) * accuracy
-                if fits and (proposal <= STEP_SLACK * dt or not first_check):
-                    piloting = False  # the step is kept: the pilot is the start of the run
-                    seen = (t_now, worst)
-                elif (predicted <= EXTEND * accuracy and worst <= EXTEND_WORST * accuracy and restart is not None
-                      and proposal < dt):
-                    # a near miss: run on and look again at twice the span (errors often saturate)
-                    check_at *= 2.0
-                    piloting = check_at < options.t_end
-                else:
-                    outcome = "pilot"
-                    pilots += 1
-                    dt = proposal
-                    break
-                if holding and (not piloting or check_at > span):
-                    for chunk in held:
-                        sink(*chunk)
-                    held, holding = [], False
-                continue
-            # abandon as soon as the bound is certainly missed
-            if restart is not None and retries < RETRIES and t_now < options.t_end and worst > accuracy:
-                outcome = "abandoned"
-                break
-        steps += counters.get("steps", 0.0)
-        runs += 1
-        if DEBUG:
-            print(f"run dt={dt:.4g} outcome={outcome} worst={worst:.3g} steps={counters.get('steps', 0.0):.0f}")
-        if outcome == "pilot":
-            pilot_steps += counters.get("steps", 0.0)
-            if not holding:
-                restart()
-            continue
-        if held:  # the whole run fitted in the pilot span
-            for chunk in held:
-                sink(*chunk)
-        if outcome == "done" and worst <= accuracy:
-            return {"steps": steps, "min_step": counters.get("min_step", 0.0), "estimated_error": worst,
-                    "accuracy": accuracy, "dt_used": 0.25 * dt, "pilot_steps": pilot_steps,
-                    "attempts": float(runs)}
+        _check_budget(options, accuracy, output_dt / m)
+        attempt = run_levels(model, options, m, probe_m, progress, compiled, sink,
+                             restart is not None and retries < RETRIES, recorded, False)
+        steps += attempt.steps
+        attempts += 1
+        if attempt.outcome == "done" and attempt.worst <= accuracy:
+            return result(attempt, m)
         if retries == RETRIES or restart is None:
             break
         restart()
         retries += 1
-        # the estimate so far grown to t_end as it grew since the step was kept (at least linearly)
-        projected = worst
-        if outcome == "abandoned":
-            growth = 1.0
-            if 0.0 < seen[0] < t_now and 0.0 < seen[1] < worst:
-                growth = max(1.0, math.log(worst / seen[1]) / math.log(t_now / seen[0]))
-            projected = worst * (options.t_end / max(float(t_now), span)) ** min(growth, RETRY_GROWTH_MAX)
-        dt = base_step(dt * min(1.0, predicted_step(1.0, max(projected - kernel - floor, 0.0),
-                                                    accuracy - (kernel + floor) / TARGET, estimate, 1.0)),
-                       options.output_dt)
-        pilots = PILOTS  # no more pilots: the step is now set from a full run
+        # the estimate so far carried to t_end as the probe's grew after that time, then the step
+        # that brings it to TARGET of the accuracy by the error model
+        projected = attempt.worst
+        if attempt.outcome == "abandoned" and probe.probe is not None:
+            projected *= probe.probe.growth_after(attempt.t_last)
+        scale = 0.25 if not math.isfinite(projected) else step_scale(
+            max(projected - attempt.kernel - attempt.floor, 0.0),
+            TARGET * accuracy - attempt.kernel - attempt.floor, attempt.estimate.share, attempt.estimate.orders)
+        m = max(m + 1, steps_per_output(output_dt / m * min(1.0, scale), output_dt))
+    first_bad = attempt.first_bad if attempt.first_bad is not None else attempt.t_last
     raise NumericalError(
         f"solve.accuracy = {accuracy:.3g} rad not reached: the estimated angle error exceeds it from t = "
-        f"{first_bad:.6g} s (max {worst:.3g} rad at dt = {0.25 * dt:.3g} s); ask for less accuracy or a shorter t_end"
+        f"{first_bad:.6g} s (max {attempt.worst:.3g} rad at dt = {output_dt / m:.3g} s); ask for less accuracy or a"
+        " shorter t_end"
     )
 
 

@@ -1,0 +1,182 @@
+"""The four levels of the accuracy controller and the pairs and differences formed from them
+(docs/NUMERICS.md, "Accuracy on request"; the scheme is docs/MODEL.md §3).
+
+A plan is a base step H on a :class:`.grid.ThinnedOutputGrid` of stride 4 (every output up to the
+end of the graded layer, and with massless nodes the first KEEP_FIRST_ROWS, then every fourth one);
+a level is that plan refined R times (every step bisected again and again, the layer cut equally in
+``s = (t/T0)^(1/r)``), handing on every ``max(1, 4/R)``-th output as well. A run at
+D = H / (4 R0) takes the levels R0, 2 R0, 4 R0, 8 R0 (steps 4D, 2D, D, D/2). The options of a
+level depend only on H and R, not on the role it plays in a run, so a level of one run (the
+probe's, R0 = 1) is bit for bit the level of the same R in another run on the same plan (a
+production run at R0 = 2, 4, 8): its recorded rows can be handed on instead of running it again.
+Each role takes the rows it needs: the 4D level those of the thinned grid, the 2D level every other
+output, the finer two every output.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import replace
+
+import numpy as np
+
+from ..model import Model
+from .accuracy_estimate import error_orders, fitted_rows, two_term_error
+from .grid import ThinnedOutputGrid
+from .timestep import Chunk, Progress, StepperOptions, _take, extra_columns, run_chunks
+
+LEVELS = 4  # runs at 4D, 2D, D, D/2
+STRIDE = 1 << (LEVELS - 2)  # the base plan lands on every fourth output after the graded layer
+KEEP_FIRST_ROWS = 8  # with massless nodes every level keeps the first outputs (their start transient)
+
+
+def level_options(model: Model, options: StepperOptions, refine: int) -> StepperOptions:
+    """The level of refinement ``refine`` of the plan of base step ``options.dt`` (module docstring)."""
+    keep = KEEP_FIRST_ROWS if model.nodes else 0
+    return replace(options, refine=refine, thinned=STRIDE, hand_on=max(1, STRIDE // refine), keep_first=keep)
+
+
+def coarse_runs(model: Model, options: StepperOptions, first_refine: int = 1) -> tuple[StepperOptions, ...]:
+    """The options of the runs at 4D, 2D, D and D/2: refinements ``first_refine`` (1, 2, 4, 8) of the
+    plan of base step ``options.dt``. With 4D = 4 output_dt / m every D = output_dt / m is
+    reachable, D = output_dt included."""
+    return tuple(level_options(model, options, first_refine << k) for k in range(LEVELS))
+
+
+def thinned_grid(model: Model, options: StepperOptions) -> ThinnedOutputGrid:
+    """The output grid of the plan (as :func:`.step_plan.plan_steps` builds it for a level)."""
+    layer_end = float(options.layer_end or 0.0)
+    layer_outputs = math.ceil(layer_end / options.output_dt) + 1 if model.creep and layer_end > 0 else 0
+    keep = KEEP_FIRST_ROWS if model.nodes else 0
+    return ThinnedOutputGrid(options.t_end, options.output_dt, max(layer_outputs, keep), stride=STRIDE)
+
+
+def role_rows(t: np.ndarray, grid: ThinnedOutputGrid, hand_on: int) -> np.ndarray:
+    """Which rows at times t a level handing on every ``hand_on``-th output has: the grid's own
+    and those of index a multiple of hand_on."""
+    index = np.rint(t / grid.output_dt).astype(np.int64)
+    index[t >= grid.t_end * (1 - 1e-12)] = grid.total - 1
+    return grid._kept(index) | (index % hand_on == 0)
+
+
+def pair_chunks(model: Model, options: StepperOptions, counters: dict, progress: Progress | None,
+                compiled: bool = True, chunk_rows: int = 4096, first_refine: int = 1,
+                replay: dict[int, list[Chunk]] | None = None, record: dict[int, list[Chunk]] | None = None,
+                ) -> Iterator[tuple]:
+    """Runs at 4D, 2D, D and D/2, the levels ``first_refine`` (1, 2, 4, 8) of the plan of base step
+    ``options.dt`` (:func:`coarse_runs`): yields per chunk ``((t, P, v_P), t_2, d_1, d_1', e, w,
+    terms)``: P the pair of D and D/2 on every output row; on the rows t_2 of the 2D run
+    ``d_1 = |P_2D - P|``, on the rows of the 4D run ``d_1'`` (d_1 there), the pair's error ``e``
+    fitted from ``P_2D - P`` and ``P_4D - P_2D`` and the share ``w`` of its first term
+    (:func:`.accuracy_estimate.fitted_rows`; largest over the coordinates), and ``terms`` the two
+    fitted terms (A, B) per row and coordinate (None without creep). ``P_2D = (4 q_D - q_2D)/3``,
+    ``P_4D = (4 q_2D - q_4D)/3``. A level whose refinement is a key of ``replay`` is not run: its
+    recorded chunks are handed on; the chunks of a level whose refinement is a key of ``record``
+    are appended there. ``counters['steps']`` stays current, so an abandoned run is counted."""
+    # the estimate is of the coordinates, not the energy or element columns after them
+    extra = extra_columns(model, options)
+    orders = error_orders(model, options.grading)
+    level_counters: list[dict] = [{} for _ in range(LEVELS)]
+    grid = thinned_grid(model, options)
+    refines = [first_refine << k for k in range(LEVELS)]
+    sources: list[Iterator[Chunk]] = []
+    for i, run_options in enumerate(coarse_runs(model, options, first_refine)):
+        if replay is not None and refines[i] in replay:
+            sources.append(iter(replay[refines[i]]))
+        else:
+            source = run_chunks(model, run_options, level_counters[i], progress if i == LEVELS - 1 else None,
+                                chunk_rows, compiled)
+            sources.append(_recorded(source, record[refines[i]]) if record is not None and refines[i] in record
+                           else source)
+    # the rows each role needs, where the level hands on more (a level of a finer run's plan)
+    role_hand_on = [STRIDE >> k if k < LEVELS - 2 else 1 for k in range(LEVELS)]
+    filtered = [max(1, STRIDE // refines[k]) != role_hand_on[k] for k in range(LEVELS)]
+    buffers: list[list] = [[] for _ in range(LEVELS)]
+    done = [False] * LEVELS
+    tolerance = 1e-9 * max(1.0, options.t_end)
+
+    def rows(which: int) -> int:
+        return sum(len(c[0]) for c in buffers[which])
+
+    def pull(which: int) -> None:
+        try:
+            chunk = next(sources[which])
+        except StopIteration:
+            done[which] = True
+            return
+        if filtered[which]:
+            keep = role_rows(chunk[0], grid, role_hand_on[which])
+            chunk = (chunk[0][keep], chunk[1][keep], chunk[2][keep])
+        if len(chunk[0]):
+            buffers[which].append(chunk)
+
+    def last_time(which: int) -> float:
+        return float(buffers[which][-1][0][-1]) if buffers[which] else -math.inf
+
+    def take_until(which: int, t_last: float) -> tuple[np.ndarray, np.ndarray]:
+        """The rows of a coarse level up to t_last: (t, q)."""
+        while not done[which] and last_time(which) < t_last - tolerance:
+            pull(which)
+        count = 0
+        for chunk in buffers[which]:
+            inside = int(np.searchsorted(chunk[0], t_last + tolerance))
+            count += inside
+            if inside < len(chunk[0]):
+                break
+        if not count:
+            return np.zeros(0), np.zeros((0, 0))
+        t, q, _ = _take(buffers[which], count)
+        return t, q
+
+    def rows_of(t_fine: np.ndarray, t_coarse: np.ndarray) -> np.ndarray:
+        where = np.minimum(np.searchsorted(t_fine, t_coarse - tolerance), len(t_fine) - 1)
+        if np.any(np.abs(t_fine[where] - t_coarse) > tolerance):
+            raise RuntimeError("a coarse run of the accuracy controller is not on the output times of the pair")
+        return where
+
+    while True:
+        target = max(1, rows(LEVELS - 2), rows(LEVELS - 1))
+        for which in (LEVELS - 2, LEVELS - 1):
+            while not done[which] and rows(which) < target:
+                pull(which)
+        count = min(rows(LEVELS - 2), rows(LEVELS - 1))
+        if count == 0:
+            break
+        (t2, q2, v2), (t4, q4, v4) = (_take(buffers[k], count) for k in (LEVELS - 2, LEVELS - 1))
+        if np.any(np.abs(t2 - t4) > tolerance):
+            raise RuntimeError("the runs of the accuracy controller are not on common output times")
+        pair = (4.0 * q4 - q2) / 3.0
+        width = q2.shape[1] - extra
+        t_half, q_half = take_until(1, float(t4[-1]))  # the 2D run
+        t_quarter, q_quarter = take_until(0, float(t4[-1]))  # the 4D run
+        first = np.zeros(0)
+        first_quarter = np.zeros(0)
+        fitted = share = np.zeros(0)
+        terms = None
+        if len(t_half):
+            where = rows_of(t4, t_half)
+            pair_half = (4.0 * q2[where, :width] - q_half[:, :width]) / 3.0
+            first = np.max(np.abs(pair_half - pair[where, :width]), axis=1)
+            if len(t_quarter):
+                inner = rows_of(t_half, t_quarter)
+                pair_quarter = (4.0 * q_half[inner, :width] - q_quarter[:, :width]) / 3.0
+                signed_first = pair_half[inner] - pair[where[inner], :width]
+                signed_second = pair_quarter - pair_half[inner]
+                first_quarter = first[inner]
+                if orders is None:
+                    fitted, share = first_quarter / (2.0**4 - 1.0), np.ones(len(first_quarter))
+                else:
+                    fitted, share = fitted_rows(signed_first, signed_second, orders)
+                    terms = two_term_error(signed_first, signed_second, orders)
+        counters["steps"] = sum(c.get("steps", 0.0) for c in level_counters)
+        yield (t4, pair, (4.0 * v4 - v2) / 3.0), t_half, first, first_quarter, fitted, share, terms
+    counters.update(steps=sum(c.get("steps", 0.0) for c in level_counters),
+                    min_step=level_counters[-1].get("min_step", 0.0))
+
+
+def _recorded(source: Iterator[Chunk], into: list[Chunk]) -> Iterator[Chunk]:
+    """The chunks of ``source``, each also appended to ``into``."""
+    for chunk in source:
+        into.append(chunk)
+        yield chunk

@@ -1,0 +1,148 @@
+"""The probe of the accuracy controller: the error model fitted on every row of a whole-span run,
+the estimate it predicts at any step, and the production step it chooses (docs/NUMERICS.md,
+"Accuracy on request"; the scheme is docs/MODEL.md §3).
+
+The probe's four levels at 4B, 2B, B, B/2 give on every row of the 4B level the two terms of the
+pair's error, ``A`` and ``B`` per coordinate (:func:`.accuracy_estimate.two_term_error`). At a step
+``s B`` the fitted error of a row is ``|A s^p1 + B s^p2|`` and its first difference
+``u_1 = A (2^p1 - 1) s^p1 + B (2^p2 - 1) s^p2``; the estimate a run at ``s B`` would report is then
+predicted from their largest values over the whole span, as :class:`.accuracy_estimate.PairEstimate`
+forms it: no extrapolation in time. Only a few (A, B) per chunk are kept: those largest at one of
+the scales of SCALES (every quarter octave from 1 down to 1/4096), so memory does not grow with the
+rows and the largest value is exact at those scales.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from .accuracy_estimate import MARGIN, SMOOTH_MARGIN, SMOOTH_ORDER, PairEstimate
+
+SCALES = 2.0 ** (-np.arange(0.0, 12.001, 0.25))  # s = step / probe step at which the largest rows are kept
+LEVELS = 4  # runs at 4D, 2D, D, D/2
+PROBE_REFINES = (1, 2, 4, 8)  # the probe's levels, refinements of its base plan 4B
+
+
+class ProbeModel:
+    """The error model of a whole-span probe at B (module docstring): the rows that are largest at
+    some scale, and the largest ``|u_1|`` over the rows of the 2B and 4B levels."""
+
+    def __init__(self, estimate: PairEstimate) -> None:
+        self.estimate = estimate
+        self.orders = estimate.orders
+        self.terms_a = np.zeros(0)
+        self.terms_b = np.zeros(0)
+        self.profile_t: list[np.ndarray] = []  # rows of the 2B level and their |u_1|: the growth in time
+        self.profile_u: list[np.ndarray] = []
+
+    def add(self, t_half: np.ndarray, first: np.ndarray, terms: tuple[np.ndarray, np.ndarray] | None) -> None:
+        """A chunk: |u_1| on the 2B rows, the signed terms (A, B) per coordinate on the 4B rows."""
+        if len(first):
+            self.profile_t.append(np.asarray(t_half, dtype=float))
+            self.profile_u.append(np.asarray(first, dtype=float))
+        if self.orders is None or terms is None or not np.size(terms[0]):
+            return
+        a = np.concatenate([self.terms_a, np.ravel(terms[0])])
+        b = np.concatenate([self.terms_b, np.ravel(terms[1])])
+        keep: set[int] = set()
+        if len(a) * len(SCALES) <= 1 << 22:
+            scales = SCALES[:, None]
+            keep.update(np.argmax(self._fitted(a, b, scales), axis=1).tolist())
+            keep.update(np.argmax(self._first(a, b, scales), axis=1).tolist())
+        else:
+            for s in SCALES:  # large chunks: one scale at a time
+                keep.add(int(np.argmax(self._fitted(a, b, s))))
+                keep.add(int(np.argmax(self._first(a, b, s))))
+        index = np.array(sorted(keep), dtype=int)
+        self.terms_a, self.terms_b = a[index], b[index]
+
+    def _fitted(self, a: np.ndarray, b: np.ndarray, s) -> np.ndarray:
+        p1, p2 = self.orders
+        return np.abs(a * s**p1 + b * s**p2)
+
+    def _first(self, a: np.ndarray, b: np.ndarray, s) -> np.ndarray:
+        p1, p2 = self.orders
+        return np.abs(a * (2.0**p1 - 1.0) * s**p1 + b * (2.0**p2 - 1.0) * s**p2)
+
+    def step_error(self, scale: float) -> float:
+        """The step part of the estimate a run at ``scale`` times the probe's step would report:
+        MARGIN kappa(s) max|u_1(s)| over the 2D rows (the 4D rows' value times the ratio the probe
+        measured between the two), kappa(s) the fitted error over |u_1| held to the factor's bounds."""
+        estimate = self.estimate
+        if self.orders is None:
+            return SMOOTH_MARGIN * estimate.lower * estimate.largest * scale**SMOOTH_ORDER
+        if not len(self.terms_a) or estimate.largest_quarter <= 0.0:
+            return estimate.factor() * estimate.largest * scale ** self.orders[0]
+        fitted = float(np.max(self._fitted(self.terms_a, self.terms_b, scale)))
+        first = float(np.max(self._first(self.terms_a, self.terms_b, scale)))
+        if first <= 0.0:
+            return 0.0
+        kappa = min(max(fitted / first, estimate.lower), estimate.upper)
+        return MARGIN * kappa * first * max(1.0, estimate.largest / estimate.largest_quarter)
+
+    def growth_after(self, t: float) -> float:
+        """How much the probe's largest |u_1| grew from the rows up to t to the whole span (>= 1):
+        carries a production run's estimate at t to t_end without extrapolating in time."""
+        if not self.profile_t:
+            return 1.0
+        times, values = np.concatenate(self.profile_t), np.concatenate(self.profile_u)
+        total = float(np.max(values))
+        early = values[times <= t]
+        if not len(early) or float(np.max(early)) <= 0.0:
+            return 1.0
+        return max(1.0, total / float(np.max(early)))
+
+
+def production_cost(steps_per_output: int, probe_steps_per_output: int) -> float:
+    """The production run's cost in runs at the probe's step B (units of t_end/B), the probe's own
+    levels that it reuses counted as free: at D1 = B/2^j (j = 1, 2, 3) the levels of refinement
+    2^j (1, 2, 4, 8) of the probe's base plan 4B include j fewer than three of the probe's
+    (2, 4, 8); at any other D1 nothing is reused, 3.75 B/D1."""
+    ratio = steps_per_output / probe_steps_per_output
+    dyadic = dyadic_refinement(steps_per_output, probe_steps_per_output)
+    if dyadic is None:
+        return 3.75 * ratio
+    return sum(r / 4.0 for r in (dyadic * k for k in PROBE_REFINES) if r not in PROBE_REFINES[1:])
+
+
+def dyadic_refinement(steps_per_output: int, probe_steps_per_output: int) -> int | None:
+    """2^j when the production's D1 = output_dt / M is the probe's B = output_dt / m0 over 2^j,
+    j = 1, 2, 3 (then it reuses the probe's levels), else None."""
+    if steps_per_output % probe_steps_per_output:
+        return None
+    j = steps_per_output // probe_steps_per_output
+    return j if j in (2, 4, 8) else None
+
+
+def choose_production(probe_m: int, passes: Callable[[int], bool], largest_m: int) -> int:
+    """M of the production step D1 = output_dt / M: among the M > probe_m predicted to pass (the
+    smallest one, found by doubling then bisection, and the smallest dyadic refinement of the
+    probe's step at or above it) the cheapest by :func:`production_cost`; largest_m if none up to it."""
+    low, m = probe_m, probe_m + 1
+    while not passes(m):
+        if m >= largest_m:
+            return largest_m
+        low, m = m, min(largest_m, max(m + 1, 2 * m - probe_m))
+    high = m
+    while high - low > 1:
+        middle = (low + high) // 2
+        if passes(middle):
+            high = middle
+        else:
+            low = middle
+    best = high
+    for j in (2, 4, 8):
+        dyadic = probe_m * j
+        if dyadic >= high:
+            if production_cost(dyadic, probe_m) <= production_cost(best, probe_m):
+                best = dyadic
+            break
+    return best
+
+
+def finite(value: float) -> float:
+    """A non-finite estimate (a blown-up run) counts as infinitely large."""
+    return value if math.isfinite(value) else math.inf
