@@ -36,12 +36,7 @@ from .accuracy_estimate import (  # noqa: F401  (leading_order, error_orders re-
     step_scale,
 )
 from .accuracy_levels import KEEP_FIRST_ROWS, LEVELS, coarse_runs, pair_chunks  # noqa: F401  (re-exported)
-from .accuracy_probe import (
-    PROBE_REFINES,
-    ProbeModel,
-    choose_production,
-    dyadic_refinement,
-)
+from .accuracy_probe import ProbeModel, choose_route, dyadic_refinement
 from .timestep import (
     Chunk,
     Progress,
@@ -60,6 +55,7 @@ ERROR_FLOOR = 4e-11  # rad: an error the differences do not see, past FLOOR_STEP
 FLOOR_STEPS = 1e5  # (measured 1e-11 .. 4e-11 rad on creep and hereditary references; grows up to it)
 MAX_STEPS = 5e7  # a production run needing more steps than this is refused (exit 3), not attempted
 COST_UNITS = 3.75  # runs at D, D/2, 2D and 4D: 1 + 2 + 1/2 + 1/4 runs at D
+TRUST = 4.0  # a rung's error model predicts steps down to D_k / TRUST (its pairs span 4D_k .. D_k)
 DEBUG = False
 
 
@@ -129,30 +125,34 @@ class Attempt:
 
 def run_levels(model: Model, options: StepperOptions, step: int, probe_m: int, progress: Progress | None,
                compiled: bool, sink: Sink | None, abandon: bool, recorded: dict[int, list[Chunk]],
-               probing: bool, reuse: bool = True) -> Attempt:
+               rung: bool, reuse: bool = True) -> Attempt:
     """One run of the four levels at D = output_dt / step (``sink`` None: the rows are held). At
-    D = B / 2^j, j = 1, 2, 3 (B = output_dt / probe_m) the levels are those of the probe's plan
-    and the probe's recorded ones are reused (``reuse`` False: run again, on the same plan); the
-    probe itself records its levels 2, 4, 8."""
+    D = B / 2^j (B = output_dt / probe_m) the levels are those of refinement 2^j (1, 2, 4, 8) of
+    the probe's plan, and those in ``recorded`` are handed on instead of run again (``reuse``
+    False: run again, on the same plan); at any other D the plan is that of D itself. A rung of
+    the ladder (``rung``) also fits the error model on every row (:class:`.accuracy_probe.ProbeModel`)
+    and leaves its three finer levels in ``recorded`` for the next rung."""
     accuracy = float(options.accuracy)
     output_dt, t_end = options.output_dt, options.t_end
-    dyadic = dyadic_refinement(step, probe_m) if recorded or not reuse else None
-    if probing or dyadic is not None:  # the probe's plan, base step 4B
-        base_dt, first = 4.0 * output_dt / probe_m, dyadic or 1
+    first = dyadic_refinement(step, probe_m)
+    if first is not None:  # the probe's plan, base step 4B
+        base_dt = 4.0 * output_dt / probe_m
     else:
         base_dt, first = 4.0 * output_dt / step, 1
-    replay = {r: recorded[r] for r in (first << k for k in range(LEVELS)) if r in recorded} if dyadic and reuse else None
-    record = {r: [] for r in PROBE_REFINES[1:]} if probing else None
+        recorded = {}
+    levels = [first << k for k in range(LEVELS)]
+    replay = {r: recorded[r] for r in levels if r in recorded} if reuse else {}
+    record = {r: [] for r in levels[1:] if r not in replay} if rung else None
     attempt = Attempt(PairEstimate(model), output_dt / step)
     attempt.floor = error_floor(t_end, attempt.step)
-    attempt.probe = ProbeModel(attempt.estimate) if probing else None
+    attempt.probe = ProbeModel(attempt.estimate) if rung else None
     kernel_share = options.tolerance if model.creep else 0.0
     base = replace(options, dt=base_dt, extrapolate="none", accuracy=None)
     extra = extra_columns(model, base)
     counters: dict = {}
     amplitude = 0.0
     for (t, q, v), tc, difference, first_quarter, fitted, share, terms in pair_chunks(
-            model, base, counters, progress, compiled, first_refine=first, replay=replay, record=record):
+            model, base, counters, progress, compiled, first_refine=first, replay=replay or None, record=record):
         coordinates = q[:, : q.shape[1] - extra]
         amplitude = max(amplitude, float(np.max(np.abs(coordinates))))
         estimate = attempt.estimate
@@ -180,9 +180,10 @@ def run_levels(model: Model, options: StepperOptions, step: int, probe_m: int, p
         if abandon and attempt.t_last < t_end and attempt.worst > accuracy:
             attempt.outcome = "abandoned"
             break
-    if record is not None:
+    if record is not None:  # the next rung reuses this one's three finer levels
+        kept = {**{r: replay[r] for r in levels[1:] if r in replay}, **record}
         recorded.clear()
-        recorded.update(record)
+        recorded.update(kept)
     attempt.steps = counters.get("steps", 0.0)
     attempt.min_step = counters.get("min_step", 0.0)
     if DEBUG:
@@ -192,24 +193,29 @@ def run_levels(model: Model, options: StepperOptions, step: int, probe_m: int, p
     return attempt
 
 
-def production_step(probe: Attempt, probe_m: int, options: StepperOptions, accuracy: float) -> int:
-    """M of the first production step D1 = output_dt / M (:func:`.accuracy_probe.choose_production`):
-    the probe's error model predicts the estimate at D1, memory kernel and error floor included; it
-    is to be at most TARGET of the accuracy. Refused (exit 3) beyond the step budget."""
+def next_route(rung: Attempt, rung_m: int, options: StepperOptions, accuracy: float) -> tuple[int, bool]:
+    """From a rung at D_k = output_dt / rung_m that missed the accuracy: (M, climb). Its error
+    model predicts the estimate at D = output_dt / M, memory kernel and error floor included, and M
+    is the smallest predicted to reach TARGET of the accuracy. Beyond TRUST in step from D_k, or
+    when the climb to a dyadic refinement at or below D costs less than one run at D
+    (:func:`.accuracy_probe.choose_route`), the ladder climbs one rung; else one run at M follows.
+    Refused (exit 3) beyond the step budget."""
     output_dt, t_end = options.output_dt, options.t_end
-    largest_m = max(probe_m + 1, int(MAX_STEPS * output_dt / (COST_UNITS * t_end)))
-    if not math.isfinite(probe.worst) or probe.probe is None:
-        return min(4 * probe_m, largest_m)  # nothing to fit: a step four times smaller
+    largest_m = max(rung_m + 1, int(MAX_STEPS * output_dt / (COST_UNITS * t_end)))
+    if not math.isfinite(rung.worst) or rung.probe is None:
+        return 2 * rung_m, True  # nothing to fit: one rung finer
 
     def predicted(m: int) -> float:
-        return probe.probe.step_error(probe_m / m) + probe.kernel + error_floor(t_end, output_dt / m)
+        return rung.probe.step_error(rung_m / m) + rung.kernel + error_floor(t_end, output_dt / m)
 
-    m = choose_production(probe_m, lambda m: predicted(m) <= TARGET * accuracy, largest_m)
+    m, rungs = choose_route(rung_m, lambda m: predicted(m) <= TARGET * accuracy, largest_m)
     if DEBUG:
-        print(f"probe m={probe_m} estimate={probe.worst:.3g} -> M={m} predicted={predicted(m):.3g}")
+        print(f"rung m={rung_m} estimate={rung.worst:.3g} -> M={m} predicted={predicted(m):.3g} rungs={rungs}")
     if predicted(m) > TARGET * accuracy:
-        _check_budget(options, accuracy, output_dt / (2 * largest_m), " (the probe's error model finds none within it)")
-    return m
+        _check_budget(options, accuracy, output_dt / (2 * largest_m), " (the error model finds none within it)")
+    if rungs or m > TRUST * rung_m:
+        return 2 * rung_m, True
+    return m, False
 
 
 def controlled_integrate(
@@ -221,29 +227,30 @@ def controlled_integrate(
     compiled: bool = True,
 ) -> dict[str, float]:
     """Integrate to ``options.accuracy`` (rad); returns counters with ``estimated_error``,
-    ``dt_used``, ``accuracy``, the steps of every run (probe and repeats included), ``probe_steps``
-    and ``attempts`` (runs of the four levels)."""
+    ``dt_used``, ``accuracy``, the steps of every run (rungs and repeats included),
+    ``probe_steps`` (those of the rungs that missed the accuracy) and ``attempts`` (runs of the
+    four levels)."""
     accuracy = float(options.accuracy)
     if options.layer_end is None:  # the same for every run and level: set up once, not per run
         options = replace(options, layer_end=default_layer_end(model, options.t_end))
     output_dt = options.output_dt
     probe_m = steps_per_output(first_guess(model, options, options.dt_given), output_dt)
-    _check_budget(options, accuracy, output_dt / probe_m)
     recorded: dict[int, list[Chunk]] = {}
-    probe = run_levels(model, options, probe_m, probe_m, progress, compiled, None, False, recorded, True)
-    steps, attempts = probe.steps, 1
-
-    def result(attempt: Attempt, m: int) -> dict[str, float]:
-        return {"steps": steps, "min_step": attempt.min_step, "estimated_error": attempt.worst,
-                "accuracy": accuracy, "dt_used": output_dt / m, "probe_steps": probe.steps,
-                "attempts": float(attempts)}
-
-    if probe.worst <= accuracy:  # the probe is the output
-        for chunk in probe.held:
-            sink(*chunk)
-        return result(probe, probe_m)
-    probe.held = []
-    m = production_step(probe, probe_m, options, accuracy)
+    steps = probe_steps = 0.0
+    attempts = 0
+    m, climb = probe_m, True
+    while climb:  # the ladder: the probe at B, then rungs at B/2, B/4, ... each reusing three levels
+        _check_budget(options, accuracy, output_dt / m)
+        rung = run_levels(model, options, m, probe_m, progress, compiled, None, False, recorded, True)
+        steps += rung.steps
+        attempts += 1
+        if rung.worst <= accuracy:  # the rung is the output
+            for chunk in rung.held:
+                sink(*chunk)
+            return _counters(rung, steps, probe_steps, attempts, accuracy, output_dt / m)
+        probe_steps += rung.steps
+        rung.held = []
+        m, climb = next_route(rung, m, options, accuracy)
     retries = 0
     while True:
         _check_budget(options, accuracy, output_dt / m)
@@ -252,16 +259,16 @@ def controlled_integrate(
         steps += attempt.steps
         attempts += 1
         if attempt.outcome == "done" and attempt.worst <= accuracy:
-            return result(attempt, m)
+            return _counters(attempt, steps, probe_steps, attempts, accuracy, output_dt / m)
         if retries == RETRIES or restart is None:
             break
         restart()
         retries += 1
-        # the estimate so far carried to t_end as the probe's grew after that time, then the step
-        # that brings it to TARGET of the accuracy by the error model
+        # the estimate so far carried to t_end as the last rung's grew after that time, then the
+        # step that brings it to TARGET of the accuracy by the error model
         projected = attempt.worst
-        if attempt.outcome == "abandoned" and probe.probe is not None:
-            projected *= probe.probe.growth_after(attempt.t_last)
+        if attempt.outcome == "abandoned" and rung.probe is not None:
+            projected *= rung.probe.growth_after(attempt.t_last)
         scale = 0.25 if not math.isfinite(projected) else step_scale(
             max(projected - attempt.kernel - attempt.floor, 0.0),
             TARGET * accuracy - attempt.kernel - attempt.floor, attempt.estimate.share, attempt.estimate.orders)
@@ -272,6 +279,12 @@ def controlled_integrate(
         f"{first_bad:.6g} s (max {attempt.worst:.3g} rad at dt = {output_dt / m:.3g} s); ask for less accuracy or a"
         " shorter t_end"
     )
+
+
+def _counters(attempt: Attempt, steps: float, probe_steps: float, attempts: int, accuracy: float,
+              step: float) -> dict[str, float]:
+    return {"steps": steps, "min_step": attempt.min_step, "estimated_error": attempt.worst, "accuracy": accuracy,
+            "dt_used": step, "probe_steps": probe_steps, "attempts": float(attempts)}
 
 
 # ---- fixed dt: a-priori estimate and warning --------------------------------------------------

@@ -22,8 +22,6 @@ import numpy as np
 from .accuracy_estimate import MARGIN, SMOOTH_MARGIN, SMOOTH_ORDER, PairEstimate
 
 SCALES = 2.0 ** (-np.arange(0.0, 12.001, 0.25))  # s = step / probe step at which the largest rows are kept
-LEVELS = 4  # runs at 4D, 2D, D, D/2
-PROBE_REFINES = (1, 2, 4, 8)  # the probe's levels, refinements of its base plan 4B
 
 
 class ProbeModel:
@@ -96,36 +94,34 @@ class ProbeModel:
         return max(1.0, total / float(np.max(early)))
 
 
-def production_cost(steps_per_output: int, probe_steps_per_output: int) -> float:
-    """The production run's cost in runs at the probe's step B (units of t_end/B), the probe's own
-    levels that it reuses counted as free: at D1 = B/2^j (j = 1, 2, 3) the levels of refinement
-    2^j (1, 2, 4, 8) of the probe's base plan 4B include j fewer than three of the probe's
-    (2, 4, 8); at any other D1 nothing is reused, 3.75 B/D1."""
-    ratio = steps_per_output / probe_steps_per_output
-    dyadic = dyadic_refinement(steps_per_output, probe_steps_per_output)
-    if dyadic is None:
-        return 3.75 * ratio
-    return sum(r / 4.0 for r in (dyadic * k for k in PROBE_REFINES) if r not in PROBE_REFINES[1:])
-
-
 def dyadic_refinement(steps_per_output: int, probe_steps_per_output: int) -> int | None:
-    """2^j when the production's D1 = output_dt / M is the probe's B = output_dt / m0 over 2^j,
-    j = 1, 2, 3 (then it reuses the probe's levels), else None."""
+    """2^j when D = output_dt / M is the probe's B = output_dt / m0 over 2^j (j >= 0), else None."""
     if steps_per_output % probe_steps_per_output:
         return None
-    j = steps_per_output // probe_steps_per_output
-    return j if j in (2, 4, 8) else None
+    ratio = steps_per_output // probe_steps_per_output
+    return ratio if ratio & (ratio - 1) == 0 else None
 
 
-def choose_production(probe_m: int, passes: Callable[[int], bool], largest_m: int) -> int:
-    """M of the production step D1 = output_dt / M: among the M > probe_m predicted to pass (the
-    smallest one, found by doubling then bisection, and the smallest dyadic refinement of the
-    probe's step at or above it) the cheapest by :func:`production_cost`; largest_m if none up to it."""
-    low, m = probe_m, probe_m + 1
+def fresh_cost(steps_per_output: int, rung_steps_per_output: int) -> float:
+    """A run at D = output_dt / M that reuses nothing, in units of the level the next rung of the
+    ladder adds to the current one at D_k = output_dt / M_k (a run at D_k / 4): 3.75 D_k / D / 4."""
+    return 0.9375 * steps_per_output / rung_steps_per_output
+
+
+def climb_cost(rungs: int) -> float:
+    """``rungs`` more rungs of the ladder in the same units: each adds one level, twice the last."""
+    return float(2**rungs - 1)
+
+
+def choose_route(rung_m: int, passes: Callable[[int], bool], largest_m: int) -> tuple[int, int]:
+    """(M, rungs) from the rung at D_k = output_dt / rung_m: M the smallest step count predicted to
+    pass (doubling, then bisection; largest_m when none up to it), rungs the climbs to the first
+    dyadic refinement of D_k at or below output_dt / M, 0 when one run at M costs less."""
+    low, m = rung_m, rung_m + 1
     while not passes(m):
         if m >= largest_m:
-            return largest_m
-        low, m = m, min(largest_m, max(m + 1, 2 * m - probe_m))
+            return largest_m, 0
+        low, m = m, min(largest_m, max(m + 1, 2 * m - rung_m))
     high = m
     while high - low > 1:
         middle = (low + high) // 2
@@ -133,14 +129,8 @@ def choose_production(probe_m: int, passes: Callable[[int], bool], largest_m: in
             high = middle
         else:
             low = middle
-    best = high
-    for j in (2, 4, 8):
-        dyadic = probe_m * j
-        if dyadic >= high:
-            if production_cost(dyadic, probe_m) <= production_cost(best, probe_m):
-                best = dyadic
-            break
-    return best
+    rungs = max(1, math.ceil(math.log2(high / rung_m) - 1e-12))
+    return high, (rungs if climb_cost(rungs) <= fresh_cost(high, rung_m) else 0)
 
 
 def finite(value: float) -> float:
