@@ -219,3 +219,77 @@ def test_thinned_plans_are_nested_and_hand_on_every_output(base: float, t_end: f
     if layer_end:  # the first step of each level is that of a graded layer of its own step
         first = [points[r][0] for r in (1, 2, 4, 8)]
         assert np.allclose(np.diff(np.log(first)) / np.log(0.5), grading, rtol=1e-9)
+
+
+def _levels_run(text: str, steps_per_output: int, probe_m: int, recorded: dict, reuse: bool):
+    """One run of the controller's four levels at D = output_dt / steps_per_output on the probe's
+    plan (B = output_dt / probe_m), rows held: (t, q, v), the estimate and the steps run."""
+    loaded = parse_config_text(text, "<t>")
+    model = build_model(loaded.config)
+    options = api.stepper_options(api.Run(loaded, model))
+    options = dataclasses.replace(options, layer_end=acc_module.default_layer_end(model, options.t_end),
+                                  accuracy=1e-8)
+    attempt = acc_module.run_levels(model, options, steps_per_output, probe_m, None, True, None, False,
+                                    recorded, True, reuse=reuse)
+    rows = tuple(np.concatenate([c[k] for c in attempt.held]) for k in range(3))
+    return rows, attempt.worst, attempt.steps
+
+
+def _pair_fields(text: str, refinement: int, recorded: dict | None) -> list[np.ndarray]:
+    """Every array :func:`accuracy.pair_chunks` yields, concatenated: at D = output_dt/refinement on
+    the probe's plan (B = output_dt) handing on the ``recorded`` levels, or (None) on D's own plan."""
+    loaded = parse_config_text(text, "<t>")
+    model = build_model(loaded.config)
+    options = dataclasses.replace(api.stepper_options(api.Run(loaded, model)), extrapolate="none", layer_end=0.0)
+    output_dt = options.output_dt
+    if recorded is None:
+        chunks = list(acc_module.pair_chunks(model, dataclasses.replace(options, dt=4 * output_dt / refinement), {},
+                                             None))
+    else:
+        chunks = list(acc_module.pair_chunks(model, dataclasses.replace(options, dt=4 * output_dt), {}, None,
+                                             first_refine=refinement, replay=recorded))
+    fields = [np.concatenate([c[0][k] for c in chunks]) for k in range(3)]
+    return fields + [np.concatenate([c[k] for c in chunks]) for k in range(1, 6)]
+
+
+def _configs():
+    from accuracy_cases import thermo_case
+
+    thermo, _, _ = thermo_case("TH2_main")
+    return [case_config(load_case("B_3"), dt=0.025, t_end=6.0, tolerance=1e-10),  # RL creep: graded layers
+            case_config(load_case("D_1"), dt=0.025, t_end=6.0),  # no creep, propagator
+            thermo(dt=0.025).replace("t_end = ", "t_end = 6.0 # ")]  # time-varying coefficients
+
+
+@pytest.mark.parametrize("which", [0, 1, 2])
+@pytest.mark.parametrize("refinement", [2, 4, 8])
+def test_reused_levels_give_the_output_of_a_fresh_run_to_the_last_bit(which: int, refinement: int) -> None:
+    """A rung at D = B/2, B/4, B/8 that hands on three, two, one of the probe's recorded levels
+    gives, bit for bit, the rows and estimate of the same run computing all four levels anew; and
+    it runs only the levels it does not reuse (docs/NUMERICS.md, "Accuracy on request"). Without
+    creep it is also, bit for bit, the run on D's own plan (base step 4D), each coarse level taking
+    only the rows of its role (with time-varying coefficients the differences to 1e-16); with creep that plan's graded layer has ceil(r T0 / 4D) spans where
+    the probe's plan has 2^j ceil(r T0 / 4B), so the two differ (by 4 % of the error on B_3)."""
+    text = _configs()[which]
+    recorded: dict = {}
+    _levels_run(text, 1, 1, recorded, True)  # the probe at B = output_dt: records levels 2, 4, 8
+    assert sorted(recorded) == [2, 4, 8]
+    reused, reused_worst, reused_steps = _levels_run(text, refinement, 1, dict(recorded), True)
+    fresh, fresh_worst, fresh_steps = _levels_run(text, refinement, 1, {}, False)
+    for a, b in zip(reused, fresh):
+        assert a.shape == b.shape and np.array_equal(a, b)
+    assert reused_worst == fresh_worst
+    if which:  # no graded layer: the plan of D itself is the same computation, row sets included
+        own, own_worst, _ = _levels_run(text, refinement, refinement, {}, True)
+        for a, b in zip(reused, own):
+            assert a.shape == b.shape and np.array_equal(a, b)
+        assert reused_worst == own_worst
+        for k, (a, b) in enumerate(zip(_pair_fields(text, refinement, recorded), _pair_fields(text, refinement, None))):
+            # with time-varying coefficients a coarse level's extra stops (the probe's plan hands on
+            # more outputs there) move step times by an ulp: its differences agree to 1e-16
+            exact = which == 1 or k < 4
+            assert a.shape == b.shape and (np.array_equal(a, b) if exact else np.allclose(a, b, rtol=0, atol=1e-16))
+    shared = {2: 3, 4: 2, 8: 1}[refinement]
+    assert reused_steps < fresh_steps
+    # the levels run are the finest 4 - shared of 8: their steps are 2^k times those of the coarsest
+    assert reused_steps == pytest.approx(fresh_steps * sum(2**k for k in range(shared, 4)) / 15, rel=0.02)

@@ -55,7 +55,7 @@ ERROR_FLOOR = 4e-11  # rad: an error the differences do not see, past FLOOR_STEP
 FLOOR_STEPS = 1e5  # (measured 1e-11 .. 4e-11 rad on creep and hereditary references; grows up to it)
 MAX_STEPS = 5e7  # a production run needing more steps than this is refused (exit 3), not attempted
 COST_UNITS = 3.75  # runs at D, D/2, 2D and 4D: 1 + 2 + 1/2 + 1/4 runs at D
-TRUST = 4.0  # a rung's error model predicts steps down to D_k / TRUST (its pairs span 4D_k .. D_k)
+TRUST = 16.0  # a rung's error model is trusted for steps down to D_k / TRUST; beyond, the ladder climbs
 DEBUG = False
 
 
