@@ -6,7 +6,7 @@ true error, estimate and cost against the cheapest fixed dt that meets the same 
     python benchmarks/accuracy.py --only D_1,B_2  # these cases
 
 For each case and accuracy 1e-6, 1e-8, 1e-10: the controlled run's step D, its steps (all runs:
-pilot starts and repeats included), estimate, true error (against tests/data/reference, or for the
+probe, rungs and repeats included), estimate, true error (against tests/data/reference, or for the
 large-swing nonlinear double pendulum over 4 s against a Richardson run at dt = 1e-5) and wall
 time; then the cheapest fixed dt meeting the bound, found by bisection over the steps per output
 interval m (dt = output_dt/m, the grids a fixed dt can take) for the Richardson pair and for the

@@ -69,6 +69,7 @@ def test_double_pendulum_against_a_fine_run() -> None:
 def test_unreachable_accuracy_exits_3_naming_the_time(monkeypatch) -> None:
     monkeypatch.setattr(acc_module, "TARGET", 50.0)  # aim far above the bound: the check must catch it
     monkeypatch.setattr(acc_module, "RETRIES", 0)
+    monkeypatch.setattr(acc_module, "RUNGS", 0)  # no ladder: a rung over the bound would only climb on
     case = load_case("D_1")
     with pytest.raises(NumericalError, match=r"not reached.*from t = \d"):
         solve(case_config(case, dt=None, tolerance=1e-8, solve_extra={"accuracy": 1e-8}))
