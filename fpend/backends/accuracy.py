@@ -55,7 +55,8 @@ ERROR_FLOOR = 4e-11  # rad: an error the differences do not see, past FLOOR_STEP
 FLOOR_STEPS = 1e5  # (measured 1e-11 .. 4e-11 rad on creep and hereditary references; grows up to it)
 MAX_STEPS = 5e7  # a production run needing more steps than this is refused (exit 3), not attempted
 COST_UNITS = 3.75  # runs at D, D/2, 2D and 4D: 1 + 2 + 1/2 + 1/4 runs at D
-TRUST = 8.0  # a rung's error model is trusted for steps down to D_k / TRUST; beyond, the ladder climbs
+TRUST = 8.0  # a rung's error model is trusted for steps down to D_k / TRUST; beyond, the ladder climbs ...
+AGREE = 0.05  # ... until two rungs in a row predict the same step to within this share
 RUNGS = 10  # ... at most this many times (a factor 1024 in step); then the prediction is taken as it is
 DEBUG = False
 
@@ -194,11 +195,13 @@ def run_levels(model: Model, options: StepperOptions, step: int, probe_m: int, p
     return attempt
 
 
-def next_route(rung: Attempt, rung_m: int, options: StepperOptions, accuracy: float, climbs: int) -> tuple[int, bool]:
+def next_route(rung: Attempt, rung_m: int, options: StepperOptions, accuracy: float, climbs: int,
+               previous: int | None = None) -> tuple[int, bool]:
     """From a rung at D_k = output_dt / rung_m that missed the accuracy: (M, climb). Its error
     model predicts the estimate at D = output_dt / M, memory kernel and error floor included, and M
-    is the smallest predicted to reach TARGET of the accuracy. Beyond TRUST in step from D_k, or
-    when the climb to a dyadic refinement at or below D costs less than one run at D
+    is the smallest predicted to reach TARGET of the accuracy. Beyond TRUST in step from D_k
+    (unless the rung before, ``previous``, predicted the same M to within AGREE), or when the climb
+    to a dyadic refinement at or below D costs less than one run at D
     (:func:`.accuracy_probe.choose_route`), the ladder climbs one rung; else one run at M follows.
     After RUNGS climbs the prediction is taken as it is. Refused (exit 3) beyond the step budget."""
     output_dt, t_end = options.output_dt, options.t_end
@@ -207,7 +210,7 @@ def next_route(rung: Attempt, rung_m: int, options: StepperOptions, accuracy: fl
         if climbs >= RUNGS:
             raise NumericalError(f"solve.accuracy = {accuracy:.3g} rad not reached: the estimated angle error is not"
                                  f" finite down to dt = {output_dt / rung_m:.3g} s")
-        return 2 * rung_m, True  # nothing to fit: one rung finer
+        return 0, True  # nothing to fit: one rung finer (no predicted step)
 
     def predicted(m: int) -> float:
         return rung.probe.step_error(rung_m / m) + rung.kernel + error_floor(t_end, output_dt / m)
@@ -217,8 +220,9 @@ def next_route(rung: Attempt, rung_m: int, options: StepperOptions, accuracy: fl
         print(f"rung m={rung_m} estimate={rung.worst:.3g} -> M={m} predicted={predicted(m):.3g} rungs={rungs}")
     if predicted(m) > TARGET * accuracy:
         _check_budget(options, accuracy, output_dt / (2 * largest_m), " (the error model finds none within it)")
-    if (rungs or m > TRUST * rung_m) and climbs < RUNGS:
-        return 2 * rung_m, True
+    agreed = previous is not None and abs(m - previous) <= AGREE * m
+    if (rungs or (m > TRUST * rung_m and not agreed)) and climbs < RUNGS:
+        return m, True
     return m, False
 
 
@@ -242,7 +246,7 @@ def controlled_integrate(
     recorded: dict[int, list[Chunk]] = {}
     steps = probe_steps = 0.0
     attempts = 0
-    m, climb, climbs = probe_m, True, 0
+    m, climb, climbs, predicted = probe_m, True, 0, None
     while climb:  # the ladder: the probe at B, then rungs at B/2, B/4, ... each reusing three levels
         _check_budget(options, accuracy, output_dt / m)
         rung = run_levels(model, options, m, probe_m, progress, compiled, None, False, recorded, True)
@@ -254,8 +258,9 @@ def controlled_integrate(
             return _counters(rung, steps, probe_steps, attempts, accuracy, output_dt / m)
         probe_steps += rung.steps
         rung.held = []
-        m, climb = next_route(rung, m, options, accuracy, climbs)
+        predicted, climb = next_route(rung, m, options, accuracy, climbs, predicted)
         climbs += climb
+        m = 2 * m if climb else predicted
     retries = 0
     while True:
         _check_budget(options, accuracy, output_dt / m)
