@@ -12,11 +12,14 @@ run at D: 3.75 units of t_end/D against 3 for the bare pair.
 
 The step: a probe at the first guess B runs the four levels over the whole span. If its estimate
 meets the accuracy it is the output. Else the error model, fitted on every row of the probe, predicts
-the estimate at any step D1 = output_dt / M (:mod:`.accuracy_probe`), and the production run takes the
-cheapest M predicted to reach TARGET of the accuracy: at D1 = B/2, B/4, B/8 it reuses three, two or
-one of the probe's levels. A production run whose estimate passes the accuracy is abandoned and
-repeated, the sink rewound, at most RETRIES times; after that it fails (exit 3) naming the first
-time the estimate exceeded the accuracy.
+the estimate at any step output_dt / M without extrapolating in time (:mod:`.accuracy_probe`). A
+rung at B/2 on the probe's plan reuses three of the probe's four levels and runs one, and so on: a
+ladder. From each rung that misses the accuracy the ladder climbs while the prediction reaches
+beyond TRUST of the rung's step (until two rungs agree on it) or while climbing to it costs less
+than one run that reuses nothing; else that one run, at the M predicted to reach TARGET of the
+accuracy, follows. That run, if its estimate passes the accuracy, is abandoned and repeated, the
+sink rewound, at most RETRIES times; after that it fails (exit 3) naming the first time the
+estimate exceeded the accuracy.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
-"""The probe of the accuracy controller: the error model fitted on every row of a whole-span run,
-the estimate it predicts at any step, and the production step it chooses (docs/NUMERICS.md,
-"Accuracy on request"; the scheme is docs/MODEL.md §3).
+"""The probe and the rungs of the accuracy controller: the error model fitted on every row of a
+whole-span run, the estimate it predicts at any step, and the route to the step it predicts
+(docs/NUMERICS.md, "Accuracy on request"; the scheme is docs/MODEL.md §3).
 
-The probe's four levels at 4B, 2B, B, B/2 give on every row of the 4B level the two terms of the
+A rung's (the probe's) four levels at 4B, 2B, B, B/2 give on every row of the 4B level the two terms of the
 pair's error, ``A`` and ``B`` per coordinate (:func:`.accuracy_estimate.two_term_error`). At a step
 ``s B`` the fitted error of a row is ``|A s^p1 + B s^p2|`` and its first difference
 ``u_1 = A (2^p1 - 1) s^p1 + B (2^p2 - 1) s^p2``; the estimate a run at ``s B`` would report is then
@@ -132,7 +132,3 @@ def choose_route(rung_m: int, passes: Callable[[int], bool], largest_m: int) -> 
     rungs = max(1, math.ceil(math.log2(high / rung_m) - 1e-12))
     return high, (rungs if climb_cost(rungs) <= fresh_cost(high, rung_m) else 0)
 
-
-def finite(value: float) -> float:
-    """A non-finite estimate (a blown-up run) counts as infinitely large."""
-    return value if math.isfinite(value) else math.inf
