@@ -124,42 +124,86 @@ def scaling(folder: Path, repeats: int, points: int, t_end: float = 100.0) -> bo
     return ok
 
 
-def overhead(folder: Path, points: int) -> bool:
-    (folder / "chain20.toml").write_text(CHAIN_20)
-    # points + 1: the first point of the worker carries its start-up and is left out below
-    grid = ["--grid", f"element.1.alpha=0.3:0.7:{points + 1}"]
-    wall, _, proc = timed([PYTHON, "-m", "fpend", "sweep", "chain20.toml", *grid, "--workers", "1", "--json",
-                           "-o", "chain20.h5"], folder)
+OVERHEAD_KEY = "element.0.stiffness"  # the spring's stiffness: the same steps and Newton work at every value
+
+
+def _overhead_sweep(folder: Path, points: int) -> dict:
+    """One `fpend sweep` of ``points`` points over the spring stiffness on 1 worker: wall and CPU
+    of the whole process (its workers included), its --json timing and the points' solve times."""
+    out = f"over{points}.h5"
+    wall, cpu, proc = timed([PYTHON, "-m", "fpend", "sweep", "chain20.toml", "--grid", f"{OVERHEAD_KEY}=1.5:2.5:{points}",
+                             "--workers", "1", "--json", "-o", out], folder)
     summary = json.loads(proc.stdout)
-    timing = summary["timing"]
-    with h5py.File(folder / "chain20.h5", "r") as f:
+    with h5py.File(folder / out, "r") as f:
         solve = f["sweep/solve_seconds"][()].reshape(-1)
         steps = int(f["sweep/steps"][()].reshape(-1)[0])
-    counted = summary["points"] - int(timing["first_points"])
+    (folder / out).unlink()
+    return {"wall": wall, "cpu": cpu, "summary": summary, "solve": solve, "steps": steps}
+
+
+def _inside(run: dict) -> dict[str, float]:
+    """The per-point overhead as the sweep times itself (seconds a point), by part."""
+    summary, timing, solve = run["summary"], run["summary"]["timing"], run["solve"]
+    points = summary["points"]
+    counted = points - int(timing["first_points"])
     solve_counted = float(solve.sum() - solve[0])  # point 0 is the worker's first (one worker, in order)
-    worker_extra = timing["worker_seconds"] - solve_counted
     layout = timing.get("layout_seconds", 0.0)  # once per sweep, as the workers' start-up
-    parent = (timing["write_seconds"] - layout) * counted / summary["points"]
-    per_point = (worker_extra + parent) / counted
-    share = per_point / (solve_counted / counted)
-    print(f"\n2. per-point overhead: 20-pendulum creep chain, {steps} steps a point, {counted} points timed"
-          f" (+1 with start-up: {timing['worker_first_seconds']:.2f} s in the worker); load average {load()}")
-    print(f"   solve {solve_counted / counted:.3f} s a point; overhead {1e3 * per_point:.1f} ms a point"
-          f" (in the worker {1e3 * worker_extra / counted:.1f} ms, unpickling, journal and file in the parent {1e3 * parent / counted:.1f} ms)")
-    print(f"   once per sweep: the file's layout {1e3 * layout:.1f} ms in the parent"
-          f" ({1e3 * layout / summary['points']:.1f} ms a point over these {summary['points']} points)")
-    print(f"   whole sweep {wall:.2f} s for {summary['points']} points")
-    # the same from outside: marginal wall per point (the sweep of points + 1 minus a sweep of 1,
-    # which carries the start-ups) minus the point's solve
-    one_wall, _, _ = timed([PYTHON, "-m", "fpend", "sweep", "chain20.toml", "--values", "element.1.alpha=0.3",
-                            "--workers", "1", "-q", "-o", "one.h5"], folder)
-    marginal = (wall - one_wall) / points
-    median_solve = float(np.median(solve[1:]))
-    print(f"   from outside: marginal wall {marginal:.3f} s a point ({summary['points']}-point sweep {wall:.2f} s,"
-          f" 1-point sweep {one_wall:.2f} s) - median solve {median_solve:.3f} s = overhead"
-          f" {1e3 * (marginal - median_solve):.1f} ms ({100 * (marginal - median_solve) / median_solve:.1f} %)")
+    return {
+        # parse, validation, model and the command's own checks of every point, in the parent before
+        # any runs (its first check, which carries the imports of fpend.api, left out)
+        "validation": (timing["validate_seconds"] - timing["validate_first_seconds"]) / max(points - 1, 1),
+        # the worker: the point's wall time minus its solve (parse, model, provenance, the
+        # in-memory output, packing the outcome)
+        "worker": (timing["worker_seconds"] - solve_counted) / counted,
+        # the worker's CPU between two of its points: the executor sending the result back and
+        # handing over the next task
+        "worker transfer": timing["worker_between_seconds"] / max(timing["worker_between_points"], 1),
+        # the parent's main thread: unpacking, journal and file (the layout, once per sweep, left out)
+        "parent": (timing["write_seconds"] - layout) / points,
+        # the parent's other threads (the executor's: sending tasks, receiving and unpickling
+        # results), all of their CPU over the run, divided by the points
+        "parent transfer": (timing["parent_cpu_seconds"] - timing["parent_main_cpu_seconds"]) / points,
+        "solve": float(np.median(solve[1:])),
+    }
+
+
+def overhead(folder: Path, points: int, repeats: int = 3) -> bool:
+    """Per-point overhead of a sweep: inside (the sweep's own timers, by part) and from outside
+    (the marginal wall and CPU time of a point between two sweep sizes, minus its solve)."""
+    (folder / "chain20.toml").write_text(CHAIN_20)
+    small, large = 3, 3 + points
+    load_start = load()
+    runs: dict[int, list[dict]] = {small: [], large: []}
+    for _ in range(repeats):  # interleaved: the load drifts alike over both sizes
+        for size in (small, large):
+            runs[size].append(_overhead_sweep(folder, size))
+    inside = [_inside(r) for r in runs[large]]
+    parts = {name: statistics.median(i[name] for i in inside) for name in inside[0]}
+    solve = parts.pop("solve")
+    total = statistics.median(sum(v for k, v in i.items() if k != "solve") for i in inside)
+    share = total / solve
+    first = runs[large][0]
+    print(f"\n2. per-point overhead: 20-pendulum creep chain, {first['steps']} steps a point, swept over {OVERHEAD_KEY}"
+          f" (the same solve cost at every value) on 1 worker; sweeps of {small} and {large} points, medians of"
+          f" {repeats}; load average {load_start} at start, {load()} at end")
+    print(f"   median solve {1e3 * solve:.1f} ms a point (spread over one sweep {1e3 * float(np.min(first['solve'][1:])):.1f}"
+          f"-{1e3 * float(np.max(first['solve'][1:])):.1f} ms)")
+    print("   inside (the sweep's own timers, ms a point): " + ", ".join(f"{name} {1e3 * v:.2f}" for name, v in parts.items()))
+    print(f"   inside total {1e3 * total:.2f} ms a point = {100 * share:.2f} % of the solve")
+    wall = [(b["wall"] - a["wall"]) / points for a, b in zip(runs[small], runs[large])]
+    cpu = [(b["cpu"] - a["cpu"]) / points for a, b in zip(runs[small], runs[large])]
+    marginal_wall, marginal_cpu = statistics.median(wall), statistics.median(cpu)
+    print(f"   from outside: marginal wall {1e3 * marginal_wall:.1f} ms a point - solve {1e3 * solve:.1f} ms = overhead"
+          f" {1e3 * (marginal_wall - solve):.1f} ms ({100 * (marginal_wall - solve) / solve:.1f} %; the parent's share"
+          " runs beside the worker on the second core)")
+    print(f"                 marginal CPU (parent and worker) {1e3 * marginal_cpu:.1f} ms a point - solve = overhead"
+          f" {1e3 * (marginal_cpu - solve):.1f} ms ({100 * (marginal_cpu - solve) / solve:.1f} %)")
+    print(f"   once per sweep: the file's layout {1e3 * statistics.median(r['summary']['timing'].get('layout_seconds', 0.0) for r in runs[large]):.0f} ms"
+          f" in the parent, the worker's first point {statistics.median(r['summary']['timing']['worker_first_seconds'] for r in runs[large]):.2f} s"
+          f" (its imports and kernels), the first check {1e3 * statistics.median(r['summary']['timing']['validate_first_seconds'] for r in runs[large]):.0f} ms"
+          f"; the whole {large}-point sweep {statistics.median(r['wall'] for r in runs[large]):.2f} s")
     ok = share < 0.05
-    print(f"   {'PASS' if ok else 'FAIL'}: overhead / solve = {100 * share:.2f} %  (goal < 5 %)")
+    print(f"   {'PASS' if ok else 'FAIL'}: overhead / solve = {100 * share:.2f} % inside  (goal < 5 %)")
     return ok
 
 
@@ -256,7 +300,7 @@ def main() -> None:
             scaling(folder, 1, 200, t_end=5.0)
         else:
             scaling_ok = scaling(folder, 1 if quick else 3, 4 if quick else 8)
-        ok = [scaling_ok, overhead(folder, 2 if quick else 8), startup(folder, 3 if quick else 7)]
+        ok = [scaling_ok, overhead(folder, 8 if quick else 24, 1 if quick else 3), startup(folder, 3 if quick else 7)]
     print(f"\nload average at end {load()}; {sum(ok)} of {len(ok)} goals met")
 
 

@@ -139,15 +139,20 @@ def _check_tasks(text: str, source: str, overrides: Sequence[str], grid: spec.Gr
 
 
 def validate_points(text: str, source: str, overrides: Sequence[str], grid: spec.Grid, command: str,
-                    reduce: bool, executor=None) -> int:
+                    reduce: bool, executor=None, timing: dict[str, float] | None = None) -> int:
     """Validate every point (raises the lowest bad point's ConfigError); returns the estimated
-    output bytes. Large sweeps are validated in chunks on the executor's workers."""
+    output bytes. Large sweeps are validated in chunks on the executor's workers. ``timing``
+    receives ``validate_seconds`` (the checks' wall time, wherever they ran) and
+    ``validate_first_seconds`` (of which each process's first check, which carries its imports)."""
     if executor is None or grid.size <= _IN_PROCESS_CHECKS:
         outcomes = [check_points(t) for t in _check_tasks(text, source, overrides, grid, command, reduce, grid.size)]
     else:
         chunk = max(64, -(-grid.size // (8 * executor.workers)))
         tasks = _check_tasks(text, source, overrides, grid, command, reduce, chunk)
         outcomes = list(executor.run(tasks, window=2 * executor.workers, function=check_points))
+    if timing is not None:
+        timing["validate_seconds"] = sum(o.seconds for o in outcomes)
+        timing["validate_first_seconds"] = sum(o.first_seconds for o in outcomes)
     errors = sorted(o.error for o in outcomes if o.error is not None)
     if errors:  # every chunk before the lowest bad point was checked whole: the same point every time
         point, message, file, line, key = errors[0]
@@ -213,8 +218,12 @@ class _Collector:
         # seconds: in workers (first points apart: they carry start-up; pickling the outcome
         # included), and here unpickling, journalling and writing (layout_seconds: the file's
         # layout, made once per sweep, is a part of write_seconds)
+        # worker_between_seconds: CPU of a worker between two of its points (sending the result,
+        # taking the next task), over worker_between_points such gaps
         self.timing = {"worker_seconds": 0.0, "worker_first_seconds": 0.0, "first_points": 0.0, "write_seconds": 0.0,
-                       "layout_seconds": 0.0, "worker_cpu_seconds": 0.0}
+                       "layout_seconds": 0.0, "worker_cpu_seconds": 0.0, "worker_between_seconds": 0.0,
+                       "worker_between_points": 0.0}
+        self._worker_cpu: dict[int, float] = {}  # worker process -> its CPU clock when it packed its last point
         self.warnings: list[str] = []  # the first _WARNINGS_KEPT, in the order points finished
         self.warned_points = 0
         self.warnings_dropped = 0
@@ -229,6 +238,12 @@ class _Collector:
             self.timing[kind] += outcome.seconds + packing
             self.timing["worker_cpu_seconds"] += getattr(outcome, "cpu_seconds", 0.0) + packing
             self.timing["first_points"] += outcome.first_in_worker
+            if packed is not None and packed.process:
+                last = self._worker_cpu.get(packed.process)
+                if last is not None and packed.cpu_start >= last:
+                    self.timing["worker_between_seconds"] += packed.cpu_start - last
+                    self.timing["worker_between_points"] += 1
+                self._worker_cpu[packed.process] = packed.cpu_end
         if outcome.status == 0 and outcome.warnings and not self.done[outcome.point]:
             self.warned_points += 1
             where = f"sweep point {outcome.point + 1} of {self.grid.size} ({self.grid.describe(outcome.point)})"
@@ -296,7 +311,7 @@ def run_sweep(request: SweepRequest, progress: Progress | None = None) -> SweepS
 
     from .executors import make_executor
 
-    start, cpu = time.perf_counter(), time.process_time()
+    start, cpu, main_cpu = time.perf_counter(), time.process_time(), time.thread_time()
     config_path = Path(request.config)
     base = load_config(config_path, request.overrides)
     table = base.config.sweep
@@ -317,14 +332,18 @@ def run_sweep(request: SweepRequest, progress: Progress | None = None) -> SweepS
         started = grid.size > _IN_PROCESS_CHECKS or executor.name == "local"
         if started:
             stack.enter_context(executor)
+        checks: dict[str, float] = {}
         estimate = validate_points(text, source, request.overrides, grid, command, reduce,
-                                   executor if started else None)
+                                   executor if started else None, checks)
         if estimate > limit:
             raise UsageError(f"the sweep's output would take about {human_size(estimate)} ({grid.size} points),"
                              f" over the limit of {human_size(limit)}: raise it with --max-output SIZE,"
                              " keep scalar summaries with --reduce, or sweep fewer points")
         summary = _run(request, stack, executor, started, grid, text, source, command, reduce, base, path, start)
+    summary.timing.update(checks)
     summary.timing["parent_cpu_seconds"] = time.process_time() - cpu  # this process, all its threads
+    # of which its main thread; the rest is the executor's threads (sending tasks, receiving results)
+    summary.timing["parent_main_cpu_seconds"] = time.thread_time() - main_cpu
     return summary
 
 

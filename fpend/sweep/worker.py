@@ -45,6 +45,7 @@ class PointOutcome:
     first_in_worker: bool = False  # the worker's first point: its seconds include the imports and kernel load
     warnings: tuple[str, ...] = ()  # the run's warnings (Summary.warnings): the result may be inaccurate
     cpu_seconds: float = 0.0  # CPU time of the point inside the worker (beside its wall time: a loaded machine)
+    cpu_start: float = 0.0  # the worker's CPU clock (time.process_time) when the point started
 
 
 _points_run = 0
@@ -115,24 +116,33 @@ def run_point(task: PointTask) -> PointOutcome:
             snapshot = reduce_snapshot(snapshot)
         warnings = tuple(getattr(summary, "warnings", ()) or ())
         return PointOutcome(task.point, 0, "", snapshot, time.perf_counter() - start, first, warnings,
-                            time.process_time() - cpu)
+                            time.process_time() - cpu, cpu)
     except FpendError as err:
         return PointOutcome(task.point, err.exit_code, str(err), None, time.perf_counter() - start, first,
-                            cpu_seconds=time.process_time() - cpu)
+                            cpu_seconds=time.process_time() - cpu, cpu_start=cpu)
     except Exception as err:  # a bug in one point must not stop the sweep
         return PointOutcome(task.point, EXIT_INTERNAL, f"internal error ({type(err).__name__}: {err})",
-                            None, time.perf_counter() - start, first, cpu_seconds=time.process_time() - cpu)
+                            None, time.perf_counter() - start, first, cpu_seconds=time.process_time() - cpu,
+                            cpu_start=cpu)
 
 
 @dataclass(frozen=True)
 class PackedOutcome:
     """A :class:`PointOutcome` pickled once, in the worker: the parent journals these very bytes
     (:meth:`.journal.Journal.append`) and unpickles them once to write the file, instead of
-    pickling the outcome again; ``pack_seconds`` is the worker's time to pickle it."""
+    pickling the outcome again; ``pack_seconds`` is the worker's time to pickle it.
+
+    ``process``, ``cpu_start`` and ``cpu_end`` (the worker's process id and its CPU clock when the
+    point started and when its outcome was packed) let the parent count the CPU a worker spends
+    between two of its points: sending a result back and taking the next task (the executor's
+    share of a point, which no timer inside a point sees)."""
 
     point: int
     payload: bytes
     pack_seconds: float
+    process: int = 0
+    cpu_start: float = 0.0
+    cpu_end: float = 0.0
 
     def unpack(self) -> PointOutcome:
         return pickle.loads(self.payload)
@@ -143,7 +153,8 @@ def run_point_packed(task: PointTask) -> PackedOutcome:
     outcome = run_point(task)
     start = time.perf_counter()
     payload = pickle.dumps(outcome, protocol=pickle.HIGHEST_PROTOCOL)
-    return PackedOutcome(outcome.point, payload, time.perf_counter() - start)
+    return PackedOutcome(outcome.point, payload, time.perf_counter() - start, os.getpid(), outcome.cpu_start,
+                         time.process_time())
 
 
 @dataclass(frozen=True)
@@ -169,11 +180,20 @@ class CheckOutcome:
     start: int
     estimate: int
     error: tuple | None = None
+    seconds: float = 0.0  # wall time of the checks
+    first_seconds: float = 0.0  # of which the first check in this process (it carries the imports)
+
+
+_checks_run = 0
 
 
 def check_points(task: CheckTask) -> CheckOutcome:
     """Every point as the run would validate it: config and overrides, the model, the command's
     own checks; stops at the first bad point."""
+    global _checks_run
+    began = time.perf_counter()
+    first = _checks_run == 0
+    _checks_run += 1
     from fpend.api import Run
     from fpend.config import parse_config_text
     from fpend.errors import ConfigError
@@ -184,7 +204,10 @@ def check_points(task: CheckTask) -> CheckOutcome:
     entry = POINT_COMMANDS[task.command]
     shape = tuple(len(v) for v in task.literals)
     total = 0
+    first_seconds = 0.0
     for point in range(task.start, task.stop):
+        if first and point == task.start + 1:
+            first_seconds = time.perf_counter() - began
         index, rest = [], point
         for size in reversed(shape):  # C order: the last dim fastest
             index.append(rest % size)
@@ -197,9 +220,13 @@ def check_points(task: CheckTask) -> CheckOutcome:
             if entry.check is not None:
                 entry.check(run)
         except ConfigError as err:
-            return CheckOutcome(task.start, total, (point, err.message, err.file, err.line, err.key))
+            seconds = time.perf_counter() - began
+            return CheckOutcome(task.start, total, (point, err.message, err.file, err.line, err.key), seconds,
+                                first_seconds or (seconds if first else 0.0))
         if task.reduce:
             total += 64 * run.model.n + 512
         elif entry.estimate_bytes is not None:
             total += entry.estimate_bytes(run)
-    return CheckOutcome(task.start, total + 256 * (task.stop - task.start))
+    seconds = time.perf_counter() - began
+    return CheckOutcome(task.start, total + 256 * (task.stop - task.start), None, seconds,
+                        first_seconds or (seconds if first else 0.0))
