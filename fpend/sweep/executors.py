@@ -35,13 +35,18 @@ class LocalExecutor:
         self.workers = workers or default_workers()
         self._pool = None
         self._warming: list = []
+        self.slots = None  # .transfer.SharedSlots: the points' outcomes come back through shared memory
 
     def __enter__(self) -> LocalExecutor:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                         initializer=initialize)
+        from .transfer import SharedSlots
+
+        context = multiprocessing.get_context("spawn")
+        self.slots = SharedSlots(context)
+        self._pool = ProcessPoolExecutor(self.workers, mp_context=context, initializer=initialize,
+                                         initargs=(self.slots,))
         # one warm-up task per worker: every process is spawned now and imports fpend while the
         # parent validates the points (the futures are not waited for)
         self._warming = [self._pool.submit(warm_up) for _ in range(self.workers)]
@@ -60,7 +65,14 @@ class LocalExecutor:
             process.terminate()
         for process in processes:
             process.join(5)
+        if self.slots is not None:
+            self.slots.close()
         return False
+
+    def offer_slots(self, body_bytes: int) -> None:
+        """Shared slots for outcomes of about ``body_bytes`` (one per point in flight, and one
+        more per worker): a point's arrays then come back without going through the pool's pipe."""
+        self.slots.offer(body_bytes, 5 * self.workers)
 
     def run(self, tasks: Iterable[PointTask], window: int, function=run_point) -> Iterator[PointOutcome]:
         from concurrent.futures import FIRST_COMPLETED, wait

@@ -4,8 +4,10 @@ Each finished point is appended here *before* it is written into the HDF5 file, 
 (magic, point, length, CRC-32, payload). A process killed at any instant leaves at worst a torn
 last record, which the reader drops by its length or checksum. ``--resume`` replays the records
 the HDF5 file lacks, and rebuilds the HDF5 file from the journal should it be unreadable. The
-journal is removed when the sweep completes. The payload is the pickled plain outcome (arrays,
-strings, numbers) that this same program wrote; nothing foreign is ever unpickled.
+journal is removed when the sweep completes. The payload is the plain outcome (arrays, strings,
+numbers) that this same program wrote, encoded as the worker sent it (:func:`.transfer.encode`:
+pickle protocol 5 with the arrays' bytes beside the pickle; records of magic ``PNT1``, from
+earlier versions, hold a plain pickle); nothing foreign is ever unpickled.
 """
 
 from __future__ import annotations
@@ -18,11 +20,13 @@ import zlib
 from collections.abc import Iterator
 from pathlib import Path
 
+from .transfer import decode, encode
 from .worker import PointOutcome
 
 _MAGIC = b"FPENDJ1\n"
 _RECORD = struct.Struct("<4sQQI")
-_RECORD_MAGIC = b"PNT1"
+_RECORD_MAGIC = b"PNT2"  # the body as .transfer.encode lays it out
+_PICKLE_MAGIC = b"PNT1"  # the body a plain pickle (journals of earlier versions)
 
 
 def journal_path(output: Path) -> Path:
@@ -45,8 +49,9 @@ class Journal:
         self.key = key.encode("ascii")
         self._fd: int | None = None
 
-    def _scan(self) -> Iterator[tuple[int, bytes]]:
-        """(end offset, payload) of every intact record, in order; stops at a torn or foreign one."""
+    def _scan(self) -> Iterator[tuple[int, bytes, bytes]]:
+        """(end offset, magic, payload) of every intact record, in order (first the header's end,
+        with no magic); stops at a torn or foreign one."""
         header = _MAGIC + self.key + b"\n"
         try:
             f = open(self.path, "rb")
@@ -56,23 +61,24 @@ class Journal:
             if f.read(len(header)) != header:
                 return
             pos = len(header)
-            yield pos, b""
+            yield pos, b"", b""
             while True:
                 head = f.read(_RECORD.size)
                 if len(head) < _RECORD.size:
                     return
-                magic, point, length, crc = _RECORD.unpack(head)
-                body = f.read(length) if magic == _RECORD_MAGIC else b""
-                if magic != _RECORD_MAGIC or len(body) != length or zlib.crc32(body) != crc:
+                magic, _, length, crc = _RECORD.unpack(head)
+                known = magic in (_RECORD_MAGIC, _PICKLE_MAGIC)
+                body = f.read(length) if known else b""
+                if not known or len(body) != length or zlib.crc32(body) != crc:
                     return
                 pos += _RECORD.size + length
-                yield pos, body
+                yield pos, magic, body
 
     def records(self) -> Iterator[PointOutcome]:
         """The intact records of this sweep's journal, one at a time (none if absent or foreign)."""
-        for _, body in self._scan():
+        for _, magic, body in self._scan():
             if body:
-                outcome = pickle.loads(body)
+                outcome = decode(body) if magic == _RECORD_MAGIC else pickle.loads(body)
                 if isinstance(outcome, PointOutcome):
                     yield outcome
 
@@ -82,7 +88,7 @@ class Journal:
         header = _MAGIC + self.key + b"\n"
         end = None
         if not fresh:
-            for end, _ in self._scan():
+            for end, _, _ in self._scan():
                 pass
             fresh = end is None
         if not fresh and end is not None and end < self.path.stat().st_size:
@@ -93,10 +99,13 @@ class Journal:
         if fresh:
             os.write(self._fd, header)
 
-    def append(self, outcome: PointOutcome, payload: bytes | None = None) -> None:
-        """One record; ``payload``: the outcome already pickled (by the worker), written as it is."""
-        body = payload if payload is not None else pickle.dumps(outcome, protocol=pickle.HIGHEST_PROTOCOL)
-        head = _RECORD.pack(_RECORD_MAGIC, outcome.point, len(body), zlib.crc32(body))
+    def append(self, outcome: PointOutcome, payload: bytes | memoryview | None = None, crc: int | None = None) -> None:
+        """One record; ``payload``: the outcome already encoded (by the worker, :func:`.transfer.encode`),
+        written as it is, and ``crc`` its CRC-32 when the worker computed it."""
+        body = payload if payload is not None else b"".join(encode(outcome)[0])
+        if crc is None:
+            crc = zlib.crc32(body)
+        head = _RECORD.pack(_RECORD_MAGIC, outcome.point, len(body), crc)
         assert self._fd is not None
         # one system call (no copy of the body to join it to its head): the kernel keeps the
         # record even if this process is killed right after

@@ -10,6 +10,7 @@ runs only what is left (after SIGKILL too, from the file and the journal).
 
 from __future__ import annotations
 
+import copy
 import os
 import re
 import signal
@@ -228,9 +229,11 @@ class _Collector:
         self.warned_points = 0
         self.warnings_dropped = 0
 
-    def add(self, outcome: PointOutcome, journalled: bool = False, packed: PackedOutcome | None = None) -> None:
+    def add(self, outcome: PointOutcome, journalled: bool = False, packed: PackedOutcome | None = None,
+            slots=None) -> None:
         """Journal (unless ``journalled``: replayed from the journal) and write one outcome;
-        ``packed``: the worker's pickle of it, journalled as it is."""
+        ``packed``: the worker's encoding of it, journalled as it is (its body in ``slots``, the
+        local pool's shared slots, when it came in one: then nothing of it is kept after this call)."""
         start = time.perf_counter()
         if not journalled:
             kind = "worker_first_seconds" if outcome.first_in_worker else "worker_seconds"
@@ -253,16 +256,20 @@ class _Collector:
                 else:
                     self.warnings_dropped += 1
         with self.signals.critical():
-            self._add(outcome, journalled, packed)
+            self._add(outcome, journalled, packed, slots)
         self.timing["write_seconds"] += time.perf_counter() - start
 
-    def _add(self, outcome: PointOutcome, journalled: bool, packed: PackedOutcome | None) -> None:
+    def _add(self, outcome: PointOutcome, journalled: bool, packed: PackedOutcome | None, slots) -> None:
         if self.done[outcome.point]:
             return
         if not journalled:
-            self.journal.append(outcome, packed.payload if packed is not None else None)
+            if packed is not None:
+                self.journal.append(outcome, packed.body(slots), packed.crc)
+            else:
+                self.journal.append(outcome)
         if not self.file.has_layout:
-            self.held[outcome.point] = outcome
+            # held until the layout is made: its own copy of the arrays (they may view a slot)
+            self.held[outcome.point] = copy.deepcopy(outcome) if packed is not None and packed.slot >= 0 else outcome
             self.done[outcome.point] = True
             self._try_layout()
             return
@@ -310,7 +317,9 @@ def run_sweep(request: SweepRequest, progress: Progress | None = None) -> SweepS
     from fpend.config import load_config
 
     from .executors import make_executor
+    from .worker import keep_large_blocks
 
+    keep_large_blocks()  # this process receives, journals and writes a point's megabytes many times
     start, cpu, main_cpu = time.perf_counter(), time.process_time(), time.thread_time()
     config_path = Path(request.config)
     base = load_config(config_path, request.overrides)
@@ -339,6 +348,8 @@ def run_sweep(request: SweepRequest, progress: Progress | None = None) -> SweepS
             raise UsageError(f"the sweep's output would take about {human_size(estimate)} ({grid.size} points),"
                              f" over the limit of {human_size(limit)}: raise it with --max-output SIZE,"
                              " keep scalar summaries with --reduce, or sweep fewer points")
+        if started and hasattr(executor, "offer_slots"):  # a point's bytes come back through shared memory
+            executor.offer_slots(estimate // max(grid.size, 1))
         summary = _run(request, stack, executor, started, grid, text, source, command, reduce, base, path, start)
     summary.timing.update(checks)
     summary.timing["parent_cpu_seconds"] = time.process_time() - cpu  # this process, all its threads
@@ -385,11 +396,15 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
                 if todo:
                     if not started:
                         stack.enter_context(executor)
+                    slots = getattr(executor, "slots", None)
                     for packed in executor.run(tasks, window=4 * executor.workers, function=run_point_packed):
                         began = time.perf_counter()
-                        outcome = packed.unpack()
+                        outcome = packed.unpack(slots)
                         collector.timing["write_seconds"] += time.perf_counter() - began
-                        collector.add(outcome, packed=packed)
+                        collector.add(outcome, packed=packed, slots=slots)
+                        if packed.slot >= 0:  # the point is in the journal and the file: its slot is free again
+                            del outcome
+                            slots.release(packed.slot)
                         ran += 1
                         if progress:
                             progress(int(collector.done.sum()), sum(collector.failures.values()), grid.size)

@@ -11,7 +11,6 @@ cached on disk) are loaded by its first point only.
 from __future__ import annotations
 
 import os
-import pickle
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -49,16 +48,43 @@ class PointOutcome:
 
 
 _points_run = 0
+_slots = None  # the local pool's shared slots (.transfer.SharedSlots); None: outcomes go inline
 
 
-def initialize() -> None:
-    """Process-pool initializer: single-threaded numerics; called before numpy is imported."""
+def initialize(slots=None) -> None:
+    """Process-pool initializer: single-threaded numerics; called before numpy is imported.
+    ``slots``: the :class:`.transfer.SharedSlots` the outcomes are handed back in."""
+    global _slots
     for name in _THREAD_VARIABLES:
         os.environ.setdefault(name, "1")
+    _slots = slots
+    keep_large_blocks()
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     _watch_parent()
+
+
+_MMAP_THRESHOLD = 32 << 20  # bytes: blocks up to this size come from the heap, not from fresh mappings
+_TRIM_THRESHOLD = 256 << 20  # bytes: free memory kept at the top of the heap before it is given back
+
+
+def keep_large_blocks() -> None:
+    """Let the C allocator (glibc's malloc) reuse freed megabyte blocks instead of mapping fresh
+    pages for each: a point's output arrays, their pickle and the pipe's buffers are about 1 MB
+    apiece, and by default every block of more than 128 KiB is a new mapping whose first touch
+    costs a page fault per 4 KiB (on a virtual machine some 1 ms a MB, several times a point). A
+    process that runs many points, or receives them, keeps its freed blocks for the next one
+    instead. Only in processes the sweep owns (its local pool's workers and the parent); nothing
+    happens where the C library has no ``mallopt`` (not glibc)."""
+    try:
+        import ctypes
+
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return
+    mallopt(-3, _MMAP_THRESHOLD)  # M_MMAP_THRESHOLD (this also stops its dynamic adjustment)
+    mallopt(-1, _TRIM_THRESHOLD)  # M_TRIM_THRESHOLD
 
 
 def warm_up() -> None:
@@ -128,9 +154,11 @@ def run_point(task: PointTask) -> PointOutcome:
 
 @dataclass(frozen=True)
 class PackedOutcome:
-    """A :class:`PointOutcome` pickled once, in the worker: the parent journals these very bytes
-    (:meth:`.journal.Journal.append`) and unpickles them once to write the file, instead of
-    pickling the outcome again; ``pack_seconds`` is the worker's time to pickle it.
+    """A :class:`PointOutcome` encoded once, in the worker (:func:`.transfer.encode`: protocol 5,
+    the arrays out of band): the parent journals this very body and decodes it once, its arrays
+    as views, to write the file. The body is ``payload`` (inline) or lies in slot ``slot`` of the
+    local pool's shared memory (:class:`.transfer.SharedSlots`, ``length`` bytes); ``crc`` is its
+    CRC-32 for the journal; ``pack_seconds`` the worker's time to encode it.
 
     ``process``, ``cpu_start`` and ``cpu_end`` (the worker's process id and its CPU clock when the
     point started and when its outcome was packed) let the parent count the CPU a worker spends
@@ -138,23 +166,41 @@ class PackedOutcome:
     share of a point, which no timer inside a point sees)."""
 
     point: int
-    payload: bytes
+    payload: bytes | None
     pack_seconds: float
     process: int = 0
     cpu_start: float = 0.0
     cpu_end: float = 0.0
+    crc: int | None = None
+    slot: int = -1
+    length: int = 0
 
-    def unpack(self) -> PointOutcome:
-        return pickle.loads(self.payload)
+    def body(self, slots=None) -> bytes | memoryview:
+        """The encoded outcome (a view into ``slots`` when it came in a slot)."""
+        return self.payload if self.slot < 0 else slots.view(self.slot, self.length)
+
+    def unpack(self, slots=None) -> PointOutcome:
+        from .transfer import decode
+
+        return decode(self.body(slots))
 
 
 def run_point_packed(task: PointTask) -> PackedOutcome:
-    """:func:`run_point`, its outcome pickled here (what a sweep's executor returns to the parent)."""
+    """:func:`run_point`, its outcome encoded here (what a sweep's executor returns to the parent)."""
+    from .transfer import crc_of, encode
+
     outcome = run_point(task)
     start = time.perf_counter()
-    payload = pickle.dumps(outcome, protocol=pickle.HIGHEST_PROTOCOL)
+    pieces, length = encode(outcome)
+    crc = crc_of(pieces)
+    slot = _slots.take(length) if _slots is not None else None
+    if slot is None:
+        payload, slot = b"".join(pieces), -1
+    else:
+        _slots.write(slot, pieces)
+        payload = None
     return PackedOutcome(outcome.point, payload, time.perf_counter() - start, os.getpid(), outcome.cpu_start,
-                         time.process_time())
+                         time.process_time(), crc, slot, length)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,189 @@
+"""How a point's outcome travels from its worker to the parent and into the journal.
+
+A :class:`.worker.PointOutcome` holds about 1 MB of numpy arrays for a typical point. It is
+pickled once, in the worker, with pickle protocol 5 and its arrays *out of band*: a small pickle
+of everything else (``meta``) and the arrays' raw bytes beside it, never copied into the pickle
+(:func:`encode`). The record body that the journal stores is exactly those pieces laid end to end:
+
+    u64 len(meta) | u32 k | k x u64 len(buffer i) | meta | pad | buffer 0 | pad | ... | buffer k-1 | pad
+
+(pads to 8 bytes, so that the arrays read back from a body are aligned). :func:`decode` reads the
+arrays back as views into the body, with no copy.
+
+On the local pool the bytes do not go through the pool's pipe either: the parent shares a memory
+file (``memfd``) cut into slots with its workers (:class:`SharedSlots`); a worker takes a free slot,
+writes the body there, and sends back only the slot's number (:class:`.worker.PackedOutcome`); the
+parent journals and writes the point from the slot and hands the slot back. A body that does not
+fit, or finds no free slot, or runs on another executor (dask, in-process), travels inline as
+bytes, the same body.
+"""
+
+from __future__ import annotations
+
+import mmap
+import os
+import pickle
+import queue
+import struct
+import tempfile
+import zlib
+from typing import Any
+
+_ALIGN = 8
+_HEAD = struct.Struct("<QI")
+_MIN_SLOT_BYTES = 64 << 10  # smaller bodies travel inline: a slot's round trip would cost more
+_MAX_SLOTS_BYTES = 256 << 20  # the shared file never grows past this (fewer slots instead)
+
+
+def _padding(length: int) -> int:
+    return -length % _ALIGN
+
+
+def encode(obj: Any) -> tuple[list[Any], int]:
+    """The record body of ``obj`` as pieces (bytes and memoryviews of its arrays) and its length."""
+    buffers: list[pickle.PickleBuffer] = []
+    meta = pickle.dumps(obj, protocol=5, buffer_callback=buffers.append)
+    raws = [b.raw() for b in buffers]
+    head = _HEAD.pack(len(meta), len(raws)) + struct.pack(f"<{len(raws)}Q", *(r.nbytes for r in raws))
+    pieces: list[Any] = [head, meta]
+    length = len(head) + len(meta)
+    for raw in [None, *raws]:
+        if raw is not None:
+            pieces.append(raw)
+            length += raw.nbytes
+        pad = _padding(length)
+        if pad:
+            pieces.append(bytes(pad))
+            length += pad
+    return pieces, length
+
+
+def crc_of(pieces: list[Any]) -> int:
+    """CRC-32 of the body made of ``pieces`` (what the journal checks a record with)."""
+    crc = 0
+    for piece in pieces:
+        crc = zlib.crc32(piece, crc)
+    return crc
+
+
+def decode(body: bytes | memoryview) -> Any:
+    """The object of a record body (:func:`encode`); its arrays are views into ``body``."""
+    view = memoryview(body)
+    meta_length, count = _HEAD.unpack_from(view, 0)
+    lengths = struct.unpack_from(f"<{count}Q", view, _HEAD.size)
+    pos = _HEAD.size + 8 * count
+    meta = view[pos : pos + meta_length]
+    pos += meta_length
+    pos += _padding(pos)
+    buffers = []
+    for length in lengths:
+        buffers.append(view[pos : pos + length])
+        pos += length
+        pos += _padding(pos)
+    return pickle.loads(meta, buffers=buffers)
+
+
+class SharedSlots:
+    """A memory file shared by the parent and its local pool's workers, cut into equal slots.
+
+    The parent creates it before the pool (the workers get its descriptor as they are spawned),
+    and sizes it once the points are validated (:meth:`offer`): it then puts every slot's
+    number on ``free``. A worker :meth:`take` s a free slot (never waiting: without one its
+    outcome goes inline), writes a body there (:meth:`write`); the parent reads it
+    (:meth:`view`) and :meth:`release` s the slot when the point is in the journal and the file.
+    The queue's pipe orders the writes of one process before the reads of the other.
+    """
+
+    def __init__(self, context: Any) -> None:
+        if hasattr(os, "memfd_create"):
+            self.fd = os.memfd_create("fpend-sweep-slots", os.MFD_CLOEXEC)
+        else:  # an unlinked temporary file: nothing to clean up, whatever kills the processes
+            self._file = tempfile.TemporaryFile()
+            self.fd = self._file.fileno()
+        self.free = context.Queue()
+        self.slot_bytes = 0
+        self.count = 0
+        self._map: mmap.mmap | None = None
+        self._owner = True
+
+    # -- both sides
+
+    def __reduce__(self):
+        from multiprocessing.reduction import DupFd
+
+        return _rebuild_slots, (DupFd(self.fd), self.free)
+
+    def _mapped(self) -> mmap.mmap:
+        size = os.fstat(self.fd).st_size
+        if self._map is None or len(self._map) < size:
+            self._map = mmap.mmap(self.fd, size)
+        return self._map
+
+    # -- the parent
+
+    def offer(self, body_bytes: int, count: int) -> None:
+        """Size the file for ``count`` slots of bodies up to ``body_bytes`` (with a margin) and
+        make them free; nothing when bodies are small (they go inline)."""
+        if body_bytes < _MIN_SLOT_BYTES or self.count:
+            return
+        slot = -(-int(1.25 * body_bytes + (64 << 10)) // mmap.PAGESIZE) * mmap.PAGESIZE
+        count = min(count, _MAX_SLOTS_BYTES // slot)
+        if count < 1:
+            return
+        os.ftruncate(self.fd, slot * count)
+        self.slot_bytes, self.count = slot, count
+        for index in range(count):
+            self.free.put((index, slot))
+
+    def view(self, index: int, length: int) -> memoryview:
+        """The body in slot ``index`` (valid until the slot is released)."""
+        start = index * self.slot_bytes
+        return memoryview(self._mapped())[start : start + length]
+
+    def release(self, index: int) -> None:
+        self.free.put((index, self.slot_bytes))
+
+    def close(self) -> None:
+        """Close the parent's descriptor and queue (the mapping goes when no view is left)."""
+        self.free.cancel_join_thread()  # the workers are gone: nothing waits for what is queued
+        self.free.close()
+        if getattr(self, "_file", None) is not None:
+            self._file.close()
+        else:
+            os.close(self.fd)
+
+    # -- a worker
+
+    def take(self, length: int) -> int | None:
+        """A free slot for a body of ``length`` bytes, or None (then the body goes inline)."""
+        if length < _MIN_SLOT_BYTES:
+            return None
+        try:
+            index, slot = self.free.get_nowait()
+        except (queue.Empty, OSError, EOFError):
+            return None
+        if length > slot:
+            self.free.put((index, slot))
+            return None
+        self.slot_bytes = slot
+        return index
+
+    def write(self, index: int, pieces: list[Any]) -> None:
+        """Lay ``pieces`` end to end from the start of slot ``index`` (taken by :meth:`take`)."""
+        target = memoryview(self._mapped())
+        pos = index * self.slot_bytes
+        for piece in pieces:
+            size = len(piece) if isinstance(piece, bytes) else piece.nbytes
+            target[pos : pos + size] = piece
+            pos += size
+        target.release()
+
+
+def _rebuild_slots(duplicated: Any, free: Any) -> SharedSlots:
+    slots = SharedSlots.__new__(SharedSlots)
+    slots.fd = duplicated.detach()
+    slots.free = free
+    slots.slot_bytes = slots.count = 0
+    slots._map = None
+    slots._owner = False
+    return slots
