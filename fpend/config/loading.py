@@ -61,6 +61,30 @@ def _toml_error(exc: tomllib.TOMLDecodeError, text: str, source: str) -> ConfigE
 
 def parse_config_text(text: str, source: str = "<string>", overrides: Sequence[str] = ()) -> LoadedConfig:
     """Parse and validate config TOML ``text``; ``overrides`` are ``KEY=VALUE`` strings (``--set``)."""
+    return _validate(parse_config_template(text, source)._data, text, source, overrides, verbatim=True)
+
+
+@dataclass(frozen=True)
+class ConfigTemplate:
+    """Config TOML parsed once (and its nesting checked), for many runs that differ only by their
+    overrides (the points of a sweep): :meth:`load` validates one of them exactly as
+    :func:`parse_config_text` does, the same checks and the same error messages, without parsing
+    the text again."""
+
+    text: str
+    source: str
+    _data: dict[str, Any] = field(repr=False, compare=False)
+
+    def load(self, overrides: Sequence[str] = ()) -> LoadedConfig:
+        # _validate applies overrides to a deep copy; without any, the copy is made here, so that
+        # nothing of a validated config shares the parsed data that the next load starts from
+        data = self._data if overrides else copy.deepcopy(self._data)
+        return _validate(data, self.text, self.source, overrides, verbatim=True)
+
+
+def parse_config_template(text: str, source: str = "<string>") -> ConfigTemplate:
+    """Parse config TOML ``text`` for :meth:`ConfigTemplate.load` (raises the TOML errors of
+    :func:`parse_config_text`)."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -71,7 +95,7 @@ def parse_config_text(text: str, source: str = "<string>", overrides: Sequence[s
     except ValueError:  # an integer beyond Python's digit limit (4300 digits)
         raise ConfigError("not valid TOML for fpend: an integer has more than 4300 digits", file=source) from None
     _check_nesting(data, source, text)
-    return _validate(data, text, source, overrides, verbatim=True)
+    return ConfigTemplate(text, source, data)
 
 
 def parse_config_data(data: dict[str, Any], source: str = "<dict>", overrides: Sequence[str] = ()) -> LoadedConfig:

@@ -98,7 +98,7 @@ class SharedSlots:
         if hasattr(os, "memfd_create"):
             self.fd = os.memfd_create("fpend-sweep-slots", os.MFD_CLOEXEC)
         else:  # an unlinked temporary file: nothing to clean up, whatever kills the processes
-            self._file = tempfile.TemporaryFile()
+            self._file = tempfile.TemporaryFile()  # noqa: SIM115  (open as long as the slots)
             self.fd = self._file.fileno()
         self.free = context.Queue()
         self.slot_bytes = 0

@@ -48,6 +48,7 @@ class PointOutcome:
 
 
 _points_run = 0
+_templates: dict = {}  # (config text, source) -> fpend.config.loading.ConfigTemplate: the last one parsed
 _slots = None  # the local pool's shared slots (.transfer.SharedSlots); None: outcomes go inline
 
 
@@ -110,6 +111,21 @@ def _watch_parent() -> None:
     threading.Thread(target=watch, name="fpend-parent-watch", daemon=True).start()
 
 
+def config_template(text: str, source: str):
+    """The sweep's config text parsed once per process (:class:`fpend.config.loading.ConfigTemplate`):
+    every point then only applies its overrides and validates, as ``--set`` would. A text that
+    does not parse raises its ConfigError at every point alike."""
+    key = (text, source)
+    template = _templates.get(key)
+    if template is None:
+        from fpend.config.loading import parse_config_template
+
+        template = parse_config_template(text, source)
+        _templates.clear()  # one sweep at a time: keep only the last text
+        _templates[key] = template
+    return template
+
+
 def run_point(task: PointTask) -> PointOutcome:
     """Run one point; every failure becomes a status and a message, never an exception.
 
@@ -123,13 +139,12 @@ def run_point(task: PointTask) -> PointOutcome:
 
     try:
         from fpend import api
-        from fpend.config import parse_config_text
         from fpend.hdf5 import MemoryOutput
         from fpend.model import build_model
 
         from .commands import POINT_COMMANDS
 
-        loaded = parse_config_text(task.config_text, task.source, task.overrides)
+        loaded = config_template(task.config_text, task.source).load(task.overrides)
         run = api.Run(loaded, build_model(loaded.config))
         output = MemoryOutput()
         summary = getattr(api, POINT_COMMANDS[task.command].api_function)(run, output)
@@ -241,7 +256,6 @@ def check_points(task: CheckTask) -> CheckOutcome:
     first = _checks_run == 0
     _checks_run += 1
     from fpend.api import Run
-    from fpend.config import parse_config_text
     from fpend.errors import ConfigError
     from fpend.model import build_model
 
@@ -261,7 +275,7 @@ def check_points(task: CheckTask) -> CheckOutcome:
         index.reverse()
         point_overrides = tuple(f"{k}={lit[i]}" for k, lit, i in zip(task.keys, task.literals, index))
         try:
-            loaded = parse_config_text(task.config_text, task.source, task.overrides + point_overrides)
+            loaded = config_template(task.config_text, task.source).load(task.overrides + point_overrides)
             run = Run(loaded, build_model(loaded.config))
             if entry.check is not None:
                 entry.check(run)
