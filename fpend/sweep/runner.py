@@ -223,7 +223,7 @@ class _Collector:
         # taking the next task), over worker_between_points such gaps
         self.timing = {"worker_seconds": 0.0, "worker_first_seconds": 0.0, "first_points": 0.0, "write_seconds": 0.0,
                        "layout_seconds": 0.0, "worker_cpu_seconds": 0.0, "worker_between_seconds": 0.0,
-                       "worker_between_points": 0.0}
+                       "worker_between_points": 0.0, "shared_points": 0.0}
         self._worker_cpu: dict[int, float] = {}  # worker process -> its CPU clock when it packed its last point
         self.warnings: list[str] = []  # the first _WARNINGS_KEPT, in the order points finished
         self.warned_points = 0
@@ -405,6 +405,7 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
                         if packed.slot >= 0:  # the point is in the journal and the file: its slot is free again
                             del outcome
                             slots.release(packed.slot)
+                            collector.timing["shared_points"] += 1
                         ran += 1
                         if progress:
                             progress(int(collector.done.sum()), sum(collector.failures.values()), grid.size)
