@@ -7,6 +7,14 @@ being written, so every dataset is created once, before any point is written, as
 dataset allocated (and filled) at creation, and strings are fixed-length: after that, writing a
 point touches raw data only, never metadata. Status is written last, after the point's data, and
 the file is flushed after every batch; a point whose status is still -1 is not done.
+
+A point's large blocks (its time series) are written as it comes; its small ones (the scalars
+and short arrays of ``/system`` and ``/sweep``, a few dozen of some bytes each), its message
+and its status wait in memory for the next :meth:`SweepFile.flush` (or at most
+``_BATCH_POINTS`` points), which writes each of them for a run of consecutive points at once:
+one raw write per dataset and run instead of one per dataset and point. The points waiting are
+not done in the file until then (status -1), as a point not yet flushed never was; the journal
+holds them.
 """
 
 from __future__ import annotations
@@ -29,6 +37,8 @@ from .snapshot import Snapshot, _plain_attrs
 from .values import SWEEP, _attr_value, _data_array, _decode, _set_attrs
 
 _STATUS_UNDONE = -1
+_SMALL_BLOCK_BYTES = 4096  # a point's block of at most this size waits for the next flush, batched
+_BATCH_POINTS = 256  # points whose small blocks may wait
 _MESSAGE_BYTES = 240
 _TEXT_BYTES = 64
 _LONG_TEXT_ATTRS = {"warnings": 4 * _MESSAGE_BYTES}  # root attributes kept longer per point
@@ -101,6 +111,8 @@ class SweepFile:
         # open datasets of the layout, each with its writer of one point's block: a point's
         # writes then cost one raw write per dataset, no lookup, no selection built anew
         self._open: dict[tuple[str, str], _PointBlock] = {}
+        # points written but for their small blocks, message and status: (index, {block: value}, message, status)
+        self._waiting: list[tuple[tuple[int, ...], dict, str, int]] = []
         self._read_layout()
 
     # -- creating and opening
@@ -159,9 +171,14 @@ class SweepFile:
 
     def close(self) -> None:
         if self.h5.id.valid:
-            self.h5.close()
+            try:
+                self._write_waiting()
+            finally:
+                self.h5.close()
 
     def flush(self) -> None:
+        """Write the points' waiting blocks, messages and statuses, and flush the file."""
+        self._write_waiting()
         self.h5.flush()
 
     @property
@@ -173,6 +190,7 @@ class SweepFile:
 
     def status(self) -> np.ndarray:
         """Exit status of every point (flat, C order), -1 where not done."""
+        self._write_waiting()
         return np.asarray(self.h5[SWEEP]["status"][()]).reshape(-1)
 
     @property
@@ -288,8 +306,10 @@ class SweepFile:
         return None
 
     def write_point(self, point: int, status: int, message: str, snapshot: Snapshot | None) -> None:
-        """Write one point's datasets, then its message and status (call :meth:`flush` after a batch)."""
+        """Write one point's large datasets; its small ones, then its message and status, go with
+        the next :meth:`flush` (see the notes above)."""
         index = tuple(int(i) for i in np.unravel_index(point, self.shape))
+        small: dict[_PointBlock, Any] = {}
         if snapshot is not None and status == 0:
             for gname, entries in self._layout.items():
                 group = snapshot.groups.get(gname)
@@ -305,9 +325,39 @@ class SweepFile:
                         value = None if var is None else var.values
                     if value is None:
                         continue  # not in this point's output: the fill value stays
-                    self._open[(gname, vname)].write(index, value)
-        self._message.write(index, message)
-        self._status.write(index, int(status))
+                    block = self._open[(gname, vname)]
+                    if block.nbytes <= _SMALL_BLOCK_BYTES:
+                        small[block] = value
+                    else:
+                        block.write(index, value)
+        self._waiting.append((index, small, message, int(status)))
+        if len(self._waiting) >= _BATCH_POINTS:
+            self._write_waiting()
+
+    def _write_waiting(self) -> None:
+        """The waiting points' small blocks, one write per dataset and run of consecutive points
+        (along the last swept dim), then their messages, then their statuses."""
+        waiting, self._waiting = sorted(self._waiting, key=lambda w: w[0]), []
+        if not waiting:
+            return
+        runs, start = [], 0
+        for k in range(1, len(waiting) + 1):
+            if k == len(waiting) or waiting[k][0][:-1] != waiting[k - 1][0][:-1] or waiting[k][0][-1] != waiting[k - 1][0][-1] + 1:
+                runs.append(waiting[start:k])
+                start = k
+        blocks = list(dict.fromkeys(block for _, small, _, _ in waiting for block in small))
+        for block in blocks:
+            for run in runs:
+                if all(block in small for _, small, _, _ in run):
+                    block.write_run(run[0][0], [small[block] for _, small, _, _ in run])
+                else:  # some points lack it (their fill value stays): the others one by one
+                    for index, small, _, _ in run:
+                        if block in small:
+                            block.write(index, small[block])
+        for run in runs:
+            self._message.write_run(run[0][0], [message for _, _, message, _ in run])
+        for run in runs:
+            self._status.write_run(run[0][0], [status for _, _, _, status in run])
 
 
 class _PointBlock:
@@ -321,6 +371,7 @@ class _PointBlock:
         self.dataset = dataset
         self.shape = tuple(dataset.shape[swept:])  # one point's block
         self.dtype = dataset.dtype
+        self.nbytes = int(np.prod(self.shape, dtype=np.int64)) * dataset.dtype.itemsize
         text = dataset.dtype.kind in "SOU" or h5py.check_string_dtype(dataset.dtype) is not None
         self.text_bytes = (dataset.dtype.itemsize or _TEXT_BYTES) if text else None
         self._count = (1,) * swept + self.shape
@@ -332,18 +383,31 @@ class _PointBlock:
         # with the type of the dataset's dtype (no conversion)
         self._memory_type = self._id.get_type() if self.text_bytes is not None else h5py.h5t.py_create(self.dtype)
 
-    def write(self, index: tuple[int, ...], value: Any) -> None:
+    def _block(self, value: Any) -> np.ndarray:
+        """One point's value as the block that is written (the conversions of ``dataset[index] = value``)."""
         if self.text_bytes is not None:
             size = self.text_bytes
             if np.ndim(value) == 0:
                 value = _fixed_text(value, size)
             else:
                 value = [_fixed_text(v, size) for v in np.ravel(value)]
-            block = np.array(value, dtype=f"S{size}").reshape(self._count)
-        else:
-            block = np.ascontiguousarray(np.asarray(value, dtype=self.dtype).reshape(self._count))
+            return np.array(value, dtype=f"S{size}").reshape(self.shape)
+        return np.asarray(value, dtype=self.dtype).reshape(self.shape)
+
+    def write(self, index: tuple[int, ...], value: Any) -> None:
+        block = np.ascontiguousarray(self._block(value).reshape(self._count))
         self._file_space.select_hyperslab(index + self._tail, self._count)
         self._id.write(self._memory_space, self._file_space, block, mtype=self._memory_type)
+
+    def write_run(self, index: tuple[int, ...], values: list[Any]) -> None:
+        """The blocks of consecutive points from ``index`` on along the last swept axis, in one write."""
+        if len(values) == 1:
+            self.write(index, values[0])
+            return
+        count = self._count[: len(index) - 1] + (len(values),) + self.shape
+        blocks = np.ascontiguousarray(np.stack([self._block(v) for v in values]).reshape(count))
+        self._file_space.select_hyperslab(index + self._tail, count)
+        self._id.write(h5py.h5s.create_simple(count), self._file_space, blocks, mtype=self._memory_type)
 
 
 def _swept_coords(group: h5py.Group, dims: Sequence[tuple[str, np.ndarray, str]]) -> dict[str, h5py.Dataset]:
