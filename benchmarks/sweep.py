@@ -158,8 +158,10 @@ def _inside(run: dict) -> dict[str, float]:
         # the worker's CPU between two of its points: the executor sending the result back and
         # handing over the next task
         "worker transfer": timing["worker_between_seconds"] / max(timing["worker_between_points"], 1),
-        # the parent's main thread: unpacking, journal and file (the layout, once per sweep, left out)
-        "parent": (timing["write_seconds"] - layout) / points,
+        # the parent's main thread: unpacking, journal and file (the layout, once per sweep, left
+        # out), as CPU time: the parent works beside the worker, and a loaded machine that
+        # preempts it inflates its wall time, not its cost
+        "parent": (timing["write_cpu_seconds"] - timing["layout_cpu_seconds"]) / points,
         # the parent's other threads (the executor's: sending tasks, receiving and unpickling
         # results), all of their CPU over the run, divided by the points
         "parent transfer": (timing["parent_cpu_seconds"] - timing["parent_main_cpu_seconds"]) / points,

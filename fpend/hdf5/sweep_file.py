@@ -113,6 +113,7 @@ class SweepFile:
         self._open: dict[tuple[str, str], _PointBlock] = {}
         # points written but for their small blocks, message and status: (index, {block: value}, message, status)
         self._waiting: list[tuple[tuple[int, ...], dict, str, int]] = []
+        self._has_layout = "layout_point" in group.attrs  # asked at every point: kept, not read from the file
         self._read_layout()
 
     # -- creating and opening
@@ -195,7 +196,7 @@ class SweepFile:
 
     @property
     def has_layout(self) -> bool:
-        return "layout_point" in self.h5[SWEEP].attrs
+        return self._has_layout
 
     # -- layout
 
@@ -271,6 +272,7 @@ class SweepFile:
                 kind = (_text_dtype(_LONG_TEXT_ATTRS[aname]), b"")
             self._per_point_dataset(sweep, aname, aname, kind, sweep_scales, source_root=True)
         sweep.attrs["layout_point"] = int(point)
+        self._has_layout = True
         self.h5.flush()
         self._layout.clear()
         self._own_coords.clear()

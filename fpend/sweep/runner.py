@@ -218,12 +218,14 @@ class _Collector:
         self._flushed = time.monotonic()
         # seconds: in workers (first points apart: they carry start-up; pickling the outcome
         # included), and here unpickling, journalling and writing (layout_seconds: the file's
-        # layout, made once per sweep, is a part of write_seconds)
+        # layout, made once per sweep, is a part of write_seconds; the *_cpu_seconds: the same
+        # as CPU time of this thread, which a loaded machine does not inflate)
         # worker_between_seconds: CPU of a worker between two of its points (sending the result,
         # taking the next task), over worker_between_points such gaps
         self.timing = {"worker_seconds": 0.0, "worker_first_seconds": 0.0, "first_points": 0.0, "write_seconds": 0.0,
                        "layout_seconds": 0.0, "worker_cpu_seconds": 0.0, "worker_between_seconds": 0.0,
-                       "worker_between_points": 0.0, "shared_points": 0.0}
+                       "worker_between_points": 0.0, "shared_points": 0.0, "write_cpu_seconds": 0.0,
+                       "layout_cpu_seconds": 0.0}
         self._worker_cpu: dict[int, float] = {}  # worker process -> its CPU clock when it packed its last point
         self.warnings: list[str] = []  # the first _WARNINGS_KEPT, in the order points finished
         self.warned_points = 0
@@ -234,7 +236,7 @@ class _Collector:
         """Journal (unless ``journalled``: replayed from the journal) and write one outcome;
         ``packed``: the worker's encoding of it, journalled as it is (its body in ``slots``, the
         local pool's shared slots, when it came in one: then nothing of it is kept after this call)."""
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.thread_time()
         if not journalled:
             kind = "worker_first_seconds" if outcome.first_in_worker else "worker_seconds"
             packing = packed.pack_seconds if packed is not None else 0.0
@@ -258,6 +260,7 @@ class _Collector:
         with self.signals.critical():
             self._add(outcome, journalled, packed, slots)
         self.timing["write_seconds"] += time.perf_counter() - start
+        self.timing["write_cpu_seconds"] += time.thread_time() - cpu
 
     def _add(self, outcome: PointOutcome, journalled: bool, packed: PackedOutcome | None, slots) -> None:
         if self.done[outcome.point]:
@@ -279,9 +282,10 @@ class _Collector:
         while self.scan < self.done.size and self.done[self.scan]:
             outcome = self.held.get(self.scan)
             if outcome is not None and outcome.status == 0:
-                began = time.perf_counter()
+                began, cpu = time.perf_counter(), time.thread_time()
                 self.file.create_layout(outcome.snapshot, outcome.point)
                 self.timing["layout_seconds"] += time.perf_counter() - began
+                self.timing["layout_cpu_seconds"] += time.thread_time() - cpu
                 for held in sorted(self.held.values(), key=lambda o: o.point):
                     self._write(held)
                 self.held.clear()
@@ -398,9 +402,10 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
                         stack.enter_context(executor)
                     slots = getattr(executor, "slots", None)
                     for packed in executor.run(tasks, window=4 * executor.workers, function=run_point_packed):
-                        began = time.perf_counter()
+                        began, cpu = time.perf_counter(), time.thread_time()
                         outcome = packed.unpack(slots)
                         collector.timing["write_seconds"] += time.perf_counter() - began
+                        collector.timing["write_cpu_seconds"] += time.thread_time() - cpu
                         collector.add(outcome, packed=packed, slots=slots)
                         if packed.slot >= 0:  # the point is in the journal and the file: its slot is free again
                             del outcome

@@ -23,7 +23,6 @@ from __future__ import annotations
 import mmap
 import os
 import pickle
-import queue
 import struct
 import tempfile
 import zlib
@@ -100,7 +99,7 @@ class SharedSlots:
         else:  # an unlinked temporary file: nothing to clean up, whatever kills the processes
             self._file = tempfile.TemporaryFile()  # noqa: SIM115  (open as long as the slots)
             self.fd = self._file.fileno()
-        self.free = context.Queue()
+        self.free = _FreeSlots(context)
         self.slot_bytes = 0
         self.count = 0
         self._map: mmap.mmap | None = None
@@ -144,8 +143,7 @@ class SharedSlots:
         self.free.put((index, self.slot_bytes))
 
     def close(self) -> None:
-        """Close the parent's descriptor and queue (the mapping goes when no view is left)."""
-        self.free.cancel_join_thread()  # the workers are gone: nothing waits for what is queued
+        """Close the parent's descriptor and pipe (the mapping goes when no view is left)."""
         self.free.close()
         if getattr(self, "_file", None) is not None:
             self._file.close()
@@ -158,10 +156,10 @@ class SharedSlots:
         """A free slot for a body of ``length`` bytes, or None (then the body goes inline)."""
         if length < _MIN_SLOT_BYTES:
             return None
-        try:
-            index, slot = self.free.get_nowait()
-        except (queue.Empty, OSError, EOFError):
+        item = self.free.get_nowait()
+        if item is None:
             return None
+        index, slot = item
         if length > slot:
             self.free.put((index, slot))
             return None
@@ -177,6 +175,36 @@ class SharedSlots:
             target[pos : pos + size] = piece
             pos += size
         target.release()
+
+
+class _FreeSlots:
+    """The free slots' numbers and sizes: a pipe the parent writes (one writer, a record of 16
+    bytes a write, so each write is whole) and the workers read under a lock, never waiting."""
+
+    _ITEM = struct.Struct("<qq")
+
+    def __init__(self, context: Any) -> None:
+        self._reader, self._writer = context.Pipe(duplex=False)
+        self._lock = context.Lock()
+
+    def put(self, item: tuple[int, int]) -> None:
+        self._writer.send_bytes(self._ITEM.pack(*item))
+
+    def get_nowait(self) -> tuple[int, int] | None:
+        if not self._lock.acquire(False):  # another worker is taking one: go inline this time
+            return None
+        try:
+            if not self._reader.poll():
+                return None
+            return self._ITEM.unpack(self._reader.recv_bytes())
+        except (OSError, EOFError):
+            return None
+        finally:
+            self._lock.release()
+
+    def close(self) -> None:
+        self._writer.close()
+        self._reader.close()
 
 
 def _rebuild_slots(duplicated: Any, free: Any) -> SharedSlots:
