@@ -76,10 +76,19 @@ class ConfigTemplate:
     _data: dict[str, Any] = field(repr=False, compare=False)
 
     def load(self, overrides: Sequence[str] = ()) -> LoadedConfig:
-        # _validate applies overrides to a deep copy; without any, the copy is made here, so that
-        # nothing of a validated config shares the parsed data that the next load starts from
-        data = self._data if overrides else copy.deepcopy(self._data)
-        return _validate(data, self.text, self.source, overrides, verbatim=True)
+        # every load works on its own copy of the parsed tables and lists (what TOML parses into;
+        # the values in them are immutable), so the next load starts from the data as parsed
+        return _validate(_copy_tree(self._data), self.text, self.source, overrides, verbatim=True, copied=True)
+
+
+def _copy_tree(node: Any) -> Any:
+    """A copy of parsed TOML data: new dicts and lists, the same (immutable) values; what
+    ``copy.deepcopy`` gives for such data, without its bookkeeping."""
+    if type(node) is dict:
+        return {key: _copy_tree(value) for key, value in node.items()}
+    if type(node) is list:
+        return [_copy_tree(value) for value in node]
+    return node
 
 
 def parse_config_template(text: str, source: str = "<string>") -> ConfigTemplate:
@@ -109,11 +118,14 @@ def parse_config_data(data: dict[str, Any], source: str = "<dict>", overrides: S
     return _validate(copy.deepcopy(data), "", source, overrides, verbatim=False)
 
 
-def _validate(data: dict[str, Any], text: str, source: str, overrides: Sequence[str], verbatim: bool) -> LoadedConfig:
-    """Apply the overrides to ``data`` and validate it; ``text`` (may be empty) locates errors."""
+def _validate(data: dict[str, Any], text: str, source: str, overrides: Sequence[str], verbatim: bool,
+              copied: bool = False) -> LoadedConfig:
+    """Apply the overrides to ``data`` (to a copy, unless ``copied``: it is one already) and
+    validate it; ``text`` (may be empty) locates errors."""
     parsed = [_parse_override(item, source) for item in overrides]
     if parsed:
-        data = copy.deepcopy(data)
+        if not copied:
+            data = copy.deepcopy(data)
         for override in parsed:
             _apply_override(data, override, source)
     paths = tuple(o.path for o in parsed)
