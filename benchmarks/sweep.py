@@ -9,12 +9,14 @@ solve, and what each command costs to start (beside `python -c pass`).
    of the whole `fpend sweep` process (pool start-up included) and CPU time of its processes;
    goal: the 2-worker time at most 0.6 x the 1-worker time on 2 idle cores (the load average is
    printed beside: on a shared machine the second core may not be free).
-2. Per-point overhead: a 20-pendulum creep chain over 3e4 steps, swept over alpha on 1 worker.
-   Overhead of a point = its wall time inside the worker minus its solve_seconds (parse, model,
-   the run's work outside the timed solve, the in-memory output, pickling the outcome), plus the
-   time the parent takes to unpickle, journal and write it. Paid once per sweep, and so left out of the
-   per-point figure: the worker's start-up (its first point is left out) and the file's layout
-   (made once, from the first successful point; printed beside). Goal: below 5 % of the solve.
+2. Per-point overhead: a 20-pendulum creep chain over 3e4 steps, swept over the spring's
+   stiffness (which leaves the solve's cost alone) on 1 worker, in sweeps of 3 and 3 + P points.
+   Inside: the sweep's own timers, each part's growth from the small sweep to the large one per
+   point added (so that what is paid once per sweep drops out): the up-front validation of the
+   point in the parent, the point's wall time in the worker minus its solve_seconds, the worker's
+   CPU between points (the pool's transfer), the parent's main-thread CPU (decoding, journal,
+   file) and its other threads' CPU (the pool's). From outside: the marginal wall and CPU time of
+   the whole process per point, minus the median solve. Goal: the inside sum below 5 % of the solve.
 3. Start-up: wall and CPU time of `fpend CMD` per command (validate, modes, simulate, plot,
    sweep --help) on configs/three_pendula.toml, beside `python -c pass` and as a multiple of it
    (the ratio is what survives a loaded machine), beside a bare import of the libraries simulate
@@ -141,32 +143,35 @@ def _overhead_sweep(folder: Path, points: int) -> dict:
     return {"wall": wall, "cpu": cpu, "summary": summary, "solve": solve, "steps": steps}
 
 
-def _inside(run: dict) -> dict[str, float]:
-    """The per-point overhead as the sweep times itself (seconds a point), by part."""
-    summary, timing, solve = run["summary"], run["summary"]["timing"], run["solve"]
-    points = summary["points"]
-    counted = points - int(timing["first_points"])
-    solve_counted = float(solve.sum() - solve[0])  # point 0 is the worker's first (one worker, in order)
-    layout = timing.get("layout_seconds", 0.0)  # once per sweep, as the workers' start-up
+def _totals(run: dict) -> dict[str, float]:
+    """The sweep's own timers summed over its points (seconds), by part of the per-point overhead."""
+    timing, solve = run["summary"]["timing"], run["solve"]
     return {
         # parse, validation, model and the command's own checks of every point, in the parent before
         # any runs (its first check, which carries the imports of fpend.api, left out)
-        "validation": (timing["validate_seconds"] - timing["validate_first_seconds"]) / max(points - 1, 1),
-        # the worker: the point's wall time minus its solve (parse, model, provenance, the
-        # in-memory output, packing the outcome)
-        "worker": (timing["worker_seconds"] - solve_counted) / counted,
+        "validation": timing["validate_seconds"] - timing["validate_first_seconds"],
+        # the worker: each point's wall time minus its solve (parse, model, provenance, the
+        # in-memory output, encoding the outcome); its first point (with the imports) left out
+        "worker": timing["worker_seconds"] - float(solve.sum() - solve[0]),  # point 0: the first (one worker, in order)
         # the worker's CPU between two of its points: the executor sending the result back and
         # handing over the next task
-        "worker transfer": timing["worker_between_seconds"] / max(timing["worker_between_points"], 1),
-        # the parent's main thread: unpacking, journal and file (the layout, once per sweep, left
+        "worker transfer": timing["worker_between_seconds"],
+        # the parent's main thread: decoding, journal and file (the layout, once per sweep, left
         # out), as CPU time: the parent works beside the worker, and a loaded machine that
         # preempts it inflates its wall time, not its cost
-        "parent": (timing["write_cpu_seconds"] - timing["layout_cpu_seconds"]) / points,
-        # the parent's other threads (the executor's: sending tasks, receiving and unpickling
-        # results), all of their CPU over the run, divided by the points
-        "parent transfer": (timing["parent_cpu_seconds"] - timing["parent_main_cpu_seconds"]) / points,
-        "solve": float(np.median(solve[1:])),
+        "parent": timing["write_cpu_seconds"] - timing["layout_cpu_seconds"],
+        # the parent's other threads (the executor's: sending tasks, receiving results)
+        "parent transfer": timing["parent_cpu_seconds"] - timing["parent_main_cpu_seconds"],
     }
+
+
+def _inside(small: dict, large: dict) -> dict[str, float]:
+    """The per-point overhead by part (seconds a point): the growth of each part's total from the
+    small sweep to the large one over the points added, so that what a sweep pays once (thread
+    and pool start-up, the first point held for the layout) drops out."""
+    added = large["summary"]["points"] - small["summary"]["points"]
+    a, b = _totals(small), _totals(large)
+    return {name: (b[name] - a[name]) / added for name in a}
 
 
 def overhead(folder: Path, points: int, repeats: int = 3) -> bool:
@@ -179,10 +184,10 @@ def overhead(folder: Path, points: int, repeats: int = 3) -> bool:
     for _ in range(repeats):  # interleaved: the load drifts alike over both sizes
         for size in (small, large):
             runs[size].append(_overhead_sweep(folder, size))
-    inside = [_inside(r) for r in runs[large]]
+    inside = [_inside(a, b) for a, b in zip(runs[small], runs[large])]
     parts = {name: statistics.median(i[name] for i in inside) for name in inside[0]}
-    solve = parts.pop("solve")
-    total = statistics.median(sum(v for k, v in i.items() if k != "solve") for i in inside)
+    solve = statistics.median(float(np.median(r["solve"][1:])) for r in runs[large])
+    total = statistics.median(sum(i.values()) for i in inside)
     share = total / solve
     first = runs[large][0]
     print(f"\n2. per-point overhead: 20-pendulum creep chain, {first['steps']} steps a point, swept over {OVERHEAD_KEY}"
@@ -190,7 +195,8 @@ def overhead(folder: Path, points: int, repeats: int = 3) -> bool:
           f" {repeats}; load average {load_start} at start, {load()} at end")
     print(f"   median solve {1e3 * solve:.1f} ms a point (spread over one sweep {1e3 * float(np.min(first['solve'][1:])):.1f}"
           f"-{1e3 * float(np.max(first['solve'][1:])):.1f} ms)")
-    print("   inside (the sweep's own timers, ms a point): " + ", ".join(f"{name} {1e3 * v:.2f}" for name, v in parts.items()))
+    print("   inside (the sweep's own timers, growth from the small sweep to the large one, ms a point): "
+          + ", ".join(f"{name} {1e3 * v:.2f}" for name, v in parts.items()))
     print(f"   inside total {1e3 * total:.2f} ms a point = {100 * share:.2f} % of the solve")
     wall = [(b["wall"] - a["wall"]) / points for a, b in zip(runs[small], runs[large])]
     cpu = [(b["cpu"] - a["cpu"]) / points for a, b in zip(runs[small], runs[large])]
