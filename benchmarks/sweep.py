@@ -159,7 +159,8 @@ def _totals(run: dict) -> dict[str, float]:
         # the parent's main thread: decoding, journal and file (the layout, once per sweep, left
         # out), as CPU time: the parent works beside the worker, and a loaded machine that
         # preempts it inflates its wall time, not its cost
-        "parent": timing["write_cpu_seconds"] - timing["layout_cpu_seconds"],
+        "parent": (timing["write_cpu_seconds"] - timing["layout_cpu_seconds"] if "write_cpu_seconds" in timing
+                   else timing["write_seconds"] - timing["layout_seconds"]),  # (a version without the CPU timers)
         # the parent's other threads (the executor's: sending tasks, receiving results)
         "parent transfer": timing["parent_cpu_seconds"] - timing["parent_main_cpu_seconds"],
     }

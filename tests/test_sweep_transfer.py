@@ -12,6 +12,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from test_sweep import CHAIN, assert_same_bits, datasets
 
 from fpend.config import parse_config_text
 from fpend.config.loading import parse_config_template
@@ -19,8 +20,6 @@ from fpend.errors import ConfigError
 from fpend.sweep import spec, transfer
 from fpend.sweep.journal import Journal
 from fpend.sweep.worker import PointOutcome, PointTask, run_point
-
-from test_sweep import CHAIN, assert_same_bits, datasets
 
 # a point of some 100 KB of output (2001 rows): large enough for the shared slots
 LONG_CHAIN = CHAIN.replace("t_end = 0.25", "t_end = 2.0").replace("dt = 0.01", "dt = 1e-3").replace(

@@ -90,7 +90,9 @@ class SharedSlots:
     number on ``free``. A worker :meth:`take` s a free slot (never waiting: without one its
     outcome goes inline), writes a body there (:meth:`write`); the parent reads it
     (:meth:`view`) and :meth:`release` s the slot when the point is in the journal and the file.
-    The queue's pipe orders the writes of one process before the reads of the other.
+    The slot's number goes each way through a pipe (the pool's result pipe to the parent, the
+    free-slot pipe back), whose system calls order one process's writes into the slot before the
+    other's reads.
     """
 
     def __init__(self, context: Any) -> None:
@@ -103,7 +105,6 @@ class SharedSlots:
         self.slot_bytes = 0
         self.count = 0
         self._map: mmap.mmap | None = None
-        self._owner = True
 
     # -- both sides
 
@@ -213,5 +214,4 @@ def _rebuild_slots(duplicated: Any, free: Any) -> SharedSlots:
     slots.free = free
     slots.slot_bytes = slots.count = 0
     slots._map = None
-    slots._owner = False
     return slots
