@@ -146,21 +146,25 @@ def _overhead_sweep(folder: Path, points: int) -> dict:
 def _totals(run: dict) -> dict[str, float]:
     """The sweep's own timers summed over its points (seconds), by part of the per-point overhead."""
     timing, solve = run["summary"]["timing"], run["solve"]
+    cpu = "validate_cpu_seconds" in timing  # (versions without the CPU timers: wall time)
+    validation = (timing["validate_cpu_seconds"] - timing["validate_first_cpu_seconds"] if cpu
+                  else timing["validate_seconds"] - timing["validate_first_seconds"])
+    parent_main = timing["parent_main_cpu_seconds"] - (timing["validate_cpu_seconds"] if cpu else timing["validate_seconds"])
     return {
         # parse, validation, model and the command's own checks of every point, in the parent before
-        # any runs (its first check, which carries the imports of fpend.api, left out)
-        "validation": timing["validate_seconds"] - timing["validate_first_seconds"],
+        # any runs (its first check, which carries the imports of fpend.api, left out), CPU time
+        "validation": validation,
         # the worker: each point's wall time minus its solve (parse, model, provenance, the
         # in-memory output, encoding the outcome); its first point (with the imports) left out
         "worker": timing["worker_seconds"] - float(solve.sum() - solve[0]),  # point 0: the first (one worker, in order)
         # the worker's CPU between two of its points: the executor sending the result back and
         # handing over the next task
         "worker transfer": timing["worker_between_seconds"],
-        # the parent's main thread: decoding, journal and file (the layout, once per sweep, left
-        # out), as CPU time: the parent works beside the worker, and a loaded machine that
-        # preempts it inflates its wall time, not its cost
-        "parent": (timing["write_cpu_seconds"] - timing["layout_cpu_seconds"] if "write_cpu_seconds" in timing
-                   else timing["write_seconds"] - timing["layout_seconds"]),  # (a version without the CPU timers)
+        # the parent's main thread besides the validation, all of its CPU time: decoding, journal
+        # and file, and handing tasks to the executor and waiting for its results (CPU time: the
+        # parent works beside the worker, and a loaded machine that preempts it inflates its
+        # wall time, not its cost)
+        "parent": parent_main,
         # the parent's other threads (the executor's: sending tasks, receiving results)
         "parent transfer": timing["parent_cpu_seconds"] - timing["parent_main_cpu_seconds"],
     }
@@ -198,7 +202,11 @@ def overhead(folder: Path, points: int, repeats: int = 3) -> bool:
           f"-{1e3 * float(np.max(first['solve'][1:])):.1f} ms)")
     print("   inside (the sweep's own timers, growth from the small sweep to the large one, ms a point): "
           + ", ".join(f"{name} {1e3 * v:.2f}" for name, v in parts.items()))
-    print(f"   inside total {1e3 * total:.2f} ms a point = {100 * share:.2f} % of the solve")
+    writes = [((b["summary"]["timing"].get("write_cpu_seconds", 0.0) - b["summary"]["timing"].get("layout_cpu_seconds", 0.0))
+               - (a["summary"]["timing"].get("write_cpu_seconds", 0.0) - a["summary"]["timing"].get("layout_cpu_seconds", 0.0))) / points
+              for a, b in zip(runs[small], runs[large])]
+    print(f"   inside total {1e3 * total:.2f} ms a point = {100 * share:.2f} % of the solve (of the parent's main"
+          f" thread, decoding, journal and file {1e3 * statistics.median(writes):.2f} ms)")
     wall = [(b["wall"] - a["wall"]) / points for a, b in zip(runs[small], runs[large])]
     cpu = [(b["cpu"] - a["cpu"]) / points for a, b in zip(runs[small], runs[large])]
     marginal_wall, marginal_cpu = statistics.median(wall), statistics.median(cpu)

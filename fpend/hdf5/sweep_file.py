@@ -407,7 +407,11 @@ class _PointBlock:
             self.write(index, values[0])
             return
         count = self._count[: len(index) - 1] + (len(values),) + self.shape
-        blocks = np.ascontiguousarray(np.stack([self._block(v) for v in values]).reshape(count))
+        if self.text_bytes is None:  # numbers: one conversion of them all, as of each one
+            blocks = np.asarray(values, dtype=self.dtype)
+        else:
+            blocks = np.stack([self._block(v) for v in values])
+        blocks = np.ascontiguousarray(blocks.reshape(count))
         self._file_space.select_hyperslab(index + self._tail, count)
         self._id.write(h5py.h5s.create_simple(count), self._file_space, blocks, mtype=self._memory_type)
 

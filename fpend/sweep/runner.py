@@ -27,7 +27,7 @@ from fpend.errors import ConfigError, Interrupted, UsageError
 from . import spec
 from .commands import POINT_COMMANDS
 from .journal import Journal, fingerprint, journal_path
-from .worker import CheckTask, PackedOutcome, PointOutcome, PointTask, check_points, run_point_packed
+from .worker import CheckTask, PackedOutcome, PointOutcome, PointTask, check_points, run_points_packed
 
 DEFAULT_MAX_OUTPUT = 4 << 30  # bytes: a sweep estimated larger is refused unless --max-output says more
 _WARNINGS_KEPT = 20  # warnings listed in the summary (all are in /sweep/warnings)
@@ -144,7 +144,8 @@ def validate_points(text: str, source: str, overrides: Sequence[str], grid: spec
     """Validate every point (raises the lowest bad point's ConfigError); returns the estimated
     output bytes. Large sweeps are validated in chunks on the executor's workers. ``timing``
     receives ``validate_seconds`` (the checks' wall time, wherever they ran) and
-    ``validate_first_seconds`` (of which each process's first check, which carries its imports)."""
+    ``validate_first_seconds`` (of which each process's first check, which carries its imports),
+    and the same two as CPU time (``validate_cpu_seconds``, ``validate_first_cpu_seconds``)."""
     if executor is None or grid.size <= _IN_PROCESS_CHECKS:
         outcomes = [check_points(t) for t in _check_tasks(text, source, overrides, grid, command, reduce, grid.size)]
     else:
@@ -154,6 +155,8 @@ def validate_points(text: str, source: str, overrides: Sequence[str], grid: spec
     if timing is not None:
         timing["validate_seconds"] = sum(o.seconds for o in outcomes)
         timing["validate_first_seconds"] = sum(o.first_seconds for o in outcomes)
+        timing["validate_cpu_seconds"] = sum(o.cpu_seconds for o in outcomes)
+        timing["validate_first_cpu_seconds"] = sum(o.first_cpu_seconds for o in outcomes)
     errors = sorted(o.error for o in outcomes if o.error is not None)
     if errors:  # every chunk before the lowest bad point was checked whole: the same point every time
         point, message, file, line, key = errors[0]
@@ -352,9 +355,8 @@ def run_sweep(request: SweepRequest, progress: Progress | None = None) -> SweepS
             raise UsageError(f"the sweep's output would take about {human_size(estimate)} ({grid.size} points),"
                              f" over the limit of {human_size(limit)}: raise it with --max-output SIZE,"
                              " keep scalar summaries with --reduce, or sweep fewer points")
-        if started and hasattr(executor, "offer_slots"):  # a point's bytes come back through shared memory
-            executor.offer_slots(estimate // max(grid.size, 1))
-        summary = _run(request, stack, executor, started, grid, text, source, command, reduce, base, path, start)
+        summary = _run(request, stack, executor, started, grid, text, source, command, reduce, base, path, start,
+                       estimate // max(grid.size, 1))
     summary.timing.update(checks)
     summary.timing["parent_cpu_seconds"] = time.process_time() - cpu  # this process, all its threads
     # of which its main thread; the rest is the executor's threads (sending tasks, receiving results)
@@ -371,9 +373,33 @@ def _output_path(request: SweepRequest, config_path: Path, base) -> Path:
     return check_target(raw, [("the config", config_path)])
 
 
+_MAX_POINTS_PER_TASK = 4  # points handed to a worker in one task (fewer round trips through the executor)
+_TASKS_PER_WORKER = 8  # ... while every worker still gets at least this many tasks
+
+
+def points_per_task(todo: int, workers: int) -> int:
+    """How many points go to a worker in one task: each round trip through the executor costs
+    about a millisecond of CPU in the parent and the worker (queues, threads, pickling), so a
+    task takes up to ``_MAX_POINTS_PER_TASK`` points, as long as every worker still gets
+    ``_TASKS_PER_WORKER`` tasks to share out the sweep (a short sweep sends its points one by one)."""
+    return max(1, min(_MAX_POINTS_PER_TASK, todo // (_TASKS_PER_WORKER * workers)))
+
+
+def _batched(tasks, size: int):
+    batch: list[PointTask] = []
+    for task in tasks:
+        batch.append(task)
+        if len(batch) == size:
+            yield tuple(batch)
+            batch = []
+    if batch:
+        yield tuple(batch)
+
+
 def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid: spec.Grid, text: str, source: str,
-         command: str, reduce: bool, base, path: Path, start: float) -> SweepSummary:
-    """The run phase of :func:`run_sweep`, once every point is valid."""
+         command: str, reduce: bool, base, path: Path, start: float, point_bytes: int) -> SweepSummary:
+    """The run phase of :func:`run_sweep`, once every point is valid (``point_bytes``: the
+    estimated output of one point)."""
     key = fingerprint(text, *request.overrides, command, str(int(reduce)),
                       *(f"{d.key}={','.join(d.literals)}" for d in grid.dims))
     journal = Journal(journal_path(path), key)
@@ -400,8 +426,14 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
                 if todo:
                     if not started:
                         stack.enter_context(executor)
+                    per_task = points_per_task(todo, executor.workers)
+                    window = max(2, 4 // per_task)  # tasks in flight per worker: 4 points, at least 2 tasks
+                    if hasattr(executor, "offer_slots"):  # a point's bytes come back through shared memory
+                        executor.offer_slots(point_bytes, (window * per_task + 1) * executor.workers)
                     slots = getattr(executor, "slots", None)
-                    for packed in executor.run(tasks, window=4 * executor.workers, function=run_point_packed):
+                    results = executor.run(_batched(tasks, per_task), window=window * executor.workers,
+                                           function=run_points_packed)
+                    for packed in (packed for batch in results for packed in batch):
                         began, cpu = time.perf_counter(), time.thread_time()
                         outcome = packed.unpack(slots)
                         collector.timing["write_seconds"] += time.perf_counter() - began

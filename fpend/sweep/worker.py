@@ -218,6 +218,12 @@ def run_point_packed(task: PointTask) -> PackedOutcome:
                          time.process_time(), crc, slot, length)
 
 
+def run_points_packed(tasks: tuple[PointTask, ...]) -> list[PackedOutcome]:
+    """:func:`run_point_packed` for a few points given as one task (one round trip through the
+    executor for all of them; :func:`.runner.points_per_task`)."""
+    return [run_point_packed(task) for task in tasks]
+
+
 @dataclass(frozen=True)
 class CheckTask:
     """Validate points ``start`` to ``stop - 1`` of a grid (given by its dims' keys and TOML values)."""
@@ -243,6 +249,8 @@ class CheckOutcome:
     error: tuple | None = None
     seconds: float = 0.0  # wall time of the checks
     first_seconds: float = 0.0  # of which the first check in this process (it carries the imports)
+    cpu_seconds: float = 0.0  # the same two as CPU time of the thread that checked
+    first_cpu_seconds: float = 0.0
 
 
 _checks_run = 0
@@ -252,7 +260,7 @@ def check_points(task: CheckTask) -> CheckOutcome:
     """Every point as the run would validate it: config and overrides, the model, the command's
     own checks; stops at the first bad point."""
     global _checks_run
-    began = time.perf_counter()
+    began, began_cpu = time.perf_counter(), time.thread_time()
     first = _checks_run == 0
     _checks_run += 1
     from fpend.api import Run
@@ -264,10 +272,10 @@ def check_points(task: CheckTask) -> CheckOutcome:
     entry = POINT_COMMANDS[task.command]
     shape = tuple(len(v) for v in task.literals)
     total = 0
-    first_seconds = 0.0
+    first_seconds = first_cpu = 0.0
     for point in range(task.start, task.stop):
         if first and point == task.start + 1:
-            first_seconds = time.perf_counter() - began
+            first_seconds, first_cpu = time.perf_counter() - began, time.thread_time() - began_cpu
         index, rest = [], point
         for size in reversed(shape):  # C order: the last dim fastest
             index.append(rest % size)
@@ -280,13 +288,13 @@ def check_points(task: CheckTask) -> CheckOutcome:
             if entry.check is not None:
                 entry.check(run)
         except ConfigError as err:
-            seconds = time.perf_counter() - began
+            seconds, cpu = time.perf_counter() - began, time.thread_time() - began_cpu
             return CheckOutcome(task.start, total, (point, err.message, err.file, err.line, err.key), seconds,
-                                first_seconds or (seconds if first else 0.0))
+                                first_seconds or (seconds if first else 0.0), cpu, first_cpu or (cpu if first else 0.0))
         if task.reduce:
             total += 64 * run.model.n + 512
         elif entry.estimate_bytes is not None:
             total += entry.estimate_bytes(run)
-    seconds = time.perf_counter() - began
+    seconds, cpu = time.perf_counter() - began, time.thread_time() - began_cpu
     return CheckOutcome(task.start, total + 256 * (task.stop - task.start), None, seconds,
-                        first_seconds or (seconds if first else 0.0))
+                        first_seconds or (seconds if first else 0.0), cpu, first_cpu or (cpu if first else 0.0))
