@@ -26,6 +26,30 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+_MAX_POINTS_PER_TASK = 4  # points handed to a worker in one task (fewer round trips through the executor)
+_TASKS_PER_WORKER = 8  # ... while every worker still gets at least this many tasks
+
+
+def points_per_task(todo: int, workers: int) -> int:
+    """How many points go to a worker in one task: each round trip through the executor costs
+    about a millisecond of CPU in the parent and the worker (queues, threads, pickling), so a
+    task takes up to ``_MAX_POINTS_PER_TASK`` points, as long as every worker still gets
+    ``_TASKS_PER_WORKER`` tasks to share out the sweep (a short sweep sends its points one by one)."""
+    return max(1, min(_MAX_POINTS_PER_TASK, todo // (_TASKS_PER_WORKER * workers)))
+
+
+def batched(tasks: Iterable[PointTask], size: int) -> Iterator[tuple[PointTask, ...]]:
+    """``tasks`` in tuples of ``size`` (the last one shorter), one executor task each."""
+    batch: list[PointTask] = []
+    for task in tasks:
+        batch.append(task)
+        if len(batch) == size:
+            yield tuple(batch)
+            batch = []
+    if batch:
+        yield tuple(batch)
+
+
 class LocalExecutor:
     """A pool of worker processes (spawned: nothing of this process is inherited but the env)."""
 

@@ -26,6 +26,7 @@ from fpend.errors import ConfigError, Interrupted, UsageError
 
 from . import spec
 from .commands import POINT_COMMANDS
+from .executors import batched, points_per_task
 from .journal import Journal, fingerprint, journal_path
 from .worker import CheckTask, PackedOutcome, PointOutcome, PointTask, check_points, run_points_packed
 
@@ -373,29 +374,6 @@ def _output_path(request: SweepRequest, config_path: Path, base) -> Path:
     return check_target(raw, [("the config", config_path)])
 
 
-_MAX_POINTS_PER_TASK = 4  # points handed to a worker in one task (fewer round trips through the executor)
-_TASKS_PER_WORKER = 8  # ... while every worker still gets at least this many tasks
-
-
-def points_per_task(todo: int, workers: int) -> int:
-    """How many points go to a worker in one task: each round trip through the executor costs
-    about a millisecond of CPU in the parent and the worker (queues, threads, pickling), so a
-    task takes up to ``_MAX_POINTS_PER_TASK`` points, as long as every worker still gets
-    ``_TASKS_PER_WORKER`` tasks to share out the sweep (a short sweep sends its points one by one)."""
-    return max(1, min(_MAX_POINTS_PER_TASK, todo // (_TASKS_PER_WORKER * workers)))
-
-
-def _batched(tasks, size: int):
-    batch: list[PointTask] = []
-    for task in tasks:
-        batch.append(task)
-        if len(batch) == size:
-            yield tuple(batch)
-            batch = []
-    if batch:
-        yield tuple(batch)
-
-
 def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid: spec.Grid, text: str, source: str,
          command: str, reduce: bool, base, path: Path, start: float, point_bytes: int) -> SweepSummary:
     """The run phase of :func:`run_sweep`, once every point is valid (``point_bytes``: the
@@ -431,7 +409,7 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
                     if hasattr(executor, "offer_slots"):  # a point's bytes come back through shared memory
                         executor.offer_slots(point_bytes, (window * per_task + 1) * executor.workers)
                     slots = getattr(executor, "slots", None)
-                    results = executor.run(_batched(tasks, per_task), window=window * executor.workers,
+                    results = executor.run(batched(tasks, per_task), window=window * executor.workers,
                                            function=run_points_packed)
                     for packed in (packed for batch in results for packed in batch):
                         began, cpu = time.perf_counter(), time.thread_time()
