@@ -76,8 +76,10 @@ def keep_large_blocks() -> None:
     apiece, and by default every block of more than 128 KiB is a new mapping whose first touch
     costs a page fault per 4 KiB (on a virtual machine some 1 ms a MB, several times a point). A
     process that runs many points, or receives them, keeps its freed blocks for the next one
-    instead. Only in processes the sweep owns (its local pool's workers and the parent); nothing
-    happens where the C library has no ``mallopt`` (not glibc)."""
+    instead. Only in processes the sweep owns (its local pool's workers, and the process that runs
+    :func:`.runner.run_sweep`, where the setting stays for the rest of its life; never in a Dask
+    worker, whose memory Dask manages); nothing happens where the C library has no ``mallopt``
+    (not glibc)."""
     try:
         import ctypes
 
