@@ -9,12 +9,14 @@ solve, and what each command costs to start (beside `python -c pass`).
    of the whole `fpend sweep` process (pool start-up included) and CPU time of its processes;
    goal: the 2-worker time at most 0.6 x the 1-worker time on 2 idle cores (the load average is
    printed beside: on a shared machine the second core may not be free).
-2. Per-point overhead: a 20-pendulum creep chain over 3e4 steps, swept over alpha on 1 worker.
-   Overhead of a point = its wall time inside the worker minus its solve_seconds (parse, model,
-   the run's work outside the timed solve, the in-memory output, pickling the outcome), plus the
-   time the parent takes to unpickle, journal and write it. Paid once per sweep, and so left out of the
-   per-point figure: the worker's start-up (its first point is left out) and the file's layout
-   (made once, from the first successful point; printed beside). Goal: below 5 % of the solve.
+2. Per-point overhead: a 20-pendulum creep chain over 3e4 steps, swept over the spring's
+   stiffness (which leaves the solve's cost alone) on 1 worker, in sweeps of 3 and 3 + P points.
+   Inside: the sweep's own timers, each part's growth from the small sweep to the large one per
+   point added (so that what is paid once per sweep drops out): the up-front validation of the
+   point in the parent, the point's wall time in the worker minus its solve_seconds, the worker's
+   CPU between points (the pool's transfer), the parent's main-thread CPU (decoding, journal,
+   file) and its other threads' CPU (the pool's). From outside: the marginal wall and CPU time of
+   the whole process per point, minus the median solve. Goal: the inside sum below 5 % of the solve.
 3. Start-up: wall and CPU time of `fpend CMD` per command (validate, modes, simulate, plot,
    sweep --help) on configs/three_pendula.toml, beside `python -c pass` and as a multiple of it
    (the ratio is what survives a loaded machine), beside a bare import of the libraries simulate
@@ -124,42 +126,101 @@ def scaling(folder: Path, repeats: int, points: int, t_end: float = 100.0) -> bo
     return ok
 
 
-def overhead(folder: Path, points: int) -> bool:
-    (folder / "chain20.toml").write_text(CHAIN_20)
-    # points + 1: the first point of the worker carries its start-up and is left out below
-    grid = ["--grid", f"element.1.alpha=0.3:0.7:{points + 1}"]
-    wall, _, proc = timed([PYTHON, "-m", "fpend", "sweep", "chain20.toml", *grid, "--workers", "1", "--json",
-                           "-o", "chain20.h5"], folder)
+OVERHEAD_KEY = "element.0.stiffness"  # the spring's stiffness: the same steps and Newton work at every value
+
+
+def _overhead_sweep(folder: Path, points: int) -> dict:
+    """One `fpend sweep` of ``points`` points over the spring stiffness on 1 worker: wall and CPU
+    of the whole process (its workers included), its --json timing and the points' solve times."""
+    out = f"over{points}.h5"
+    wall, cpu, proc = timed([PYTHON, "-m", "fpend", "sweep", "chain20.toml", "--grid", f"{OVERHEAD_KEY}=1.5:2.5:{points}",
+                             "--workers", "1", "--json", "-o", out], folder)
     summary = json.loads(proc.stdout)
-    timing = summary["timing"]
-    with h5py.File(folder / "chain20.h5", "r") as f:
+    with h5py.File(folder / out, "r") as f:
         solve = f["sweep/solve_seconds"][()].reshape(-1)
         steps = int(f["sweep/steps"][()].reshape(-1)[0])
-    counted = summary["points"] - int(timing["first_points"])
-    solve_counted = float(solve.sum() - solve[0])  # point 0 is the worker's first (one worker, in order)
-    worker_extra = timing["worker_seconds"] - solve_counted
-    layout = timing.get("layout_seconds", 0.0)  # once per sweep, as the workers' start-up
-    parent = (timing["write_seconds"] - layout) * counted / summary["points"]
-    per_point = (worker_extra + parent) / counted
-    share = per_point / (solve_counted / counted)
-    print(f"\n2. per-point overhead: 20-pendulum creep chain, {steps} steps a point, {counted} points timed"
-          f" (+1 with start-up: {timing['worker_first_seconds']:.2f} s in the worker); load average {load()}")
-    print(f"   solve {solve_counted / counted:.3f} s a point; overhead {1e3 * per_point:.1f} ms a point"
-          f" (in the worker {1e3 * worker_extra / counted:.1f} ms, unpickling, journal and file in the parent {1e3 * parent / counted:.1f} ms)")
-    print(f"   once per sweep: the file's layout {1e3 * layout:.1f} ms in the parent"
-          f" ({1e3 * layout / summary['points']:.1f} ms a point over these {summary['points']} points)")
-    print(f"   whole sweep {wall:.2f} s for {summary['points']} points")
-    # the same from outside: marginal wall per point (the sweep of points + 1 minus a sweep of 1,
-    # which carries the start-ups) minus the point's solve
-    one_wall, _, _ = timed([PYTHON, "-m", "fpend", "sweep", "chain20.toml", "--values", "element.1.alpha=0.3",
-                            "--workers", "1", "-q", "-o", "one.h5"], folder)
-    marginal = (wall - one_wall) / points
-    median_solve = float(np.median(solve[1:]))
-    print(f"   from outside: marginal wall {marginal:.3f} s a point ({summary['points']}-point sweep {wall:.2f} s,"
-          f" 1-point sweep {one_wall:.2f} s) - median solve {median_solve:.3f} s = overhead"
-          f" {1e3 * (marginal - median_solve):.1f} ms ({100 * (marginal - median_solve) / median_solve:.1f} %)")
+    (folder / out).unlink()
+    return {"wall": wall, "cpu": cpu, "summary": summary, "solve": solve, "steps": steps}
+
+
+def _totals(run: dict) -> dict[str, float]:
+    """The sweep's own timers summed over its points (seconds), by part of the per-point overhead."""
+    timing, solve = run["summary"]["timing"], run["solve"]
+    cpu = "validate_cpu_seconds" in timing  # (versions without the CPU timers: wall time)
+    validation = (timing["validate_cpu_seconds"] - timing["validate_first_cpu_seconds"] if cpu
+                  else timing["validate_seconds"] - timing["validate_first_seconds"])
+    parent_main = timing["parent_main_cpu_seconds"] - (timing["validate_cpu_seconds"] if cpu else timing["validate_seconds"])
+    return {
+        # parse, validation, model and the command's own checks of every point, in the parent before
+        # any runs (its first check, which carries the imports of fpend.api, left out), CPU time
+        "validation": validation,
+        # the worker: each point's wall time minus its solve (parse, model, provenance, the
+        # in-memory output, encoding the outcome); its first point (with the imports) left out
+        "worker": timing["worker_seconds"] - float(solve.sum() - solve[0]),  # point 0: the first (one worker, in order)
+        # the worker's CPU between two of its points: the executor sending the result back and
+        # handing over the next task
+        "worker transfer": timing["worker_between_seconds"],
+        # the parent's main thread besides the validation, all of its CPU time: decoding, journal
+        # and file, and handing tasks to the executor and waiting for its results (CPU time: the
+        # parent works beside the worker, and a loaded machine that preempts it inflates its
+        # wall time, not its cost)
+        "parent": parent_main,
+        # the parent's other threads (the executor's: sending tasks, receiving results)
+        "parent transfer": timing["parent_cpu_seconds"] - timing["parent_main_cpu_seconds"],
+    }
+
+
+def _inside(small: dict, large: dict) -> dict[str, float]:
+    """The per-point overhead by part (seconds a point): the growth of each part's total from the
+    small sweep to the large one over the points added, so that what a sweep pays once (thread
+    and pool start-up, the first point held for the layout) drops out."""
+    added = large["summary"]["points"] - small["summary"]["points"]
+    a, b = _totals(small), _totals(large)
+    return {name: (b[name] - a[name]) / added for name in a}
+
+
+def overhead(folder: Path, points: int, repeats: int = 3) -> bool:
+    """Per-point overhead of a sweep: inside (the sweep's own timers, by part) and from outside
+    (the marginal wall and CPU time of a point between two sweep sizes, minus its solve)."""
+    (folder / "chain20.toml").write_text(CHAIN_20)
+    small, large = 3, 3 + points
+    load_start = load()
+    runs: dict[int, list[dict]] = {small: [], large: []}
+    for _ in range(repeats):  # interleaved: the load drifts alike over both sizes
+        for size in (small, large):
+            runs[size].append(_overhead_sweep(folder, size))
+    inside = [_inside(a, b) for a, b in zip(runs[small], runs[large])]
+    parts = {name: statistics.median(i[name] for i in inside) for name in inside[0]}
+    solve = statistics.median(float(np.median(r["solve"][1:])) for r in runs[large])
+    total = statistics.median(sum(i.values()) for i in inside)
+    share = total / solve
+    first = runs[large][0]
+    print(f"\n2. per-point overhead: 20-pendulum creep chain, {first['steps']} steps a point, swept over {OVERHEAD_KEY}"
+          f" (the same solve cost at every value) on 1 worker; sweeps of {small} and {large} points, medians of"
+          f" {repeats}; load average {load_start} at start, {load()} at end")
+    print(f"   median solve {1e3 * solve:.1f} ms a point (spread over one sweep {1e3 * float(np.min(first['solve'][1:])):.1f}"
+          f"-{1e3 * float(np.max(first['solve'][1:])):.1f} ms)")
+    print("   inside (the sweep's own timers, growth from the small sweep to the large one, ms a point): "
+          + ", ".join(f"{name} {1e3 * v:.2f}" for name, v in parts.items()))
+    writes = [((b["summary"]["timing"].get("write_cpu_seconds", 0.0) - b["summary"]["timing"].get("layout_cpu_seconds", 0.0))
+               - (a["summary"]["timing"].get("write_cpu_seconds", 0.0) - a["summary"]["timing"].get("layout_cpu_seconds", 0.0))) / points
+              for a, b in zip(runs[small], runs[large])]
+    print(f"   inside total {1e3 * total:.2f} ms a point = {100 * share:.2f} % of the solve (of the parent's main"
+          f" thread, decoding, journal and file {1e3 * statistics.median(writes):.2f} ms)")
+    wall = [(b["wall"] - a["wall"]) / points for a, b in zip(runs[small], runs[large])]
+    cpu = [(b["cpu"] - a["cpu"]) / points for a, b in zip(runs[small], runs[large])]
+    marginal_wall, marginal_cpu = statistics.median(wall), statistics.median(cpu)
+    print(f"   from outside: marginal wall {1e3 * marginal_wall:.1f} ms a point - solve {1e3 * solve:.1f} ms = overhead"
+          f" {1e3 * (marginal_wall - solve):.1f} ms ({100 * (marginal_wall - solve) / solve:.1f} %; the parent's share"
+          " runs beside the worker on the second core)")
+    print(f"                 marginal CPU (parent and worker) {1e3 * marginal_cpu:.1f} ms a point - solve = overhead"
+          f" {1e3 * (marginal_cpu - solve):.1f} ms ({100 * (marginal_cpu - solve) / solve:.1f} %)")
+    print(f"   once per sweep: the file's layout {1e3 * statistics.median(r['summary']['timing'].get('layout_seconds', 0.0) for r in runs[large]):.0f} ms"
+          f" in the parent, the worker's first point {statistics.median(r['summary']['timing']['worker_first_seconds'] for r in runs[large]):.2f} s"
+          f" (its imports and kernels), the first check {1e3 * statistics.median(r['summary']['timing']['validate_first_seconds'] for r in runs[large]):.0f} ms"
+          f"; the whole {large}-point sweep {statistics.median(r['wall'] for r in runs[large]):.2f} s")
     ok = share < 0.05
-    print(f"   {'PASS' if ok else 'FAIL'}: overhead / solve = {100 * share:.2f} %  (goal < 5 %)")
+    print(f"   {'PASS' if ok else 'FAIL'}: overhead / solve = {100 * share:.2f} % inside  (goal < 5 %)")
     return ok
 
 
@@ -262,7 +323,7 @@ def main() -> None:
             scaling(folder, 1, 200, t_end=5.0)
         else:
             scaling_ok = scaling(folder, 1 if quick else 3, 4 if quick else 8)
-        ok = [scaling_ok, overhead(folder, 2 if quick else 8), startup(folder, 3 if quick else 7)]
+        ok = [scaling_ok, overhead(folder, 8 if quick else 24, 1 if quick else 3), startup(folder, 3 if quick else 7)]
     print(f"\nload average at end {load()}; {sum(ok)} of {len(ok)} goals met")
 
 

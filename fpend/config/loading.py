@@ -61,6 +61,39 @@ def _toml_error(exc: tomllib.TOMLDecodeError, text: str, source: str) -> ConfigE
 
 def parse_config_text(text: str, source: str = "<string>", overrides: Sequence[str] = ()) -> LoadedConfig:
     """Parse and validate config TOML ``text``; ``overrides`` are ``KEY=VALUE`` strings (``--set``)."""
+    return _validate(parse_config_template(text, source)._data, text, source, overrides, verbatim=True)
+
+
+@dataclass(frozen=True)
+class ConfigTemplate:
+    """Config TOML parsed once (and its nesting checked), for many runs that differ only by their
+    overrides (the points of a sweep): :meth:`load` validates one of them exactly as
+    :func:`parse_config_text` does, the same checks and the same error messages, without parsing
+    the text again."""
+
+    text: str
+    source: str
+    _data: dict[str, Any] = field(repr=False, compare=False)
+
+    def load(self, overrides: Sequence[str] = ()) -> LoadedConfig:
+        # every load works on its own copy of the parsed tables and lists (what TOML parses into;
+        # the values in them are immutable), so the next load starts from the data as parsed
+        return _validate(_copy_tree(self._data), self.text, self.source, overrides, verbatim=True, copied=True)
+
+
+def _copy_tree(node: Any) -> Any:
+    """A copy of parsed TOML data: new dicts and lists, the same (immutable) values; what
+    ``copy.deepcopy`` gives for such data, without its bookkeeping."""
+    if type(node) is dict:
+        return {key: _copy_tree(value) for key, value in node.items()}
+    if type(node) is list:
+        return [_copy_tree(value) for value in node]
+    return node
+
+
+def parse_config_template(text: str, source: str = "<string>") -> ConfigTemplate:
+    """Parse config TOML ``text`` for :meth:`ConfigTemplate.load` (raises the TOML errors of
+    :func:`parse_config_text`)."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -71,7 +104,7 @@ def parse_config_text(text: str, source: str = "<string>", overrides: Sequence[s
     except ValueError:  # an integer beyond Python's digit limit (4300 digits)
         raise ConfigError("not valid TOML for fpend: an integer has more than 4300 digits", file=source) from None
     _check_nesting(data, source, text)
-    return _validate(data, text, source, overrides, verbatim=True)
+    return ConfigTemplate(text, source, data)
 
 
 def parse_config_data(data: dict[str, Any], source: str = "<dict>", overrides: Sequence[str] = ()) -> LoadedConfig:
@@ -85,14 +118,17 @@ def parse_config_data(data: dict[str, Any], source: str = "<dict>", overrides: S
     return _validate(copy.deepcopy(data), "", source, overrides, verbatim=False)
 
 
-def _validate(data: dict[str, Any], text: str, source: str, overrides: Sequence[str], verbatim: bool) -> LoadedConfig:
-    """Apply the overrides to ``data`` and validate it; ``text`` (may be empty) locates errors."""
+def _validate(data: dict[str, Any], text: str, source: str, overrides: Sequence[str], verbatim: bool,
+              copied: bool = False) -> LoadedConfig:
+    """Apply the overrides to ``data`` (to a copy, unless ``copied``: it is one already) and
+    validate it; ``text`` (may be empty) locates errors."""
     parsed = []
     if overrides:
         from .overrides import _apply_override, _parse_override  # --set only
 
         parsed = [_parse_override(item, source) for item in overrides]
-        data = copy.deepcopy(data)
+        if not copied:
+            data = copy.deepcopy(data)
         for override in parsed:
             _apply_override(data, override, source)
     paths = tuple(o.path for o in parsed)

@@ -26,6 +26,30 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+_MAX_POINTS_PER_TASK = 4  # points handed to a worker in one task (fewer round trips through the executor)
+_TASKS_PER_WORKER = 8  # ... while every worker still gets at least this many tasks
+
+
+def points_per_task(todo: int, workers: int) -> int:
+    """How many points go to a worker in one task: each round trip through the executor costs
+    about a millisecond of CPU in the parent and the worker (queues, threads, pickling), so a
+    task takes up to ``_MAX_POINTS_PER_TASK`` points, as long as every worker still gets
+    ``_TASKS_PER_WORKER`` tasks to share out the sweep (a short sweep sends its points one by one)."""
+    return max(1, min(_MAX_POINTS_PER_TASK, todo // (_TASKS_PER_WORKER * workers)))
+
+
+def batched(tasks: Iterable[PointTask], size: int) -> Iterator[tuple[PointTask, ...]]:
+    """``tasks`` in tuples of ``size`` (the last one shorter), one executor task each."""
+    batch: list[PointTask] = []
+    for task in tasks:
+        batch.append(task)
+        if len(batch) == size:
+            yield tuple(batch)
+            batch = []
+    if batch:
+        yield tuple(batch)
+
+
 class LocalExecutor:
     """A pool of worker processes (spawned: nothing of this process is inherited but the env)."""
 
@@ -35,13 +59,18 @@ class LocalExecutor:
         self.workers = workers or default_workers()
         self._pool = None
         self._warming: list = []
+        self.slots = None  # .transfer.SharedSlots: the points' outcomes come back through shared memory
 
     def __enter__(self) -> LocalExecutor:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        self._pool = ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                         initializer=initialize)
+        from .transfer import SharedSlots
+
+        context = multiprocessing.get_context("spawn")
+        self.slots = SharedSlots(context)
+        self._pool = ProcessPoolExecutor(self.workers, mp_context=context, initializer=initialize,
+                                         initargs=(self.slots,))
         # one warm-up task per worker: every process is spawned now and imports fpend while the
         # parent validates the points (the futures are not waited for)
         self._warming = [self._pool.submit(warm_up) for _ in range(self.workers)]
@@ -60,7 +89,14 @@ class LocalExecutor:
             process.terminate()
         for process in processes:
             process.join(5)
+        if self.slots is not None:
+            self.slots.close()
         return False
+
+    def offer_slots(self, body_bytes: int, count: int) -> None:
+        """``count`` shared slots for outcomes of about ``body_bytes`` (one per point in flight, and
+        one more per worker): a point's arrays then come back without going through the pool's pipe."""
+        self.slots.offer(body_bytes, count)
 
     def run(self, tasks: Iterable[PointTask], window: int, function=run_point) -> Iterator[PointOutcome]:
         from concurrent.futures import FIRST_COMPLETED, wait

@@ -10,6 +10,7 @@ runs only what is left (after SIGKILL too, from the file and the journal).
 
 from __future__ import annotations
 
+import copy
 import os
 import re
 import signal
@@ -25,8 +26,9 @@ from fpend.errors import ConfigError, Interrupted, UsageError
 
 from . import spec
 from .commands import POINT_COMMANDS
+from .executors import batched, points_per_task
 from .journal import Journal, fingerprint, journal_path
-from .worker import CheckTask, PackedOutcome, PointOutcome, PointTask, check_points, run_point_packed
+from .worker import CheckTask, PackedOutcome, PointOutcome, PointTask, check_points, run_points_packed
 
 DEFAULT_MAX_OUTPUT = 4 << 30  # bytes: a sweep estimated larger is refused unless --max-output says more
 _WARNINGS_KEPT = 20  # warnings listed in the summary (all are in /sweep/warnings)
@@ -139,15 +141,23 @@ def _check_tasks(text: str, source: str, overrides: Sequence[str], grid: spec.Gr
 
 
 def validate_points(text: str, source: str, overrides: Sequence[str], grid: spec.Grid, command: str,
-                    reduce: bool, executor=None) -> int:
+                    reduce: bool, executor=None, timing: dict[str, float] | None = None) -> int:
     """Validate every point (raises the lowest bad point's ConfigError); returns the estimated
-    output bytes. Large sweeps are validated in chunks on the executor's workers."""
+    output bytes. Large sweeps are validated in chunks on the executor's workers. ``timing``
+    receives ``validate_seconds`` (the checks' wall time, wherever they ran) and
+    ``validate_first_seconds`` (of which each process's first check, which carries its imports),
+    and the same two as CPU time (``validate_cpu_seconds``, ``validate_first_cpu_seconds``)."""
     if executor is None or grid.size <= _IN_PROCESS_CHECKS:
         outcomes = [check_points(t) for t in _check_tasks(text, source, overrides, grid, command, reduce, grid.size)]
     else:
         chunk = max(64, -(-grid.size // (8 * executor.workers)))
         tasks = _check_tasks(text, source, overrides, grid, command, reduce, chunk)
         outcomes = list(executor.run(tasks, window=2 * executor.workers, function=check_points))
+    if timing is not None:
+        timing["validate_seconds"] = sum(o.seconds for o in outcomes)
+        timing["validate_first_seconds"] = sum(o.first_seconds for o in outcomes)
+        timing["validate_cpu_seconds"] = sum(o.cpu_seconds for o in outcomes)
+        timing["validate_first_cpu_seconds"] = sum(o.first_cpu_seconds for o in outcomes)
     errors = sorted(o.error for o in outcomes if o.error is not None)
     if errors:  # every chunk before the lowest bad point was checked whole: the same point every time
         point, message, file, line, key = errors[0]
@@ -212,23 +222,37 @@ class _Collector:
         self._flushed = time.monotonic()
         # seconds: in workers (first points apart: they carry start-up; pickling the outcome
         # included), and here unpickling, journalling and writing (layout_seconds: the file's
-        # layout, made once per sweep, is a part of write_seconds)
+        # layout, made once per sweep, is a part of write_seconds; the *_cpu_seconds: the same
+        # as CPU time of this thread, which a loaded machine does not inflate)
+        # worker_between_seconds: CPU of a worker between two of its points (sending the result,
+        # taking the next task), over worker_between_points such gaps
         self.timing = {"worker_seconds": 0.0, "worker_first_seconds": 0.0, "first_points": 0.0, "write_seconds": 0.0,
-                       "layout_seconds": 0.0, "worker_cpu_seconds": 0.0}
+                       "layout_seconds": 0.0, "worker_cpu_seconds": 0.0, "worker_between_seconds": 0.0,
+                       "worker_between_points": 0.0, "shared_points": 0.0, "write_cpu_seconds": 0.0,
+                       "layout_cpu_seconds": 0.0}
+        self._worker_cpu: dict[int, float] = {}  # worker process -> its CPU clock when it packed its last point
         self.warnings: list[str] = []  # the first _WARNINGS_KEPT, in the order points finished
         self.warned_points = 0
         self.warnings_dropped = 0
 
-    def add(self, outcome: PointOutcome, journalled: bool = False, packed: PackedOutcome | None = None) -> None:
+    def add(self, outcome: PointOutcome, journalled: bool = False, packed: PackedOutcome | None = None,
+            slots=None) -> None:
         """Journal (unless ``journalled``: replayed from the journal) and write one outcome;
-        ``packed``: the worker's pickle of it, journalled as it is."""
-        start = time.perf_counter()
+        ``packed``: the worker's encoding of it, journalled as it is (its body in ``slots``, the
+        local pool's shared slots, when it came in one: then nothing of it is kept after this call)."""
+        start, cpu = time.perf_counter(), time.thread_time()
         if not journalled:
             kind = "worker_first_seconds" if outcome.first_in_worker else "worker_seconds"
             packing = packed.pack_seconds if packed is not None else 0.0
             self.timing[kind] += outcome.seconds + packing
             self.timing["worker_cpu_seconds"] += getattr(outcome, "cpu_seconds", 0.0) + packing
             self.timing["first_points"] += outcome.first_in_worker
+            if packed is not None and packed.process:
+                last = self._worker_cpu.get(packed.process)
+                if last is not None and packed.cpu_start >= last:
+                    self.timing["worker_between_seconds"] += packed.cpu_start - last
+                    self.timing["worker_between_points"] += 1
+                self._worker_cpu[packed.process] = packed.cpu_end
         if outcome.status == 0 and outcome.warnings and not self.done[outcome.point]:
             self.warned_points += 1
             where = f"sweep point {outcome.point + 1} of {self.grid.size} ({self.grid.describe(outcome.point)})"
@@ -238,16 +262,21 @@ class _Collector:
                 else:
                     self.warnings_dropped += 1
         with self.signals.critical():
-            self._add(outcome, journalled, packed)
+            self._add(outcome, journalled, packed, slots)
         self.timing["write_seconds"] += time.perf_counter() - start
+        self.timing["write_cpu_seconds"] += time.thread_time() - cpu
 
-    def _add(self, outcome: PointOutcome, journalled: bool, packed: PackedOutcome | None) -> None:
+    def _add(self, outcome: PointOutcome, journalled: bool, packed: PackedOutcome | None, slots) -> None:
         if self.done[outcome.point]:
             return
         if not journalled:
-            self.journal.append(outcome, packed.payload if packed is not None else None)
+            if packed is not None:
+                self.journal.append(outcome, packed.body(slots), packed.crc)
+            else:
+                self.journal.append(outcome)
         if not self.file.has_layout:
-            self.held[outcome.point] = outcome
+            # held until the layout is made: its own copy of the arrays (they may view a slot)
+            self.held[outcome.point] = copy.deepcopy(outcome) if packed is not None and packed.slot >= 0 else outcome
             self.done[outcome.point] = True
             self._try_layout()
             return
@@ -257,9 +286,10 @@ class _Collector:
         while self.scan < self.done.size and self.done[self.scan]:
             outcome = self.held.get(self.scan)
             if outcome is not None and outcome.status == 0:
-                began = time.perf_counter()
+                began, cpu = time.perf_counter(), time.thread_time()
                 self.file.create_layout(outcome.snapshot, outcome.point)
                 self.timing["layout_seconds"] += time.perf_counter() - began
+                self.timing["layout_cpu_seconds"] += time.thread_time() - cpu
                 for held in sorted(self.held.values(), key=lambda o: o.point):
                     self._write(held)
                 self.held.clear()
@@ -295,8 +325,10 @@ def run_sweep(request: SweepRequest, progress: Progress | None = None) -> SweepS
     from fpend.config import load_config
 
     from .executors import make_executor
+    from .worker import keep_large_blocks
 
-    start, cpu = time.perf_counter(), time.process_time()
+    keep_large_blocks()  # this process receives, journals and writes a point's megabytes many times
+    start, cpu, main_cpu = time.perf_counter(), time.process_time(), time.thread_time()
     config_path = Path(request.config)
     base = load_config(config_path, request.overrides)
     table = base.config.sweep
@@ -317,14 +349,19 @@ def run_sweep(request: SweepRequest, progress: Progress | None = None) -> SweepS
         started = grid.size > _IN_PROCESS_CHECKS or executor.name == "local"
         if started:
             stack.enter_context(executor)
+        checks: dict[str, float] = {}
         estimate = validate_points(text, source, request.overrides, grid, command, reduce,
-                                   executor if started else None)
+                                   executor if started else None, checks)
         if estimate > limit:
             raise UsageError(f"the sweep's output would take about {human_size(estimate)} ({grid.size} points),"
                              f" over the limit of {human_size(limit)}: raise it with --max-output SIZE,"
                              " keep scalar summaries with --reduce, or sweep fewer points")
-        summary = _run(request, stack, executor, started, grid, text, source, command, reduce, base, path, start)
+        summary = _run(request, stack, executor, started, grid, text, source, command, reduce, base, path, start,
+                       estimate // max(grid.size, 1))
+    summary.timing.update(checks)
     summary.timing["parent_cpu_seconds"] = time.process_time() - cpu  # this process, all its threads
+    # of which its main thread; the rest is the executor's threads (sending tasks, receiving results)
+    summary.timing["parent_main_cpu_seconds"] = time.thread_time() - main_cpu
     return summary
 
 
@@ -338,8 +375,9 @@ def _output_path(request: SweepRequest, config_path: Path, base) -> Path:
 
 
 def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid: spec.Grid, text: str, source: str,
-         command: str, reduce: bool, base, path: Path, start: float) -> SweepSummary:
-    """The run phase of :func:`run_sweep`, once every point is valid."""
+         command: str, reduce: bool, base, path: Path, start: float, point_bytes: int) -> SweepSummary:
+    """The run phase of :func:`run_sweep`, once every point is valid (``point_bytes``: the
+    estimated output of one point)."""
     key = fingerprint(text, *request.overrides, command, str(int(reduce)),
                       *(f"{d.key}={','.join(d.literals)}" for d in grid.dims))
     journal = Journal(journal_path(path), key)
@@ -366,11 +404,23 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
                 if todo:
                     if not started:
                         stack.enter_context(executor)
-                    for packed in executor.run(tasks, window=4 * executor.workers, function=run_point_packed):
-                        began = time.perf_counter()
-                        outcome = packed.unpack()
+                    per_task = points_per_task(todo, executor.workers)
+                    window = max(2, 4 // per_task)  # tasks in flight per worker: 4 points, at least 2 tasks
+                    if hasattr(executor, "offer_slots"):  # a point's bytes come back through shared memory
+                        executor.offer_slots(point_bytes, (window * per_task + 1) * executor.workers)
+                    slots = getattr(executor, "slots", None)
+                    results = executor.run(batched(tasks, per_task), window=window * executor.workers,
+                                           function=run_points_packed)
+                    for packed in (packed for batch in results for packed in batch):
+                        began, cpu = time.perf_counter(), time.thread_time()
+                        outcome = packed.unpack(slots)
                         collector.timing["write_seconds"] += time.perf_counter() - began
-                        collector.add(outcome, packed=packed)
+                        collector.timing["write_cpu_seconds"] += time.thread_time() - cpu
+                        collector.add(outcome, packed=packed, slots=slots)
+                        if packed.slot >= 0:  # the point is in the journal and the file: its slot is free again
+                            del outcome
+                            slots.release(packed.slot)
+                            collector.timing["shared_points"] += 1
                         ran += 1
                         if progress:
                             progress(int(collector.done.sum()), sum(collector.failures.values()), grid.size)

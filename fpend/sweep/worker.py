@@ -11,7 +11,6 @@ cached on disk) are loaded by its first point only.
 from __future__ import annotations
 
 import os
-import pickle
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -45,19 +44,50 @@ class PointOutcome:
     first_in_worker: bool = False  # the worker's first point: its seconds include the imports and kernel load
     warnings: tuple[str, ...] = ()  # the run's warnings (Summary.warnings): the result may be inaccurate
     cpu_seconds: float = 0.0  # CPU time of the point inside the worker (beside its wall time: a loaded machine)
+    cpu_start: float = 0.0  # the worker's CPU clock (time.process_time) when the point started
 
 
 _points_run = 0
+_templates: dict = {}  # (config text, source) -> fpend.config.loading.ConfigTemplate: the last one parsed
+_slots = None  # the local pool's shared slots (.transfer.SharedSlots); None: outcomes go inline
 
 
-def initialize() -> None:
-    """Process-pool initializer: single-threaded numerics; called before numpy is imported."""
+def initialize(slots=None) -> None:
+    """Process-pool initializer: single-threaded numerics; called before numpy is imported.
+    ``slots``: the :class:`.transfer.SharedSlots` the outcomes are handed back in."""
+    global _slots
     for name in _THREAD_VARIABLES:
         os.environ.setdefault(name, "1")
+    _slots = slots
+    keep_large_blocks()
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     _watch_parent()
+
+
+_MMAP_THRESHOLD = 32 << 20  # bytes: blocks up to this size come from the heap, not from fresh mappings
+_TRIM_THRESHOLD = 256 << 20  # bytes: free memory kept at the top of the heap before it is given back
+
+
+def keep_large_blocks() -> None:
+    """Let the C allocator (glibc's malloc) reuse freed megabyte blocks instead of mapping fresh
+    pages for each: a point's output arrays, their pickle and the pipe's buffers are about 1 MB
+    apiece, and by default every block of more than 128 KiB is a new mapping whose first touch
+    costs a page fault per 4 KiB (on a virtual machine some 1 ms a MB, several times a point). A
+    process that runs many points, or receives them, keeps its freed blocks for the next one
+    instead. Only in processes the sweep owns (its local pool's workers, and the process that runs
+    :func:`.runner.run_sweep`, where the setting stays for the rest of its life; never in a Dask
+    worker, whose memory Dask manages); nothing happens where the C library has no ``mallopt``
+    (not glibc)."""
+    try:
+        import ctypes
+
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return
+    mallopt(-3, _MMAP_THRESHOLD)  # M_MMAP_THRESHOLD (this also stops its dynamic adjustment)
+    mallopt(-1, _TRIM_THRESHOLD)  # M_TRIM_THRESHOLD
 
 
 def warm_up() -> None:
@@ -83,6 +113,21 @@ def _watch_parent() -> None:
     threading.Thread(target=watch, name="fpend-parent-watch", daemon=True).start()
 
 
+def config_template(text: str, source: str):
+    """The sweep's config text parsed once per process (:class:`fpend.config.loading.ConfigTemplate`):
+    every point then only applies its overrides and validates, as ``--set`` would. A text that
+    does not parse raises its ConfigError at every point alike."""
+    key = (text, source)
+    template = _templates.get(key)
+    if template is None:
+        from fpend.config.loading import parse_config_template
+
+        template = parse_config_template(text, source)
+        _templates.clear()  # one sweep at a time: keep only the last text
+        _templates[key] = template
+    return template
+
+
 def run_point(task: PointTask) -> PointOutcome:
     """Run one point; every failure becomes a status and a message, never an exception.
 
@@ -96,13 +141,12 @@ def run_point(task: PointTask) -> PointOutcome:
 
     try:
         from fpend import api
-        from fpend.config import parse_config_text
         from fpend.hdf5 import MemoryOutput
         from fpend.model import build_model
 
         from .commands import POINT_COMMANDS
 
-        loaded = parse_config_text(task.config_text, task.source, task.overrides)
+        loaded = config_template(task.config_text, task.source).load(task.overrides)
         run = api.Run(loaded, build_model(loaded.config))
         output = MemoryOutput()
         summary = getattr(api, POINT_COMMANDS[task.command].api_function)(run, output)
@@ -115,35 +159,71 @@ def run_point(task: PointTask) -> PointOutcome:
             snapshot = reduce_snapshot(snapshot)
         warnings = tuple(getattr(summary, "warnings", ()) or ())
         return PointOutcome(task.point, 0, "", snapshot, time.perf_counter() - start, first, warnings,
-                            time.process_time() - cpu)
+                            time.process_time() - cpu, cpu)
     except FpendError as err:
         return PointOutcome(task.point, err.exit_code, str(err), None, time.perf_counter() - start, first,
-                            cpu_seconds=time.process_time() - cpu)
+                            cpu_seconds=time.process_time() - cpu, cpu_start=cpu)
     except Exception as err:  # a bug in one point must not stop the sweep
         return PointOutcome(task.point, EXIT_INTERNAL, f"internal error ({type(err).__name__}: {err})",
-                            None, time.perf_counter() - start, first, cpu_seconds=time.process_time() - cpu)
+                            None, time.perf_counter() - start, first, cpu_seconds=time.process_time() - cpu,
+                            cpu_start=cpu)
 
 
 @dataclass(frozen=True)
 class PackedOutcome:
-    """A :class:`PointOutcome` pickled once, in the worker: the parent journals these very bytes
-    (:meth:`.journal.Journal.append`) and unpickles them once to write the file, instead of
-    pickling the outcome again; ``pack_seconds`` is the worker's time to pickle it."""
+    """A :class:`PointOutcome` encoded once, in the worker (:func:`.transfer.encode`: protocol 5,
+    the arrays out of band): the parent journals this very body and decodes it once, its arrays
+    as views, to write the file. The body is ``payload`` (inline) or lies in slot ``slot`` of the
+    local pool's shared memory (:class:`.transfer.SharedSlots`, ``length`` bytes); ``crc`` is its
+    CRC-32 for the journal; ``pack_seconds`` the worker's time to encode it.
+
+    ``process``, ``cpu_start`` and ``cpu_end`` (the worker's process id and its CPU clock when the
+    point started and when its outcome was packed) let the parent count the CPU a worker spends
+    between two of its points: sending a result back and taking the next task (the executor's
+    share of a point, which no timer inside a point sees)."""
 
     point: int
-    payload: bytes
+    payload: bytes | None
     pack_seconds: float
+    process: int = 0
+    cpu_start: float = 0.0
+    cpu_end: float = 0.0
+    crc: int | None = None
+    slot: int = -1
+    length: int = 0
 
-    def unpack(self) -> PointOutcome:
-        return pickle.loads(self.payload)
+    def body(self, slots=None) -> bytes | memoryview:
+        """The encoded outcome (a view into ``slots`` when it came in a slot)."""
+        return self.payload if self.slot < 0 else slots.view(self.slot, self.length)
+
+    def unpack(self, slots=None) -> PointOutcome:
+        from .transfer import decode
+
+        return decode(self.body(slots))
 
 
 def run_point_packed(task: PointTask) -> PackedOutcome:
-    """:func:`run_point`, its outcome pickled here (what a sweep's executor returns to the parent)."""
+    """:func:`run_point`, its outcome encoded here (what a sweep's executor returns to the parent)."""
+    from .transfer import crc_of, encode
+
     outcome = run_point(task)
     start = time.perf_counter()
-    payload = pickle.dumps(outcome, protocol=pickle.HIGHEST_PROTOCOL)
-    return PackedOutcome(outcome.point, payload, time.perf_counter() - start)
+    pieces, length = encode(outcome)
+    crc = crc_of(pieces)
+    slot = _slots.take(length) if _slots is not None else None
+    if slot is None:
+        payload, slot = b"".join(pieces), -1
+    else:
+        _slots.write(slot, pieces)
+        payload = None
+    return PackedOutcome(outcome.point, payload, time.perf_counter() - start, os.getpid(), outcome.cpu_start,
+                         time.process_time(), crc, slot, length)
+
+
+def run_points_packed(tasks: tuple[PointTask, ...]) -> list[PackedOutcome]:
+    """:func:`run_point_packed` for a few points given as one task (one round trip through the
+    executor for all of them; :func:`.runner.points_per_task`)."""
+    return [run_point_packed(task) for task in tasks]
 
 
 @dataclass(frozen=True)
@@ -169,13 +249,23 @@ class CheckOutcome:
     start: int
     estimate: int
     error: tuple | None = None
+    seconds: float = 0.0  # wall time of the checks
+    first_seconds: float = 0.0  # of which the first check in this process (it carries the imports)
+    cpu_seconds: float = 0.0  # the same two as CPU time of the thread that checked
+    first_cpu_seconds: float = 0.0
+
+
+_checks_run = 0
 
 
 def check_points(task: CheckTask) -> CheckOutcome:
     """Every point as the run would validate it: config and overrides, the model, the command's
     own checks; stops at the first bad point."""
+    global _checks_run
+    began, began_cpu = time.perf_counter(), time.thread_time()
+    first = _checks_run == 0
+    _checks_run += 1
     from fpend.api import Run
-    from fpend.config import parse_config_text
     from fpend.errors import ConfigError
     from fpend.model import build_model
 
@@ -184,7 +274,10 @@ def check_points(task: CheckTask) -> CheckOutcome:
     entry = POINT_COMMANDS[task.command]
     shape = tuple(len(v) for v in task.literals)
     total = 0
+    first_seconds = first_cpu = 0.0
     for point in range(task.start, task.stop):
+        if first and point == task.start + 1:
+            first_seconds, first_cpu = time.perf_counter() - began, time.thread_time() - began_cpu
         index, rest = [], point
         for size in reversed(shape):  # C order: the last dim fastest
             index.append(rest % size)
@@ -192,14 +285,18 @@ def check_points(task: CheckTask) -> CheckOutcome:
         index.reverse()
         point_overrides = tuple(f"{k}={lit[i]}" for k, lit, i in zip(task.keys, task.literals, index))
         try:
-            loaded = parse_config_text(task.config_text, task.source, task.overrides + point_overrides)
+            loaded = config_template(task.config_text, task.source).load(task.overrides + point_overrides)
             run = Run(loaded, build_model(loaded.config))
             if entry.check is not None:
                 entry.check(run)
         except ConfigError as err:
-            return CheckOutcome(task.start, total, (point, err.message, err.file, err.line, err.key))
+            seconds, cpu = time.perf_counter() - began, time.thread_time() - began_cpu
+            return CheckOutcome(task.start, total, (point, err.message, err.file, err.line, err.key), seconds,
+                                first_seconds or (seconds if first else 0.0), cpu, first_cpu or (cpu if first else 0.0))
         if task.reduce:
             total += 64 * run.model.n + 512
         elif entry.estimate_bytes is not None:
             total += entry.estimate_bytes(run)
-    return CheckOutcome(task.start, total + 256 * (task.stop - task.start))
+    seconds, cpu = time.perf_counter() - began, time.thread_time() - began_cpu
+    return CheckOutcome(task.start, total + 256 * (task.stop - task.start), None, seconds,
+                        first_seconds or (seconds if first else 0.0), cpu, first_cpu or (cpu if first else 0.0))
