@@ -96,6 +96,8 @@ def warm_up() -> None:
     import fpend.api  # noqa: F401
     import fpend.backends.compiled  # noqa: F401  (numba and the kernel's dispatchers)
     import fpend.hdf5  # noqa: F401
+    import fpend.hdf5.memory  # noqa: F401  (imported lazily by fpend.hdf5: every point writes into one)
+    import fpend.hdf5.snapshot  # noqa: F401
 
 
 def _watch_parent() -> None:
