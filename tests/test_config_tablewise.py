@@ -134,13 +134,34 @@ def test_the_corpus_is_large_and_varied():
     assert {"spring", "damper", "creep", "hereditary", "thermo"} <= kinds
 
 
-@pytest.mark.parametrize("name,data", CORPUS, ids=[name for name, _ in CORPUS])
-def test_valid_configs_take_the_fast_path_with_the_same_result(name, data):
+def _valid_under_whole_schema(data: dict[str, Any]) -> bool:
     try:
         Config.model_validate(copy.deepcopy(data))
     except ValidationError:
-        pytest.skip("an invalid config of an error test (mutations below cover these)")
+        return False
+    return True
+
+
+# split at collection, so that no case is skipped: the corpus holds the invalid configs of the
+# error tests too
+VALID = [(name, data) for name, data in CORPUS if _valid_under_whole_schema(data)]
+INVALID = [(name, data) for name, data in CORPUS if not _valid_under_whole_schema(data)]
+
+
+@pytest.mark.parametrize("name,data", VALID, ids=[name for name, _ in VALID])
+def test_valid_configs_take_the_fast_path_with_the_same_result(name, data):
     assert _same_as_whole_schema(data), "a valid plain config should not need the whole schema"
+
+
+@pytest.mark.parametrize("name,data", INVALID, ids=[name for name, _ in INVALID])
+def test_invalid_configs_are_left_to_the_whole_schema(name, data):
+    """The fast path never accepts what the whole schema refuses: it defers, and the whole
+    schema reports (so the error messages are those of the whole schema)."""
+    assert not _same_as_whole_schema(data)
+
+
+def test_the_corpus_holds_valid_and_invalid_configs():
+    assert len(VALID) > 40 and INVALID
 
 
 def _leaves(data: Any, path: tuple = ()) -> list[tuple]:
