@@ -61,6 +61,8 @@ COST_UNITS = 3.75  # runs at D, D/2, 2D and 4D: 1 + 2 + 1/2 + 1/4 runs at D
 TRUST = 8.0  # a rung's error model is trusted for steps down to D_k / TRUST; beyond, the ladder climbs ...
 AGREE = 0.05  # ... until two rungs in a row predict the same step to within this share
 RUNGS = 10  # ... at most this many times (a factor 1024 in step); then the prediction is taken as it is
+DRIFT = 1.0  # rad: ... and while its coarsest level's phase drifts by more over the span (coarse_drift)
+CHECKS = 16  # the final run's estimate is checked at least this many times over the span
 DEBUG = False
 
 
@@ -71,12 +73,24 @@ def memory_tolerance(tolerance: float, accuracy: float | None) -> float:
     return tolerance if accuracy is None else min(tolerance, 1e-2 * accuracy)
 
 
-def first_guess(model: Model, options: StepperOptions, dt_given: bool) -> float:
-    """The first D: a given dt, else one radian of the fastest elastic mode (at most output_dt)."""
+def first_guess(model: Model, options: StepperOptions, dt_given: bool, omega: float | None = None) -> float:
+    """The first D: a given dt, else one radian of the fastest elastic mode (at most output_dt);
+    ``omega`` that mode's frequency when known (else computed)."""
     if dt_given:
         return min(options.dt, options.output_dt)
-    omega = a_priori_error(model, options.dt, options.t_end)["omega_max"]
+    if omega is None:
+        omega = a_priori_error(model, options.dt, options.t_end)["omega_max"]
     return min(options.output_dt, 1.0 / omega) if omega > 0 else options.output_dt
+
+
+def coarse_drift(model: Model, omega: float, step: float, t_end: float) -> float:
+    """With creep, the plain scheme's phase drift ``omega^3 (4D)^2 t_end / 12`` (rad) of the fastest
+    mode over the span on the coarsest level 4D of a run at D, the level the two-term fit leans on
+    (docs/NUMERICS.md, "Accuracy on request": beyond DRIFT the fit is not trusted to extrapolate);
+    0 without creep, whose single-term estimate does not use that level."""
+    if not model.creep or omega <= 0.0:
+        return 0.0
+    return omega**3 * (4.0 * step) ** 2 * t_end / 12.0
 
 
 def steps_per_output(dt: float, output_dt: float) -> int:
@@ -127,16 +141,26 @@ class Attempt:
     held: list[Chunk] = field(default_factory=list)  # output rows not yet handed to the sink
     probe: ProbeModel | None = None
 
+    def projected(self, growth: Callable[[float], float] | None) -> float:
+        """The estimate so far with its step part carried to t_end by ``growth`` (the factor the
+        last rung's largest difference grew by after ``t_last``); the memory kernel's share and
+        the error floor do not grow."""
+        if growth is None or not math.isfinite(self.worst):
+            return self.worst
+        fixed = self.kernel + self.floor
+        return max(self.worst - fixed, 0.0) * growth(self.t_last) + fixed
+
 
 def run_levels(model: Model, options: StepperOptions, step: int, probe_m: int, progress: Progress | None,
                compiled: bool, sink: Sink | None, abandon: bool, recorded: dict[int, list[Chunk]],
-               rung: bool, reuse: bool = True) -> Attempt:
+               rung: bool, reuse: bool = True, chunk_rows: int = 4096) -> Attempt:
     """One run of the four levels at D = output_dt / step (``sink`` None: the rows are held). At
     D = B / 2^j (B = output_dt / probe_m) the levels are those of refinement 2^j (1, 2, 4, 8) of
     the probe's plan, and those in ``recorded`` are handed on instead of run again (``reuse``
     False: run again, on the same plan); at any other D the plan is that of D itself. A rung of
     the ladder (``rung``) also fits the error model on every row (:class:`.accuracy_probe.ProbeModel`)
-    and leaves its three finer levels in ``recorded`` for the next rung."""
+    and leaves its three finer levels in ``recorded`` for the next rung. An ``abandon``-able run
+    stops once its estimate passes the accuracy, checked every ``chunk_rows`` output rows."""
     accuracy = float(options.accuracy)
     output_dt, t_end = options.output_dt, options.t_end
     first = dyadic_refinement(step, probe_m)
@@ -150,14 +174,15 @@ def run_levels(model: Model, options: StepperOptions, step: int, probe_m: int, p
     record = {r: [] for r in levels[1:] if r not in replay} if rung else None
     attempt = Attempt(PairEstimate(model), output_dt / step)
     attempt.floor = error_floor(t_end, attempt.step)
-    attempt.probe = ProbeModel(attempt.estimate) if rung else None
+    attempt.probe = ProbeModel(attempt.estimate, t_end) if rung else None
     kernel_share = options.tolerance if model.creep else 0.0
     base = replace(options, dt=base_dt, extrapolate="none", accuracy=None)
     extra = extra_columns(model, base)
     counters: dict = {}
     amplitude = 0.0
-    for (t, q, v), tc, difference, first_quarter, fitted, share, terms in pair_chunks(
-            model, base, counters, progress, compiled, first_refine=first, replay=replay or None, record=record):
+    for (t, q, v), tc, difference, first_quarter, fitted, share, terms, t_terms in pair_chunks(
+            model, base, counters, progress, compiled, chunk_rows=chunk_rows, first_refine=first,
+            replay=replay or None, record=record):
         coordinates = q[:, : q.shape[1] - extra]
         amplitude = max(amplitude, float(np.max(np.abs(coordinates))))
         estimate = attempt.estimate
@@ -175,7 +200,7 @@ def run_levels(model: Model, options: StepperOptions, step: int, probe_m: int, p
             bad = ~(row_estimate <= accuracy)
             attempt.first_bad = float(tc[int(np.argmax(bad))]) if np.any(bad) else float(t[0])
         if attempt.probe is not None:
-            attempt.probe.add(tc, difference, terms)
+            attempt.probe.add(tc, difference, terms, t_terms)
         if sink is None:
             attempt.held.append((t, q, v))
         else:
@@ -199,11 +224,12 @@ def run_levels(model: Model, options: StepperOptions, step: int, probe_m: int, p
 
 
 def next_route(rung: Attempt, rung_m: int, options: StepperOptions, accuracy: float, climbs: int,
-               previous: int | None = None) -> tuple[int, bool]:
+               previous: int | None = None, drift: float = 0.0) -> tuple[int, bool]:
     """From a rung at D_k = output_dt / rung_m that missed the accuracy: (M, climb). Its error
     model predicts the estimate at D = output_dt / M, memory kernel and error floor included, and M
-    is the smallest predicted to reach TARGET of the accuracy. Beyond TRUST in step from D_k
-    (unless the rung before, ``previous``, predicted the same M to within AGREE), or when the climb
+    is the smallest predicted to reach TARGET of the accuracy. Beyond TRUST in step from D_k, or
+    when the phase ``drift`` of the rung's coarsest level (:func:`coarse_drift`) exceeds DRIFT
+    (either unless the rung before, ``previous``, predicted the same M to within AGREE), or when the climb
     to a dyadic refinement at or below D costs less than one run at D
     (:func:`.accuracy_probe.choose_route`), the ladder climbs one rung; else one run at M follows.
     After RUNGS climbs the prediction is taken as it is. Refused (exit 3) beyond the step budget."""
@@ -224,7 +250,8 @@ def next_route(rung: Attempt, rung_m: int, options: StepperOptions, accuracy: fl
     if predicted(m) > TARGET * accuracy:
         _check_budget(options, accuracy, output_dt / (2 * largest_m), " (the error model finds none within it)")
     agreed = previous is not None and abs(m - previous) <= AGREE * m
-    if (rungs or (m > TRUST * rung_m and not agreed)) and climbs < RUNGS:
+    untrusted = m > TRUST * rung_m or drift > DRIFT
+    if (rungs or (untrusted and not agreed)) and climbs < RUNGS:
         return m, True
     return m, False
 
@@ -245,7 +272,9 @@ def controlled_integrate(
     if options.layer_end is None:  # the same for every run and level: set up once, not per run
         options = replace(options, layer_end=default_layer_end(model, options.t_end))
     output_dt = options.output_dt
-    probe_m = steps_per_output(first_guess(model, options, options.dt_given), output_dt)
+    omega = (a_priori_error(model, options.dt, options.t_end)["omega_max"]
+             if model.creep or not options.dt_given else 0.0)  # the fastest elastic mode (rad/s)
+    probe_m = steps_per_output(first_guess(model, options, options.dt_given, omega), output_dt)
     recorded: dict[int, list[Chunk]] = {}
     steps = probe_steps = 0.0
     attempts = 0
@@ -261,14 +290,20 @@ def controlled_integrate(
             return _counters(rung, steps, probe_steps, attempts, accuracy, output_dt / m)
         probe_steps += rung.steps
         rung.held = []
-        predicted, climb = next_route(rung, m, options, accuracy, climbs, predicted)
+        drift = coarse_drift(model, omega, output_dt / m, options.t_end)
+        rung_m = m
+        predicted, climb = next_route(rung, m, options, accuracy, climbs, predicted, drift)
         climbs += climb
         m = 2 * m if climb else predicted
     retries = 0
+    check_rows = max(16, math.ceil(options.t_end / output_dt / CHECKS))
     while True:
         _check_budget(options, accuracy, output_dt / m)
+        # checked in chunks of 1/CHECKS of the span: the start layer, where an optimistic model
+        # is often first found out, is then not paid for by a whole run
         attempt = run_levels(model, options, m, probe_m, progress, compiled, sink,
-                             restart is not None and retries < RETRIES, recorded, False)
+                             restart is not None and retries < RETRIES, recorded, False,
+                             chunk_rows=min(4096, check_rows))
         steps += attempt.steps
         attempts += 1
         if attempt.outcome == "done" and attempt.worst <= accuracy:
@@ -277,11 +312,13 @@ def controlled_integrate(
             break
         restart()
         retries += 1
-        # the estimate so far carried to t_end as the last rung's grew after that time, then the
-        # step that brings it to TARGET of the accuracy by the error model
-        projected = attempt.worst
+        # the estimate so far carried to t_end as the last rung's model predicts the estimate at
+        # this step to grow after that time, then the step that brings it to TARGET of the
+        # accuracy by the error model
+        growth = None
         if attempt.outcome == "abandoned" and rung.probe is not None:
-            projected *= rung.probe.growth_after(attempt.t_last)
+            growth = rung.probe.predicted_growth(rung_m / m) or rung.probe.growth_after
+        projected = attempt.projected(growth)
         scale = 0.25 if not math.isfinite(projected) else step_scale(
             max(projected - attempt.kernel - attempt.floor, 0.0),
             TARGET * accuracy - attempt.kernel - attempt.floor, attempt.estimate.share, attempt.estimate.orders)

@@ -69,8 +69,8 @@ def pair_chunks(model: Model, options: StepperOptions, counters: dict, progress:
     terms)``: P the pair of D and D/2 on every output row; on the rows t_2 of the 2D run
     ``d_1 = |P_2D - P|``, on the rows of the 4D run ``d_1'`` (d_1 there), the pair's error ``e``
     fitted from ``P_2D - P`` and ``P_4D - P_2D`` and the share ``w`` of its first term
-    (:func:`.accuracy_estimate.fitted_rows`; largest over the coordinates), and ``terms`` the two
-    fitted terms (A, B) per row and coordinate (None without creep). ``P_2D = (4 q_D - q_2D)/3``,
+    (:func:`.accuracy_estimate.fitted_rows`; largest over the coordinates), ``terms`` the two
+    fitted terms (A, B) per row and coordinate (None without creep) and ``t_terms`` their times. ``P_2D = (4 q_D - q_2D)/3``,
     ``P_4D = (4 q_2D - q_4D)/3``. A level whose refinement is a key of ``replay`` is not run: its
     recorded chunks are handed on; the chunks of a level whose refinement is a key of ``record``
     are appended there. ``counters['steps']`` stays current, so an abandoned run is counted."""
@@ -154,6 +154,7 @@ def pair_chunks(model: Model, options: StepperOptions, counters: dict, progress:
         first_quarter = np.zeros(0)
         fitted = share = np.zeros(0)
         terms = None
+        t_terms = np.zeros(0)
         if len(t_half):
             where = rows_of(t4, t_half)
             pair_half = (4.0 * q2[where, :width] - q_half[:, :width]) / 3.0
@@ -169,8 +170,9 @@ def pair_chunks(model: Model, options: StepperOptions, counters: dict, progress:
                 else:
                     fitted, share = fitted_rows(signed_first, signed_second, orders)
                     terms = two_term_error(signed_first, signed_second, orders)
+                    t_terms = t_quarter
         counters["steps"] = sum(c.get("steps", 0.0) for c in level_counters)
-        yield (t4, pair, (4.0 * v4 - v2) / 3.0), t_half, first, first_quarter, fitted, share, terms
+        yield (t4, pair, (4.0 * v4 - v2) / 3.0), t_half, first, first_quarter, fitted, share, terms, t_terms
     counters.update(steps=sum(c.get("steps", 0.0) for c in level_counters),
                     min_step=level_counters[-1].get("min_step", 0.0))
 

@@ -22,27 +22,36 @@ import numpy as np
 from .accuracy_estimate import MARGIN, SMOOTH_MARGIN, SMOOTH_ORDER, PairEstimate
 
 SCALES = 2.0 ** (-np.arange(0.0, 12.001, 0.25))  # s = step / probe step at which the largest rows are kept
+BINS = 64  # time bins of the span over which the fitted error's largest values are also kept per scale
 
 
 class ProbeModel:
     """The error model of a whole-span probe at B (module docstring): the rows that are largest at
     some scale, and the largest ``|u_1|`` over the rows of the 2B and 4B levels."""
 
-    def __init__(self, estimate: PairEstimate) -> None:
+    def __init__(self, estimate: PairEstimate, t_end: float = 0.0) -> None:
         self.estimate = estimate
         self.orders = estimate.orders
+        self.t_end = t_end
         self.terms_a = np.zeros(0)
         self.terms_b = np.zeros(0)
+        # per scale and time bin: the largest fitted error and |u_1| of the rows in the bin
+        self.bin_fitted = np.zeros((len(SCALES), BINS))
+        self.bin_first = np.zeros((len(SCALES), BINS))
         self.profile_t: list[np.ndarray] = []  # rows of the 2B level and their |u_1|: the growth in time
         self.profile_u: list[np.ndarray] = []
 
-    def add(self, t_half: np.ndarray, first: np.ndarray, terms: tuple[np.ndarray, np.ndarray] | None) -> None:
-        """A chunk: |u_1| on the 2B rows, the signed terms (A, B) per coordinate on the 4B rows."""
+    def add(self, t_half: np.ndarray, first: np.ndarray, terms: tuple[np.ndarray, np.ndarray] | None,
+            t_terms: np.ndarray | None = None) -> None:
+        """A chunk: |u_1| on the 2B rows, the signed terms (A, B) per coordinate on the 4B rows
+        at times ``t_terms``."""
         if len(first):
             self.profile_t.append(np.asarray(t_half, dtype=float))
             self.profile_u.append(np.asarray(first, dtype=float))
         if self.orders is None or terms is None or not np.size(terms[0]):
             return
+        if t_terms is not None and len(t_terms) and self.t_end > 0.0:
+            self._add_bins(np.asarray(terms[0]), np.asarray(terms[1]), np.asarray(t_terms, dtype=float))
         a = np.concatenate([self.terms_a, np.ravel(terms[0])])
         b = np.concatenate([self.terms_b, np.ravel(terms[1])])
         keep: set[int] = set()
@@ -56,6 +65,36 @@ class ProbeModel:
                 keep.add(int(np.argmax(self._first(a, b, s))))
         index = np.array(sorted(keep), dtype=int)
         self.terms_a, self.terms_b = a[index], b[index]
+
+    def _add_bins(self, a: np.ndarray, b: np.ndarray, t: np.ndarray) -> None:
+        """The largest fitted error and |u_1| over coordinates and the rows of each time bin."""
+        where = np.minimum((t / self.t_end * BINS).astype(int), BINS - 1)
+        for k, s in enumerate(SCALES):
+            np.maximum.at(self.bin_fitted[k], where, np.max(self._fitted(a, b, s), axis=1))
+            np.maximum.at(self.bin_first[k], where, np.max(self._first(a, b, s), axis=1))
+
+    def predicted_growth(self, scale: float) -> Callable[[float], float] | None:
+        """How much the estimate this model predicts for a run at ``scale`` times its step grows
+        from the rows up to a time to the whole span (>= 1), the scale taken at the nearest of
+        SCALES: carries a production run's running estimate to t_end as its own step's error
+        grows, not as the rung's (at a finer step a lower-order term localized in time, such as
+        the graded start's, weighs more). None without the two-term model (then the rung's own
+        growth, :meth:`growth_after`, is that of the single term)."""
+        if self.orders is None or not np.any(self.bin_first):
+            return None
+        k = int(np.argmin(np.abs(np.log(SCALES) - math.log(scale))))
+        fitted = np.maximum.accumulate(self.bin_fitted[k])
+        first = np.maximum.accumulate(self.bin_first[k])
+        estimate = self.estimate
+        kappa = np.clip(fitted / np.where(first > 0.0, first, 1.0), estimate.lower, estimate.upper)
+        running = kappa * first
+        total = float(running[-1])
+
+        def growth(t: float) -> float:
+            so_far = float(running[min(int(t / self.t_end * BINS), BINS - 1)])
+            return max(1.0, total / so_far) if so_far > 0.0 else 1.0
+
+        return growth
 
     def _fitted(self, a: np.ndarray, b: np.ndarray, s) -> np.ndarray:
         p1, p2 = self.orders
