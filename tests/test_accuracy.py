@@ -294,3 +294,71 @@ def test_reused_levels_give_the_output_of_a_fresh_run_to_the_last_bit(which: int
     assert reused_steps < fresh_steps
     # the levels run are the finest 4 - shared of 8: their steps are 2^k times those of the coarsest
     assert reused_steps == pytest.approx(fresh_steps * sum(2**k for k in range(shared, 4)) / 15, rel=0.02)
+
+
+def _case_model(name: str, accuracy: float):
+    """(model, options as the controller runs them, output_dt) of a reference case under ``accuracy``."""
+    loaded = parse_config_text(case_config(load_case(name), dt=None, tolerance=1e-8,
+                                           solve_extra={"accuracy": accuracy}), "<t>")
+    model = build_model(loaded.config)
+    options = api.stepper_options(api.Run(loaded, model))
+    options = dataclasses.replace(options, layer_end=acc_module.default_layer_end(model, options.t_end),
+                                  tolerance=acc_module.memory_tolerance(options.tolerance, accuracy))
+    return model, options, options.output_dt
+
+
+def test_a_coarse_level_that_drifts_in_phase_is_not_trusted() -> None:
+    """C_n5 (omega_max 2.15, t_end 50): at the probe's step output_dt its coarsest level 4D drifts
+    by 1.65 rad over the span, and its two-term model predicts the run at output_dt/2 more than 2x
+    too high (docs/NUMERICS.md, "Accuracy on request"); so the ladder climbs to that rung, which
+    meets 1e-6, instead of a run at output_dt/3 (the cheapest fixed pair is at output_dt/2)."""
+    model, options, output_dt = _case_model("C_n5", 1e-6)
+    omega = acc_module.a_priori_error(model, options.dt, options.t_end)["omega_max"]
+    assert acc_module.coarse_drift(model, omega, output_dt, options.t_end) > acc_module.DRIFT
+    assert acc_module.coarse_drift(model, omega, output_dt / 2, options.t_end) < acc_module.DRIFT
+    probe = acc_module.run_levels(model, options, 1, 1, None, True, None, False, {}, True)
+    rung = acc_module.run_levels(model, options, 2, 1, None, True, None, False, {}, True)
+    predicted = probe.probe.step_error(0.5) + probe.kernel + probe.floor
+    assert predicted > 2.0 * rung.worst
+    case = load_case("C_n5")
+    solution = solve(case_config(case, dt=None, tolerance=1e-8, solve_extra={"accuracy": 1e-6}))
+    assert solution.counters["dt_used"] == pytest.approx(output_dt / 2)
+    assert solution.counters["attempts"] == 2
+    assert float(np.max(np.abs(solution.q[: len(case.t)] - case.q))) <= solution.counters["estimated_error"] <= 1e-6
+
+
+def test_a_final_run_found_out_early_is_repeated_early(monkeypatch) -> None:
+    """AC_r9_al0.75 at 1e-8: the probe's model aims at output_dt/3, whose estimate passes the bound
+    in the first 1/16 of the span; checked every 1/16 of it, the run is abandoned there, not at its
+    end, and the repeat at output_dt/4 gives the same rows for fewer steps in all."""
+    case = load_case("AC_r9_al0.75")
+    text = case_config(case, dt=None, tolerance=1e-8, solve_extra={"accuracy": 1e-8})
+    early = solve(text)
+    monkeypatch.setattr(acc_module, "CHECKS", 1)
+    late = solve(text)
+    for solution in (early, late):
+        assert solution.counters["attempts"] == 3
+        assert float(np.max(np.abs(solution.q[: len(case.t)] - case.q))) <= solution.counters["estimated_error"] <= 1e-8
+    assert early.counters["dt_used"] == late.counters["dt_used"] and np.array_equal(early.q, late.q)
+    assert early.counters["steps"] < 0.7 * late.counters["steps"]
+
+
+def test_predicted_growth_follows_the_step_not_the_rung() -> None:
+    """A start-layer term of the low order p1 early and a p2 = 4 term late: at the rung's own step
+    the late term is 100x larger, at 1/16 of it only 1.5x; the growth a repeat projects with is the
+    model's at the step (accuracy_probe.ProbeModel.predicted_growth), the rung's own profile is not."""
+    model, options, _ = _case_model("C_n3", 1e-8)
+    from fpend.backends.accuracy_estimate import PairEstimate
+    from fpend.backends.accuracy_probe import ProbeModel
+
+    probe = ProbeModel(PairEstimate(model), t_end=10.0)
+    p1, p2 = probe.orders
+    a = np.array([[1e-6], [0.0]])
+    b = np.array([[0.0], [1e-4]])
+    first = np.abs(a * (2**p1 - 1) + b * (2**p2 - 1))[:, 0]
+    probe.add(np.array([0.5, 9.5]), first, (a, b), np.array([0.5, 9.5]))
+    at_rung, at_fine = probe.predicted_growth(1.0), probe.predicted_growth(1.0 / 16)
+    assert at_rung(1.0) == pytest.approx(1e-4 / 1e-6, rel=1e-9)
+    assert at_fine(1.0) == pytest.approx((1e-4 * 16.0**-p2) / (1e-6 * 16.0**-p1), rel=1e-9)
+    assert at_fine(9.9) == 1.0
+    assert probe.growth_after(1.0) == pytest.approx(first[1] / first[0])
