@@ -231,7 +231,9 @@ def next_route(rung: Attempt, rung_m: int, options: StepperOptions, accuracy: fl
     when the phase ``drift`` of the rung's coarsest level (:func:`coarse_drift`) exceeds DRIFT
     (either unless the rung before, ``previous``, predicted the same M to within AGREE), or when the climb
     to a dyadic refinement at or below D costs less than one run at D
-    (:func:`.accuracy_probe.choose_route`), the ladder climbs one rung; else one run at M follows.
+    (:func:`.accuracy_probe.choose_route`), or when the next rung (at D_k / 2) is itself predicted
+    to meet the accuracy (a rung is held and checked whole, so it needs no TARGET margin: missing
+    costs that rung, not a repeat), the ladder climbs one rung; else one run at M follows.
     After RUNGS climbs the prediction is taken as it is. Refused (exit 3) beyond the step budget."""
     output_dt, t_end = options.output_dt, options.t_end
     largest_m = max(rung_m + 1, int(MAX_STEPS * output_dt / (COST_UNITS * t_end)))
@@ -249,6 +251,8 @@ def next_route(rung: Attempt, rung_m: int, options: StepperOptions, accuracy: fl
         print(f"rung m={rung_m} estimate={rung.worst:.3g} -> M={m} predicted={predicted(m):.3g} rungs={rungs}")
     if predicted(m) > TARGET * accuracy:
         _check_budget(options, accuracy, output_dt / (2 * largest_m), " (the error model finds none within it)")
+    if not rungs and m > 2 * rung_m and predicted(2 * rung_m) <= accuracy:
+        rungs = 1  # the next rung, held and checked whole, is predicted to meet the bound: no TARGET margin
     agreed = previous is not None and abs(m - previous) <= AGREE * m
     untrusted = m > TRUST * rung_m or drift > DRIFT
     if (rungs or (untrusted and not agreed)) and climbs < RUNGS:
