@@ -362,3 +362,16 @@ def test_predicted_growth_follows_the_step_not_the_rung() -> None:
     assert at_fine(1.0) == pytest.approx((1e-4 * 16.0**-p2) / (1e-6 * 16.0**-p1), rel=1e-9)
     assert at_fine(9.9) == 1.0
     assert probe.growth_after(1.0) == pytest.approx(first[1] / first[0])
+
+
+def test_a_rung_predicted_to_meet_the_bound_is_climbed_to() -> None:
+    """D_4_ct_eq_c at 1e-6: the probe predicts 8.9e-7 at output_dt/2, above TARGET of the bound but
+    below it; the rung there (held, checked whole) is run rather than a run at output_dt/3, and
+    meets it (the fixed pair at output_dt/2 errs by 8.4e-7)."""
+    case = load_case("D_4_ct_eq_c")
+    solution = solve(case_config(case, dt=None, tolerance=1e-8, solve_extra={"accuracy": 1e-6}))
+    assert solution.counters["dt_used"] == pytest.approx(case.t[1] / 2)
+    assert solution.counters["attempts"] == 2
+    error = float(np.max(np.abs(solution.q[: len(case.t)] - case.q)))
+    assert error <= solution.counters["estimated_error"] <= 1e-6
+    assert solution.counters["estimated_error"] > acc_module.TARGET * 1e-6
