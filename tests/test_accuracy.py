@@ -347,7 +347,7 @@ def test_predicted_growth_follows_the_step_not_the_rung() -> None:
     """A start-layer term of the low order p1 early and a p2 = 4 term late: at the rung's own step
     the late term is 100x larger, at 1/16 of it only 1.5x; the growth a repeat projects with is the
     model's at the step (accuracy_probe.ProbeModel.predicted_growth), the rung's own profile is not."""
-    model, options, _ = _case_model("C_n3", 1e-8)
+    model, _, _ = _case_model("C_n3", 1e-8)
     from fpend.backends.accuracy_estimate import PairEstimate
     from fpend.backends.accuracy_probe import ProbeModel
 

@@ -15,11 +15,13 @@ meets the accuracy it is the output. Else the error model, fitted on every row o
 the estimate at any step output_dt / M without extrapolating in time (:mod:`.accuracy_probe`). A
 rung at B/2 on the probe's plan reuses three of the probe's four levels and runs one, and so on: a
 ladder. From each rung that misses the accuracy the ladder climbs while the prediction reaches
-beyond TRUST of the rung's step (until two rungs agree on it) or while climbing to it costs less
-than one run that reuses nothing; else that one run, at the M predicted to reach TARGET of the
-accuracy, follows. That run, if its estimate passes the accuracy, is abandoned and repeated, the
-sink rewound, at most RETRIES times; after that it fails (exit 3) naming the first time the
-estimate exceeded the accuracy.
+beyond TRUST of the rung's step or, with creep, while the rung's coarsest level drifts in phase
+by more than DRIFT over the span (until two rungs agree on the step), while climbing to it costs
+less than one run that reuses nothing, or when the next rung is itself predicted to meet the
+accuracy; else that one run, at the M predicted to reach TARGET of the accuracy, follows. That
+run, checked every 1/CHECKS of the span, if its estimate passes the accuracy, is abandoned and
+repeated, the sink rewound, at most RETRIES times; after that it fails (exit 3) naming the first
+time the estimate exceeded the accuracy.
 """
 
 from __future__ import annotations
