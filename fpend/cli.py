@@ -347,7 +347,9 @@ def sweep(
 ) -> None:
     """Run a command over the product grid of overrides; writes one file with the swept dims first."""
     from .sweep.runner import SweepRequest, run_sweep
+    from .sweep.worker import keep_large_blocks
 
+    keep_large_blocks()  # this process receives, journals and writes a point's megabytes many times
     with _reported(json_output, quiet):
         dims = _dims_in_order(ctx.meta.get("fpend_raw_args", []), grid or [], values or [])
         request = SweepRequest(Path(config), dims, command, executor, workers, scheduler, resume, output,

@@ -325,9 +325,7 @@ def run_sweep(request: SweepRequest, progress: Progress | None = None) -> SweepS
     from fpend.config import load_config
 
     from .executors import make_executor
-    from .worker import keep_large_blocks
 
-    keep_large_blocks()  # this process receives, journals and writes a point's megabytes many times
     start, cpu, main_cpu = time.perf_counter(), time.process_time(), time.thread_time()
     config_path = Path(request.config)
     base = load_config(config_path, request.overrides)

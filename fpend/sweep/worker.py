@@ -76,9 +76,10 @@ def keep_large_blocks() -> None:
     apiece, and by default every block of more than 128 KiB is a new mapping whose first touch
     costs a page fault per 4 KiB (on a virtual machine some 1 ms a MB, several times a point). A
     process that runs many points, or receives them, keeps its freed blocks for the next one
-    instead. Only in processes the sweep owns (its local pool's workers, and the process that runs
-    :func:`.runner.run_sweep`, where the setting stays for the rest of its life; never in a Dask
-    worker, whose memory Dask manages); nothing happens where the C library has no ``mallopt``
+    instead. Only in processes fpend owns: its local pool's workers and the `fpend sweep` command
+    line's process, which receives, journals and writes every point (the CLI calls it; a Python
+    program that calls :func:`.runner.run_sweep` keeps its allocator's settings), never in a Dask
+    worker, whose memory Dask manages; nothing happens where the C library has no ``mallopt``
     (not glibc)."""
     try:
         import ctypes
