@@ -94,9 +94,11 @@ def _reported(json_output: bool = False, quiet: bool = False) -> Iterator[None]:
     except FpendError as err:
         _fail(str(err), err.exit_code, json_output)
     except KeyboardInterrupt:
+        _stopped_by_signal(EXIT_INTERRUPTED)
         _fail("interrupted; no output file was written", EXIT_INTERRUPTED, json_output)
     except Terminated as err:  # SIGTERM/SIGHUP: the temporary file is gone already
         acknowledge_termination()
+        _stopped_by_signal(128 + err.signum)
         _fail(f"terminated ({err.name}); no output file was written", 128 + err.signum, json_output)
     except (typer.Exit, typer.Abort):
         raise
@@ -105,6 +107,27 @@ def _reported(json_output: bool = False, quiet: bool = False) -> Iterator[None]:
             raise
         _fail(f"internal error ({type(err).__name__}: {err}); rerun with FPEND_DEBUG=1 for a traceback",
               EXIT_INTERNAL, json_output)
+
+
+_signal_exit: int | None = None  # the exit status of a command a signal stopped (see main)
+
+
+def _stopped_by_signal(code: int) -> None:
+    global _signal_exit
+    _signal_exit = code
+
+
+def _exit_at_once(code: int) -> None:
+    """End the process now, without the interpreter's teardown: after a signal stopped a command,
+    an object the signal's exception interrupted half-built (an llvmlite reference while numba
+    compiles, say) can fail in its finalizer at exit and print a traceback after the one-line
+    error. The command's files are closed or removed by then; only the standard streams remain."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(code)
 
 
 def _fail(message: str, code: int, json_output: bool) -> None:
@@ -522,6 +545,8 @@ def main() -> None:
         _app_for(sys.argv[1:])(prog_name="fpend")
     finally:
         collector.freeze_for_exit()
+        if _signal_exit is not None:  # Ctrl-C, SIGTERM, SIGHUP: the error line is out, nothing else
+            _exit_at_once(_signal_exit)
 
 
 def _app_for(args: list[str]) -> typer.Typer:

@@ -295,6 +295,13 @@ def signals_as_exceptions() -> Iterator[None]:
         previous[sig] = signal.signal(sig, func)
     try:
         yield
+    except Exception:
+        if _pending is not None:
+            # an error while the signal's exception is on its way is its consequence (the exception
+            # landed inside a library, numba's compiler say, which then failed its own way): the
+            # run was terminated, and says so
+            raise Terminated(_pending) from None
+        raise
     finally:
         acknowledge_termination()
         for sig, old in previous.items():

@@ -18,10 +18,12 @@ from test_cli import BASE, LONG, files_in, fpend_cmd, one_line
 
 from fpend.errors import UsageError
 from fpend.outputs import (
+    Terminated,
     check_name,
     check_target,
     is_temp_name,
     remove_stale_temps,
+    signals_as_exceptions,
     temp_prefix,
 )
 
@@ -143,6 +145,28 @@ def _start_long(folder: Path) -> subprocess.Popen:
         time.sleep(0.05)
     proc.kill()
     raise AssertionError(proc.communicate())
+
+
+def test_an_error_raised_while_a_termination_is_on_its_way_is_reported_as_the_termination():
+    """A SIGHUP whose exception lands inside a library that then fails its own way (numba's
+    compiler raised "RuntimeError: no compiled object yet" after a SIGHUP mid-compile, seen
+    once in about 50 runs, and the command said "internal error", exit 1) is the termination."""
+    before = signal.getsignal(signal.SIGHUP)
+    with pytest.raises(Terminated) as caught:
+        with signals_as_exceptions():
+            try:
+                os.kill(os.getpid(), signal.SIGHUP)
+                time.sleep(2.0)  # the handler raises Terminated here
+            except Terminated:
+                raise RuntimeError("no compiled object yet") from None  # what the library did with it
+    assert caught.value.signum == signal.SIGHUP
+    assert signal.getsignal(signal.SIGHUP) == before  # the handlers are put back
+
+
+def test_an_error_without_a_signal_passes_through_unchanged():
+    with pytest.raises(RuntimeError, match="a bug"):
+        with signals_as_exceptions():
+            raise RuntimeError("a bug")
 
 
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP])
