@@ -149,8 +149,8 @@ def _start_long(folder: Path) -> subprocess.Popen:
 
 def test_an_error_raised_while_a_termination_is_on_its_way_is_reported_as_the_termination():
     """A SIGHUP whose exception lands inside a library that then fails its own way (numba's
-    compiler raised "RuntimeError: no compiled object yet" after a SIGHUP mid-compile, seen
-    once in about 50 runs, and the command said "internal error", exit 1) is the termination."""
+    compiler raised "RuntimeError: no compiled object yet" after a SIGHUP mid-compile, seen in
+    2 of about 200 runs, and the command said "internal error", exit 1) is the termination."""
     before = signal.getsignal(signal.SIGHUP)
     with pytest.raises(Terminated) as caught:
         with signals_as_exceptions():

@@ -144,16 +144,23 @@ try:
     runpy.run_module("fpend", run_name="__main__")
 except SystemExit as stop:
     code = stop.code
-heavy = ("numba", "scipy.linalg", "scipy.special", "matplotlib", "mpmath", "rich")
-print(json.dumps({"exit": code, "imported": [m for m in heavy if m in sys.modules]}))
+print(json.dumps({"exit": code, "modules": sorted(sys.modules)}))
 """
 
 
-def _imports_of(*args: str, cwd: Path) -> dict:
+def _run_probe(*args: str, cwd: Path) -> tuple[int, set[str]]:
+    """``fpend ARGS`` in a fresh interpreter: its exit status and the modules it left in sys.modules."""
     env = {**os.environ, "MPLBACKEND": "Agg"}
-    proc = subprocess.run([sys.executable, "-c", _PROBE, *args], cwd=cwd, capture_output=True, text=True, env=env,
-                          timeout=300)
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    proc = subprocess.run([sys.executable, "-c", _PROBE, *args], check=False, cwd=cwd, capture_output=True,
+                          text=True, env=env, timeout=300)
+    seen = json.loads(proc.stdout.strip().splitlines()[-1])
+    return seen["exit"], set(seen["modules"])
+
+
+def _imports_of(*args: str, cwd: Path) -> dict:
+    code, modules = _run_probe(*args, cwd=cwd)
+    heavy = ("numba", "scipy.linalg", "scipy.special", "matplotlib", "mpmath", "rich")
+    return {"exit": code, "imported": [m for m in heavy if m in modules]}
 
 
 def test_simulate_of_the_demo_config_loads_no_compiler_and_no_heavy_scipy(tmp_path):
@@ -167,25 +174,11 @@ def test_validate_loads_no_compiler(tmp_path):
     assert seen["exit"] == 0 and "numba" not in seen["imported"]
 
 
-_MODULES_PROBE = """
-import runpy, sys, json
-sys.argv = ["fpend"] + sys.argv[1:]
-try:
-    runpy.run_module("fpend", run_name="__main__")
-except SystemExit as stop:
-    code = stop.code
-heavy = ("scipy", "numba", "matplotlib", "mpmath", "rich", "numpy.ma", "numpy.f2py")
-print(json.dumps({"exit": code, "imported": sorted(m for m in sys.modules
-                                                     if any(m == h or m.startswith(h + ".") for h in heavy))}))
-"""
-
-
 def _modules_after(*args: str, cwd: Path) -> dict:
     """The command run in a fresh interpreter; the heavy modules it left in sys.modules."""
-    env = {**os.environ, "MPLBACKEND": "Agg"}
-    proc = subprocess.run([sys.executable, "-c", _MODULES_PROBE, *args], check=False, cwd=cwd, capture_output=True, text=True,
-                          env=env, timeout=300)
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    code, modules = _run_probe(*args, cwd=cwd)
+    heavy = ("scipy", "numba", "matplotlib", "mpmath", "rich", "numpy.ma", "numpy.f2py")
+    return {"exit": code, "imported": sorted(m for m in modules if any(m == h or m.startswith(h + ".") for h in heavy))}
 
 
 @pytest.mark.parametrize("source", ["demo", "damped"])
@@ -365,24 +358,11 @@ def test_the_collector_pause_is_the_command_lines_own():
     gc.unfreeze()  # this test process goes on: give its objects back to the collector
 
 
-_FPEND_MODULES_PROBE = """
-import runpy, sys, json
-sys.argv = ["fpend"] + sys.argv[1:]
-try:
-    runpy.run_module("fpend", run_name="__main__")
-except SystemExit as stop:
-    code = stop.code
-print(json.dumps({"exit": code, "modules": sorted(m for m in sys.modules if m.startswith("fpend"))}))
-"""
-
-
 def test_simulate_of_the_demo_imports_only_the_fpend_modules_it_runs(tmp_path):
     """docs/ARCHITECTURE.md, "Start-up": a memory-free model without time functions, nodes or
     element output, written to a file, loads none of the modules that serve those."""
-    proc = subprocess.run([sys.executable, "-c", _FPEND_MODULES_PROBE, "simulate", str(DEMO), "-q", "-o",
-                           str(tmp_path / "s.h5")], check=False, cwd=tmp_path, capture_output=True, text=True,
-                          env={**os.environ, "MPLBACKEND": "Agg"}, timeout=300)
-    seen = json.loads(proc.stdout.strip().splitlines()[-1])
+    code, modules = _run_probe("simulate", str(DEMO), "-q", "-o", str(tmp_path / "s.h5"), cwd=tmp_path)
+    seen = {"exit": code, "modules": sorted(m for m in modules if m.startswith("fpend"))}
     assert seen["exit"] == 0
     unneeded = {"fpend.timefunctions", "fpend.memory", "fpend.network", "fpend.element_output",
                 "fpend.config.overrides", "fpend.hdf5.reading", "fpend.hdf5.snapshot", "fpend.hdf5.memory",

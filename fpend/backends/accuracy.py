@@ -65,7 +65,6 @@ AGREE = 0.05  # ... until two rungs in a row predict the same step to within thi
 RUNGS = 10  # ... at most this many times (a factor 1024 in step); then the prediction is taken as it is
 DRIFT = 1.0  # rad: ... and while its coarsest level's phase drifts by more over the span (coarse_drift)
 CHECKS = 16  # the final run's estimate is checked at least this many times over the span
-DEBUG = False
 
 
 def memory_tolerance(tolerance: float, accuracy: float | None) -> float:
@@ -98,16 +97,6 @@ def coarse_drift(model: Model, omega: float, step: float, t_end: float) -> float
 def steps_per_output(dt: float, output_dt: float) -> int:
     """m = ceil(output_dt / dt): the plan's step for dt is output_dt / m."""
     return max(1, math.ceil(output_dt / dt * (1 - 1e-10)))
-
-
-def effective_step(dt: float, output_dt: float) -> float:
-    """The step the plan takes for dt: output_dt split into ceil(output_dt/dt) equal steps."""
-    return output_dt / steps_per_output(dt, output_dt)
-
-
-def base_step(dt: float, output_dt: float) -> float:
-    """The base step 4D the plan takes for dt: 4 output_dt / m, m = ceil(4 output_dt / dt)."""
-    return effective_step(dt, 4.0 * output_dt)
 
 
 def _check_budget(options: StepperOptions, accuracy: float, dt: float, seen: str = "") -> None:
@@ -218,10 +207,6 @@ def run_levels(model: Model, options: StepperOptions, step: int, probe_m: int, p
         recorded.update(kept)
     attempt.steps = counters.get("steps", 0.0)
     attempt.min_step = counters.get("min_step", 0.0)
-    if DEBUG:
-        print(f"run D={attempt.step:.4g} (M={step}, base m={probe_m}, levels from {first}"
-              f"{', reused ' + str(sorted(replay)) if replay else ''}) {attempt.outcome} worst={attempt.worst:.3g}"
-              f" steps={attempt.steps:.0f}")
     return attempt
 
 
@@ -249,8 +234,6 @@ def next_route(rung: Attempt, rung_m: int, options: StepperOptions, accuracy: fl
         return rung.probe.step_error(rung_m / m) + rung.kernel + error_floor(t_end, output_dt / m)
 
     m, rungs = choose_route(rung_m, lambda m: predicted(m) <= TARGET * accuracy, largest_m)
-    if DEBUG:
-        print(f"rung m={rung_m} estimate={rung.worst:.3g} -> M={m} predicted={predicted(m):.3g} rungs={rungs}")
     if predicted(m) > TARGET * accuracy:
         _check_budget(options, accuracy, output_dt / (2 * largest_m), " (the error model finds none within it)")
     if not rungs and m > 2 * rung_m and predicted(2 * rung_m) <= accuracy:

@@ -218,16 +218,6 @@ class SweepFile:
         sweep = self.h5[SWEEP]
         self._status, self._message = _PointBlock(sweep["status"], len(self.shape)), _PointBlock(sweep["message"], len(self.shape))
 
-    @staticmethod
-    def layout_bytes(snapshot: Snapshot, points: int) -> int:
-        """Bytes the datasets of ``points`` points laid out like ``snapshot`` take."""
-        per_point = 0
-        for group in snapshot.groups.values():
-            for var in group.variables.values():
-                per_point += var.values.size * (8 if var.values.dtype.kind in "iufb" else _TEXT_BYTES)
-            per_point += 8 * len(group.attrs)
-        return per_point * points + points * (2 + _MESSAGE_BYTES + 8 * len(snapshot.attrs))
-
     def create_layout(self, snapshot: Snapshot, point: int) -> None:
         """Create every dataset of the single-run output of ``snapshot`` with the swept dims first."""
         dims_meta = [(name, self._coords[name], str(_decode(self.h5[SWEEP][name].attrs.get("units", "1"))))
