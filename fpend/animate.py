@@ -247,17 +247,17 @@ class Scene:
     def pose(self, time: float, angle: np.ndarray, trail: np.ndarray | None) -> None:
         c = self.chain
         bob = np.column_stack([c.pivots + c.lengths * np.sin(angle), -c.lengths * np.cos(angle)])
-        self.rods.set_segments([np.array([[x, 0.0], b]) for x, b in zip(c.pivots, bob)])
+        self.rods.set_segments([np.array([[x, 0.0], b]) for x, b in zip(c.pivots, bob, strict=True)])
         self.bobs.set_offsets(bob)
         springs, dampers, leads, rhombi, boxes = [], [], [], [], []
         # parallel elements of one link at one arm sit side by side
         placed: dict[tuple[tuple[int, int], float], int] = {}
         count: dict[tuple[tuple[int, int], float], int] = {}
         for element in c.elements:
-            for link, arm in zip(element.links, element.arms):
+            for link, arm in zip(element.links, element.arms, strict=True):
                 count[(link, float(arm))] = count.get((link, float(arm)), 0) + 1
         for element in c.elements:
-            for (i, j), arm in zip(element.links, element.arms):
+            for (i, j), arm in zip(element.links, element.arms, strict=True):
                 key = ((i, j), float(arm))
                 slot = placed.get(key, 0)
                 placed[key] = slot + 1
@@ -399,7 +399,7 @@ def animate_file(path_in: str | os.PathLike[str], path_out: str | os.PathLike[st
         else:
             add, close = _gif_writer(tmp, options.fps)
             writer = "Pillow (GIF)"
-        for index, (time, angle) in enumerate(zip(times, poses)):
+        for time, angle in zip(times, poses, strict=True):
             trail = None
             if options.trace > 0:
                 recent = (t >= time - options.trace) & (t <= time)

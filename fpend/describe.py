@@ -25,7 +25,7 @@ def hereditary_kernels(stiffness_long: float, terms: list[tuple[float, float]]) 
     # numerator of E(p) * prod(n_k p + 1); its roots are the poles of 1/E(p)
     numerator = np.poly1d([stiffness_long])
     denominator = np.poly1d([1.0])
-    for c, n in terms:
+    for _c, n in terms:
         numerator = numerator * np.poly1d([n, 1.0])
         denominator = denominator * np.poly1d([n, 1.0])
     for k, (c, n) in enumerate(terms):
@@ -127,7 +127,7 @@ def network_lines(model: Model) -> list[str]:
         f"  coordinates: {kind.coordinates} angle(s) + {kind.internal_coordinates} internal (massless node) coordinate(s)",
         f"  pendulum equations: {kind.body_order}",
     ]
-    for node, start in zip(kind.nodes, model.initial_node):
+    for node, start in zip(kind.nodes, model.initial_node, strict=True):
         lines.append(
             f"  node {node.name!r}: force balance of {', '.join(node.kinds)} elements ({node.order});"
             f" consistent start u(0+) = {start:.6g} m"
@@ -279,7 +279,7 @@ def _thermo_mode_lines(model: Model) -> list[str]:
     p = model.thermo.params
     lines = ["thermo resonances and thresholds per mode (first order in the modulation; exact decoupling for"
              " homogeneous chains, docs/MODEL.md §4):"]
-    for s, (value, phi) in enumerate(zip(values, vectors.T)):
+    for s, (value, phi) in enumerate(zip(values, vectors.T, strict=True)):
         omega = float(np.sqrt(max(value, 0.0)))
         c = float(phi @ damping @ phi)
         for f, name in enumerate(model.temperature_names):

@@ -108,13 +108,13 @@ def sample_memory_free(model: Model, t: np.ndarray, q: np.ndarray, v: np.ndarray
                 f_cols.append(spatial.stiffness * (x + spatial.cubic * x**3))
             else:
                 rate = np.array([spatial.elongation_rate(system.pivots, a.reshape(-1, 3), b.reshape(-1, 3))[0]
-                                 for a, b in zip(q, v)])
+                                 for a, b in zip(q, v, strict=True)])
                 f_cols.append(spatial.stiffness * rate)
             continue
         if elements.geometry is not None:
             evaluated = [elements.geometry.evaluate(row[: model.n]) for row in q]
             x = np.array([e[0] for e in evaluated])
-            rate = np.array([elements.geometry.jacobian(e[1], dense=True) @ row[: model.n] for e, row in zip(evaluated, v)])
+            rate = np.array([elements.geometry.jacobian(e[1], dense=True) @ row[: model.n] for e, row in zip(evaluated, v, strict=True)])
         else:
             b = elements.incidence.toarray()
             x = q[:, : b.shape[1]] @ b.T
@@ -124,7 +124,7 @@ def sample_memory_free(model: Model, t: np.ndarray, q: np.ndarray, v: np.ndarray
         elif kind == "damper":
             force = model.dampers.params["coefficient"] * rate
         elif kind == "thermo":
-            force = np.array([thermo_tension(model, float(ti), xi) for ti, xi in zip(t, x)])
+            force = np.array([thermo_tension(model, float(ti), xi) for ti, xi in zip(t, x, strict=True)])
         else:
             raise ValueError(f"{kind} elements need the stepper's history for their force")
         x_cols.append(x)

@@ -150,7 +150,7 @@ def csv_text(contents: FileContents, table: Table, precision: int = 17) -> str:
     if table.skipped:
         out.write(f"# not in this table (not on the {table.row_dim} dimension): {', '.join(table.skipped)}\n")
     writer = csv.writer(out, lineterminator="\n")
-    writer.writerow([f"{c} ({u})" if u else c for c, u in zip(table.columns, table.units)])
+    writer.writerow([f"{c} ({u})" if u else c for c, u in zip(table.columns, table.units, strict=True)])
     fmt = f"{{:.{precision}g}}"
     for row in table.values:
         writer.writerow([fmt.format(x) for x in row])
@@ -179,7 +179,7 @@ def export_csv(path_in: str | os.PathLike[str], output: str | os.PathLike[str] |
         if target.suffix.lower() != ".csv":
             raise UsageError(f"{target}: a CSV export needs the suffix .csv")
         targets.append(target)
-    for table, target in zip(tables, targets):
+    for table, target in zip(tables, targets, strict=True):
         _atomic_write_text(target, csv_text(contents, table, precision))
         written.append(target)
     return written

@@ -208,7 +208,7 @@ def element_geometry(
     j = np.full(count, -1, dtype=np.int64)
     anchor_i = np.zeros((count, 3))
     anchor_j = np.zeros((count, 3))
-    for row, ((a, b), arm, anchor) in enumerate(zip(links, arms, anchors)):
+    for row, ((a, b), arm, anchor) in enumerate(zip(links, arms, anchors, strict=True)):
         if a != WALL:
             i[row] = a - 1
         if b != WALL:

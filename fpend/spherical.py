@@ -231,7 +231,7 @@ def spatial_springs(
     i = np.full(count, -1, dtype=np.int64)
     j = np.full(count, -1, dtype=np.int64)
     anchor_i, anchor_j = np.zeros((count, 3)), np.zeros((count, 3))
-    for row, ((a, b), arm, anchor) in enumerate(zip(links, arms, anchors)):
+    for row, ((a, b), arm, anchor) in enumerate(zip(links, arms, anchors, strict=True)):
         if a != WALL:
             i[row] = a - 1
         if b != WALL:

@@ -86,7 +86,7 @@ def periodic_system(model: Model) -> PeriodicSystem:
     if here.count:
         stiffness = stiffness + here.stiffness_matrix(here.params["stiffness_long"]).toarray()
         for e in range(here.count):
-            for c_k, n_k in zip(here.params["term_stiffness"][e], here.params["term_relaxation_time"][e]):
+            for c_k, n_k in zip(here.params["term_stiffness"][e], here.params["term_relaxation_time"][e], strict=True):
                 if c_k != 0.0:
                     arms.append((e, float(c_k), float(n_k)))
     d = 2 * n + len(arms)

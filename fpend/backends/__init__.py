@@ -39,7 +39,7 @@ class Backend(ABC):
     def refusal(cls, model: Model) -> str | None:
         """Why this back end cannot solve ``model`` (None when it can)."""
 
-    def prepare(self) -> None:
+    def prepare(self) -> None:  # noqa: B027 (optional hook: most back ends have nothing to prepare)
         """Start-up work that is not the solve (imports, loading compiled code); untimed."""
 
     @abstractmethod

@@ -109,7 +109,7 @@ def run_paths_linear(
                 h_prev = h
             half = 0.5 * h
             two_over_h = 2.0 / h
-            for step in range(seg_count[s]):
+            for _step in range(seg_count[s]):
                 # rhs = 2 M v - h K q + h/2 [g(t0, q) + g(t1, q)]  (f(q) = -K q exactly)
                 for i in range(n):
                     qe[i] = q[i]
@@ -144,13 +144,13 @@ def run_paths_linear(
                     inv_diag[0] = 1.0 / d
                     dq[0] = rhs[0]
                     for i in range(1, n):
-                        l = a_band[0, i] * inv_diag[i - 1]
-                        u_band[0, i] = l
-                        d = a_band[1, i] - l * a_band[0, i]
+                        multiplier = a_band[0, i] * inv_diag[i - 1]
+                        u_band[0, i] = multiplier
+                        d = a_band[1, i] - multiplier * a_band[0, i]
                         if d <= 0.0:
                             return ERR_NOT_POSITIVE, p, s
                         inv_diag[i] = 1.0 / d
-                        dq[i] = rhs[i] - l * dq[i - 1]
+                        dq[i] = rhs[i] - multiplier * dq[i - 1]
                     dq[n - 1] *= inv_diag[n - 1]
                     for i in range(n - 2, -1, -1):
                         dq[i] = dq[i] * inv_diag[i] - u_band[0, i + 1] * dq[i + 1]
@@ -213,7 +213,7 @@ def run_paths(
                     for e in range(n_thermo):
                         th_scale[e] = 0.5 * h * th_arm[e] * th_arm[e] * th_c[e] * th_a[e]
                 h_prev = h
-            for step in range(seg_count[s]):
+            for _step in range(seg_count[s]):
                 for f in range(n_functions):
                     left[f] = fn_left[k, f, p]
                     right[f] = fn_right[k, f, p]

@@ -168,7 +168,7 @@ def _figure(contents: FileContents, options: PlotOptions) -> Figure:
     top = 0.25 + 0.15 * title.count("\n") + 0.12 * len(skipped)
     fig = Figure(figsize=(WIDTH, sum(heights) + top), dpi=options.dpi, layout="constrained")
     subfigs = fig.subfigures(len(panels), 1, height_ratios=heights, squeeze=False).ravel()
-    for panel, sf in zip(panels, subfigs):
+    for panel, sf in zip(panels, subfigs, strict=True):
         panel.draw(sf)
     fig.suptitle("\n".join([title, *skipped]), fontsize=9.0)
     return fig

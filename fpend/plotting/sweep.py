@@ -69,7 +69,7 @@ def _panels_for(contents: FileContents, group: str, var: str, swept: tuple[str, 
                 series = series.reshape(series.shape[:1] + (-1, series.shape[-1]))[:, 0, :]
                 picks = np.unique(np.linspace(0, series.shape[0] - 1, min(series.shape[0], MAX_CURVES)).round().astype(int))
                 colours = mpl.colormaps["viridis"](np.linspace(0, 1, max(len(picks), 2)))
-                for colour, i in zip(colours, picks):
+                for colour, i in zip(colours, picks, strict=False):
                     if ok[i]:
                         ax.plot(coords["time"], series[i], color=colour, lw=1.0, label=f"{x_name} = {coords[x_name][i]:.4g}"
                                 if coords[x_name].dtype.kind in "iuf" else f"{x_name} = {coords[x_name][i]}")
@@ -141,7 +141,7 @@ def sweep_panels(contents: FileContents) -> list:
             ax = sf.subplots()
             ax.axis("off")
             codes, counts = np.unique(status[status > 0], return_counts=True)
-            text = ", ".join(f"{c} with exit status {s}" for s, c in zip(codes, counts))
+            text = ", ".join(f"{c} with exit status {s}" for s, c in zip(codes, counts, strict=True))
             ax.text(0.01, 0.5, f"{status.size} points: {failed} failed ({text or 'none'}), {undone} not done;"
                     " failed and undone points are left blank", va="center", fontsize="medium")
         panels.insert(0, _Panel(0.8, note))

@@ -105,7 +105,7 @@ class _Block:
         self.alphas = [par for k, par in self.kinds if k == "a"]
         self.times = [par for k, par in self.kinds if k == "h"]
         self.ranks = []
-        for (k, par), x in zip(self.kinds, self.X):
+        for (k, _par), x in zip(self.kinds, self.X, strict=True):
             if k == "h":
                 ev = np.linalg.eigvalsh(x)
                 self.ranks.append(int(np.sum(ev > 1e-12 * max(np.max(np.abs(ev)), 1e-300))))
@@ -247,7 +247,7 @@ class _Block:
                     phase[j] = here.imag
                     diff = there - here
                     rate[j] = (diff.real + 1j * np.angle(np.exp(1j * diff.imag))) / step[j]
-        for time, rank in zip(self.times, self.ranks):
+        for time, rank in zip(self.times, self.ranks, strict=True):
             phase = phase + rank * np.angle(time * p + 1.0)
             rate = rate + rank * time / (time * p + 1.0)
         rate = np.where(np.isfinite(rate), rate, np.inf)
@@ -308,7 +308,7 @@ class _Block:
     def elastic_frequency_bound(self) -> float:
         """A radius R beyond which Z(p) has no root (Rayleigh-quotient bound)."""
         gam = {}
-        for (kind, par), x in zip(self.kinds, self.X):
+        for (kind, par), x in zip(self.kinds, self.X, strict=True):
             if kind == "m":
                 continue
             ev = self.relative_eigenvalues(x)
@@ -412,11 +412,11 @@ def _common_eigenvectors(matrices: list[np.ndarray]) -> np.ndarray | None:
         return np.ones((1, 1))
     weights = 1.0 + np.modf(np.arange(1, len(matrices) + 1) * 0.6180339887498949)[0]
     norms = [max(float(np.max(np.abs(x))), 0.0) for x in matrices]
-    combo = sum(w * x / nm for w, x, nm in zip(weights, matrices, norms) if nm > 0.0)
+    combo = sum(w * x / nm for w, x, nm in zip(weights, matrices, norms, strict=True) if nm > 0.0)
     if not isinstance(combo, np.ndarray):
         return np.eye(size)
     _, vec = np.linalg.eigh(combo)
-    for x, nm in zip(matrices, norms):
+    for x, nm in zip(matrices, norms, strict=True):
         if nm == 0.0:
             continue
         d = vec.T @ x @ vec

@@ -38,7 +38,7 @@ def _creep_poles(block: _Block) -> list[_Pole]:
     """
     nb = block.nb
     start = np.zeros((nb, nb))
-    for (kind, _), x in zip(block.kinds, block.X):
+    for (kind, _), x in zip(block.kinds, block.X, strict=True):
         if kind in ("k", "a", "h"):
             start = start + x
     w2, vecs = block.elastic_start(start)
@@ -72,7 +72,7 @@ def _creep_poles(block: _Block) -> list[_Pole]:
     roots, duplicated = _distinct_roots(block, found)
     if _multiplicity(roots) != expected and (retry or duplicated):
         # follow the failed tracks and those that collided again, with small steps
-        for (p, _), s in zip(found, origin):
+        for (p, _), s in zip(found, origin, strict=True):
             if any(abs(p - d) <= 1e-6 * abs(d) for d in duplicated):
                 retry.add(s)
         for s in sorted(retry):
@@ -113,7 +113,7 @@ def _wedge_roots(block: _Block, expected: int, initial, sector_roots, radius: fl
         add(p, u)
     # relaxation roots next to each Prony pole -1/n_k: with zeta = n_k p + 1, Z = Z_reg - H_k / zeta,
     # so H_k x = zeta Z_reg x with Z_reg frozen at the pole gives starting values and vectors
-    for k, (time, rank) in enumerate(zip(block.times, block.ranks)):
+    for k, (time, _rank) in enumerate(zip(block.times, block.ranks, strict=True)):
         if len(roots) >= expected:
             break
         p0 = complex(-1.0 / time, 0.0)
@@ -129,7 +129,7 @@ def _wedge_roots(block: _Block, expected: int, initial, sector_roots, radius: fl
             except (la.LinAlgError, ValueError):
                 continue
         size = np.nanmax(np.abs(zeta[np.isfinite(zeta)])) if np.any(np.isfinite(zeta)) else 0.0
-        for z, x in zip(zeta, vectors.T):
+        for z, x in zip(zeta, vectors.T, strict=True):
             if len(roots) >= expected:
                 break
             if not np.isfinite(z) or abs(z) <= 1e-12 * size:
@@ -260,7 +260,7 @@ def _det_newton(block: _Block, p: complex, sheet: int, known: np.ndarray, mult: 
         coef, dcoef = block.coefficients(p, _log(p, sheet))
         with np.errstate(all="ignore"):
             g = np.trace(block.solve_factored(block.factor(coef), block.matrix(dcoef).astype(complex)))
-        for time, rank in zip(block.times, block.ranks):
+        for time, rank in zip(block.times, block.ranks, strict=True):
             g += rank * time / (time * p + 1.0)
         if known.size:
             g -= np.sum(mult / (p - known))

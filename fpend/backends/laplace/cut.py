@@ -23,7 +23,7 @@ def _feature_scales(block: _Block, t_max: float) -> tuple[float, float]:
     scales = [1.0 / t_max]
     powers = {"m": 2.0, "c": 1.0, "k": 0.0}
     entries = []
-    for (kind, par), x in zip(block.kinds, block.X):
+    for (kind, par), x in zip(block.kinds, block.X, strict=True):
         ev = block.scale_eigenvalues(x)
         pos = ev[ev > 1e-14 * max(np.max(np.abs(ev)), 1e-300)]
         if pos.size == 0:

@@ -280,7 +280,7 @@ class _Terms:
                 quad, h = _cut(block, times, max(tol_q, 1e-300), max(tol_v, 1e-300), s0, s_hi)
                 keys = np.rint((quad.s - quad.s_lo) / finest).astype(np.int64)
                 weighted = (h * quad.g) @ block.basis.T  # (nodes, n)
-                for key, radius, row in zip(keys, quad.r, weighted):
+                for key, radius, row in zip(keys, quad.r, weighted, strict=True):
                     at = nodes.get(int(key))
                     if at is None:
                         nodes[int(key)] = len(r_list)
@@ -351,7 +351,7 @@ def _spectrum(analysis: _Analysis, tolerance: float = 1e-10) -> Spectrum:
             creep_q = np.zeros(system.n)
             creep_v = np.zeros(system.n)
         infos.append(BlockInfo(block.kind, basis, block.has_cut, members, block.root_count, creep_q, creep_v))
-    for basis, a0, b0 in analysis.rigid:
+    for basis, _a0, _b0 in analysis.rigid:
         infos.append(BlockInfo("rigid", basis, False, [], None, np.zeros(system.n), np.zeros(system.n)))
     order = sorted(range(len(roots)), key=lambda k: (roots[k].p.imag == 0.0, roots[k].p.imag, -roots[k].p.real))
     remap = {old: new for new, old in enumerate(order)}

@@ -22,7 +22,7 @@ def _rational_poles(block: _Block) -> list[_Pole]:
     """Roots of a rational Z_b (no creep): eigenvalues of the linearization in (x, v, y_k)."""
     nb = block.nb
     X = dict()
-    for (kind, par), x in zip(block.kinds, block.X):
+    for (kind, par), x in zip(block.kinds, block.X, strict=True):
         X.setdefault(kind, []).append((par, x))
     mass = block.mass
     damping = X.get("c", [(0.0, np.zeros((nb, nb)))])[0][1]

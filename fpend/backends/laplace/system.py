@@ -152,7 +152,7 @@ def linear_system(model) -> LinearSystem:
         term_stiffness = np.asarray(hereditary.params["term_stiffness"], dtype=float)
         term_time = np.asarray(hereditary.params["term_relaxation_time"], dtype=float)
         if term_stiffness.size:
-            times = sorted({float(t) for t, c in zip(term_time.ravel(), term_stiffness.ravel()) if c != 0.0})
+            times = sorted({float(t) for t, c in zip(term_time.ravel(), term_stiffness.ravel(), strict=True) if c != 0.0})
             for time in times:
                 per_instance = np.where(term_time == time, term_stiffness, 0.0).sum(axis=1)
                 prony.append((time, element_matrix(hereditary, per_instance)))

@@ -125,7 +125,7 @@ def _coefficients(terms: _Terms, alpha: float, a: float, b: float, prec: int) ->
     ends = np.r_[starts[1:], terms.count]
     with mpmath.workprec(work + 20):
         ma, mb, mal = mpmath.mpf(a), mpmath.mpf(b), mpmath.mpf(alpha)
-        for lo, hi in zip(starts, ends):
+        for lo, hi in zip(starts, ends, strict=True):
             jv = int(j_all[lo])
             k = int(k_all[lo])
             start = mpmath.mpf(math.comb(k, jv)) * mpmath.rgamma(2 * k + 3 - mal * jv)

@@ -192,7 +192,7 @@ class _ModeSeries:
             t_ref = t_ref or 1.0
             sel = self._select(terms, t_ref, 0.0, eps)  # terms and 3 derivatives peak at t_ref
             mant, expo = self._values_at(terms, sel, t_ref, 64)
-            direct_values = np.array([_to_float(m, x) for m, x in zip(mant, expo)])
+            direct_values = np.array([_to_float(m, x) for m, x in zip(mant, expo, strict=True)])
             direct_powers = terms.e[sel] + 2.0
         stats = {"anchors": 0, "retries": 0, "max_terms": 0, "max_digits": 0}
         self.counters = {"seconds": 0.0, "coefficients": terms.count, "coefficient_bits": prec + 16,
@@ -252,8 +252,8 @@ class _ModeSeries:
         ym, yx = _capped_powers(1, 0, ym_, yx_, j_max + 1, guard)  # t0^(-alpha j)
         gm, gx = terms.mant[sel].tolist(), terms.expo[sel].tolist()
         ks_l, js_l = ks.tolist(), js.tolist()
-        mant = [pm[k] * ym[j] * g for k, j, g in zip(ks_l, js_l, gm)]
-        expo = [px[k] + yx[j] + x for k, j, x in zip(ks_l, js_l, gx)]
+        mant = [pm[k] * ym[j] * g for k, j, g in zip(ks_l, js_l, gm, strict=True)]
+        expo = [px[k] + yx[j] + x for k, j, x in zip(ks_l, js_l, gx, strict=True)]
         return mant, expo
 
     def _anchor(self, terms: _Terms, t0: float, h: float, eps: float, n_taylor: int, stats: dict):
@@ -268,7 +268,7 @@ class _ModeSeries:
         clock = _time.perf_counter()
         ks_l, js_l = terms.k[sel].tolist(), terms.j[sel].tolist()
         mant, expo = self._values_at(terms, sel, t0, prec)
-        v = [_shift(m, x + qa) for m, x in zip(mant, expo)]
+        v = [_shift(m, x + qa) for m, x in zip(mant, expo, strict=True)]
         middle = _time.perf_counter()
         stats["seconds_terms"] = stats.get("seconds_terms", 0.0) + middle - clock
         # falling factorial moments F_n = sum v (e + 2)_n, with e + 2 = E / 2^s exactly. Each step
@@ -277,7 +277,7 @@ class _ModeSeries:
         A, den = float(self.alpha).as_integer_ratio()
         s = den.bit_length() - 1
         one_s = 1 << s
-        e0 = [(2 * k + 2) * one_s - j * A for k, j in zip(ks_l, js_l)]
+        e0 = [(2 * k + 2) * one_s - j * A for k, j in zip(ks_l, js_l, strict=True)]
         moments, scales = [], []
         total = 0  # F_n = moments[n] * 2^total
         for n in range(n_taylor):
@@ -286,7 +286,7 @@ class _ModeSeries:
             if n + 1 < n_taylor:
                 sigma = max(0, int(math.floor(math.log2((n + 1) * t0 / h))))
                 off, sh = n * one_s, s + sigma
-                v = [(x * (e - off)) >> sh for x, e in zip(v, e0)]
+                v = [(x * (e - off)) >> sh for x, e in zip(v, e0, strict=True)]
                 total += sigma
         stats["seconds_moments"] = stats.get("seconds_moments", 0.0) + _time.perf_counter() - middle
         with mpmath.workprec(80):

@@ -81,7 +81,7 @@ def _mode_functions(alpha: float, a: float, b: float, times: np.ndarray, eps: fl
     values = next(iter(_mode_walk(alpha, a, b, sorted_times, eps, derivative, counters)), None)
     out = tuple(np.empty(order.size) for _ in range(4))
     if values is not None:
-        for target, value in zip(out, values):
+        for target, value in zip(out, values, strict=True):
             target[order] = value
     return out
 
