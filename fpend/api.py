@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -521,11 +521,11 @@ def surface(run: Run, output: str | os.PathLike | None = None, workers: int | No
         for times in grid.chunks():
             group.write("time", start, times)
             start += times.size
-        if pooled:  # one sweep point per alpha on a pool; each row whole (its own point's memory)
-            t1_rows, t1tilde_rows, solve_seconds = _surface_rows(run, alphas, len(grid), workers)
-            for i in range(alphas.size):
-                group.write("T1", 0, t1_rows[i], at=(i,))
-                group.write("T1tilde", 0, t1tilde_rows[i], at=(i,))
+        if pooled:  # one sweep point per alpha on a pool; each row whole, written as its point ends
+            for i, t1, t1tilde, seconds in _surface_rows(run, alphas, workers):
+                group.write("T1", 0, t1, at=(i,))
+                group.write("T1tilde", 0, t1tilde, at=(i,))
+                solve_seconds += seconds
             rows = iter(())
         else:
             rows = series.creep_mode_surface_rows(alphas, a / b, grid, b, run.config.solve.tolerance,
@@ -546,17 +546,15 @@ def surface(run: Run, output: str | os.PathLike | None = None, workers: int | No
     return Summary("surface", str(path), "series", solve_seconds, note, {"alphas": float(len(alphas))})
 
 
-def _surface_rows(run: Run, alphas: np.ndarray, samples: int, workers: int | None) -> tuple[np.ndarray, np.ndarray, float]:
-    """T1, T1~ of every alpha, one sweep point per alpha (:func:`fpend.sweep.executors.map_points`):
-    the config as run with ``surface.alphas = [alpha]``."""
+def _surface_rows(run: Run, alphas: np.ndarray, workers: int) -> Iterator[tuple[int, np.ndarray, np.ndarray, float]]:
+    """``(alpha index, T1 row, T1~ row, solve seconds)`` of each alpha as its sweep point ends, one
+    point per alpha (:func:`fpend.sweep.executors.map_points`): the config as run with
+    ``surface.alphas = [alpha]``. Only the rows of points in flight are held, never the surface."""
     from .sweep.executors import map_points
     from .sweep.worker import PointTask
 
     tasks = [PointTask(k, run.loaded.text, run.loaded.source, (f"surface.alphas=[{float(alpha)!r}]",), "surface")
              for k, alpha in enumerate(alphas)]
-    t1 = np.empty((alphas.size, samples))
-    t1tilde = np.empty_like(t1)
-    solve_seconds = 0.0
     for outcome in map_points(tasks, workers):
         if outcome.status != 0:  # the message is already the one line of the error
             message = f"{outcome.message} (surface alpha = {alphas[outcome.point]:g})"
@@ -564,10 +562,8 @@ def _surface_rows(run: Run, alphas: np.ndarray, samples: int, workers: int | Non
                 raise NumericalError(message)
             raise UsageError(message) if outcome.status == UsageError.exit_code else FpendError(message)
         group = outcome.snapshot.groups["surface"]
-        t1[outcome.point] = group.variables["T1"].values[0]
-        t1tilde[outcome.point] = group.variables["T1tilde"].values[0]
-        solve_seconds += float(outcome.snapshot.attrs.get("solve_seconds", 0.0))
-    return t1, t1tilde, solve_seconds
+        yield (outcome.point, group.variables["T1"].values[0], group.variables["T1tilde"].values[0],
+               float(outcome.snapshot.attrs.get("solve_seconds", 0.0)))
 
 
 def _nonlinear_surface_error(run: Run) -> Exception:
