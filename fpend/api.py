@@ -605,8 +605,8 @@ def stability(run: Run, output: str | os.PathLike | None = None) -> Summary:
                     "period": result.period, "liouville_error": result.liouville_error})
 
 
-def _ensemble(run: Run, keep_energy: bool, progress=None):
-    """Run `[ensemble] paths` sample paths (:mod:`fpend.backends.ensemble`); (result, seconds)."""
+def _ensemble_options(run: Run) -> StepperOptions:
+    """The stepper options of an `[ensemble]` run, once its config is checked (before any file)."""
     from .backends import ensemble
 
     if run.config.ensemble is None:
@@ -616,22 +616,46 @@ def _ensemble(run: Run, keep_energy: bool, progress=None):
     reason = ensemble.refusal(run.model)
     if reason:
         raise run.loaded.error("ensemble", reason)
-    options = stepper_options(run)
+    return stepper_options(run)
+
+
+def _ensemble(run: Run, keep_energy: bool, progress=None, rows=None):
+    """Run `[ensemble] paths` sample paths (:mod:`fpend.backends.ensemble`, its rows to ``rows``
+    when given); (result, seconds)."""
+    from .backends import ensemble
+
+    options = _ensemble_options(run)
     ensemble.run_ensemble(run.model, replace(options, t_end=min(options.t_end, options.dt)), 1)  # load the kernel
     start = time.perf_counter()
-    result = ensemble.run_ensemble(run.model, options, run.config.ensemble.paths, keep_energy, progress)
+    result = ensemble.run_ensemble(run.model, options, run.config.ensemble.paths, keep_energy, progress, rows=rows)
     return result, time.perf_counter() - start
 
 
 def simulate_ensemble(run: Run, output: str | os.PathLike | None = None, progress=None) -> Summary:
     """`[ensemble] paths = N`: N sample paths together; `/trajectory` holds the first, `/ensemble`
-    the mean, mean square and its standard error over the paths (README.md "Ensembles")."""
-    result, solve_seconds = _ensemble(run, False, progress)
+    the mean, mean square and its standard error over the paths (README.md "Ensembles"), both
+    streamed to the file block by block of rows as the paths advance."""
+    from .backends.grid import output_count
+
+    options = _ensemble_options(run)  # refused before the file is opened
     paths, seed = run.config.ensemble.paths, run.config.solve.seed
     path = default_output(run, output)
     with _output_file(run, path) as out:
-        out.trajectory_writer(run.model.n).append(result.time, result.first_angle, result.first_velocity)
-        out.write_ensemble(result.time, result.mean, result.mean_square, result.mean_square_stderr, paths, seed)
+        writer = out.trajectory_writer(run.model.n)
+        group = out.ensemble_group(output_count(options.t_end, options.output_dt), run.model.n, paths, seed)
+        io_seconds = 0.0  # taken off, so solve_seconds is the solve alone
+
+        def rows(block) -> None:
+            nonlocal io_seconds
+            began = time.perf_counter()
+            writer.append(block.time, block.first_angle, block.first_velocity)
+            group.write("time", block.start, block.time)
+            for name in ("mean", "mean_square", "mean_square_stderr"):
+                group.write(f"angle_{name}", block.start, getattr(block, name))
+            io_seconds += time.perf_counter() - began
+
+        result, solve_seconds = _ensemble(run, False, progress, rows)
+        solve_seconds -= io_seconds
         out.set_attrs(backend="timestep", solve_seconds=solve_seconds, steps=int(result.steps))
     note = f"{paths} paths, seed {seed}, ensemble loop"
     return Summary("simulate", str(path), "timestep", solve_seconds, note, {"steps": float(result.steps), "paths": float(paths)})

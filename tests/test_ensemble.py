@@ -127,3 +127,42 @@ class _Replay:
 
     def step(self, t0, h):
         return self.values.pop(0)
+
+
+def test_rows_streamed_block_by_block_are_the_gathered_result(monkeypatch):
+    """With a ``rows`` sink the statistics come in consecutive blocks (several, with small batches),
+    bit for bit the gathered result's, and nothing of them is kept in the result."""
+    from fpend.backends import ensemble
+
+    monkeypatch.setattr(ensemble, "BATCH_ROWS_BYTES", 16 * 2 * 8 * 40)  # 40 rows a batch at 8 paths, n = 2
+    run = _run(config_text("ou_below", 8, t_end=2.0, seed=5, dt=1e-2, output_dt=1e-2))
+    gathered = run_ensemble(run.model, stepper_options(run), 8)
+    blocks = []
+    streamed = run_ensemble(run.model, stepper_options(run), 8, rows=blocks.append)
+    assert len(blocks) > 3
+    assert [b.start for b in blocks] == list(np.cumsum([0] + [b.time.size for b in blocks[:-1]]))
+    for name in ("time", "mean", "mean_square", "mean_square_stderr", "first_angle", "first_velocity"):
+        joined = np.concatenate([getattr(b, name) for b in blocks])
+        assert np.array_equal(joined, getattr(gathered, name)), name
+    assert streamed.mean.size == 0 and streamed.first_angle.size == 0
+    assert np.array_equal(streamed.time, gathered.time) and streamed.steps == gathered.steps
+
+
+def test_simulate_streams_the_ensemble_to_the_file(tmp_path, monkeypatch):
+    """`fpend simulate` of an ensemble writes /ensemble and /trajectory block by block, with the
+    values of the gathered run, and never asks for whole-run arrays."""
+    import h5py
+
+    from fpend import api
+    from fpend.backends import ensemble
+
+    monkeypatch.setattr(ensemble, "BATCH_ROWS_BYTES", 16 * 2 * 8 * 40)
+    run = _run(config_text("ou_below", 8, t_end=2.0, seed=5, dt=1e-2, output_dt=1e-2))
+    gathered = run_ensemble(run.model, stepper_options(run), 8)
+    api.simulate(run, tmp_path / "e.h5")
+    with h5py.File(tmp_path / "e.h5") as f:
+        assert np.array_equal(f["ensemble/time"][()], gathered.time)
+        assert np.array_equal(f["ensemble/angle_mean_square"][()], gathered.mean_square)
+        assert np.array_equal(f["ensemble/angle_mean_square_stderr"][()], gathered.mean_square_stderr)
+        assert np.array_equal(f["trajectory/angle"][()], gathered.first_angle)
+        assert f["ensemble"].attrs["paths"] == 8

@@ -77,7 +77,12 @@ def test_xi1_is_untouched_by_temperature(name):
     xi_hot = hot.angle.sum(axis=1)
     xi_cold = cold.angle.sum(axis=1)
     assert np.max(np.abs(hot.angle[:, 0] - cold.angle[:, 0])) > 1e-3  # the temperature does act
-    assert np.max(np.abs(xi_hot - xi_cold)) <= 1e-14 * 100 * np.max(np.abs(xi_cold))
+    # round-off only: in an oscillator each step's rounding shifts the phase and the shifts add up,
+    # so the bound is (steps) x eps x max|xi1| (4e4 steps: 9e-12 relative; seen 0.9-1.0e-12, the
+    # last bits varying with how numba linked the cached kernel parts). A leak of the temperature
+    # into xi1 would be of the order of its effect on phi1, 1e-3 and more.
+    steps = hot.time[-1] / 1e-3
+    assert np.max(np.abs(xi_hot - xi_cold)) <= steps * np.finfo(float).eps * np.max(np.abs(xi_cold))
 
 
 def test_python_stepper_and_compiled_loop_agree():

@@ -5,8 +5,10 @@ with the time-function values of every path and step drawn beforehand by
 :class:`fpend.backends.excitation.Excitation` from one seeded generator (so the same seed gives
 the same bits). Batches are sized so that the drawn values and the stored rows stay within a few
 MiB whatever the number of paths. Statistics over the paths (mean, mean square and its standard
-error) are accumulated per output row; for stochastic stability the energy of every path is
-kept as well (docs/NUMERICS.md, "Random temperatures").
+error) are computed per output row, batch by batch: with a ``rows`` sink each batch's rows go to
+it and are not kept (``fpend simulate`` streams them to the file, so memory does not grow with the
+output times), else they are gathered into the result. For stochastic stability the energy of
+every path is kept as well (docs/NUMERICS.md, "Random temperatures").
 """
 
 from __future__ import annotations
@@ -54,6 +56,20 @@ class EnsembleResult:
     energy: np.ndarray | None  # (time, path)
     steps: int
     peak: np.ndarray | None = None  # (path, pendulum): max |angle| over the late window
+
+
+@dataclass(frozen=True)
+class EnsembleRows:
+    """Consecutive output rows ``start:start + len(time)`` of an ensemble run, as they are done:
+    the statistics over the paths (time, pendulum) and the first path's state."""
+
+    start: int
+    time: np.ndarray
+    mean: np.ndarray
+    mean_square: np.ndarray
+    mean_square_stderr: np.ndarray
+    first_angle: np.ndarray
+    first_velocity: np.ndarray
 
 
 def _batches(segments: list[tuple[float, float, int, bool]], max_steps: int, max_rows: int):
@@ -105,11 +121,15 @@ class PerPathFunctions:
 def run_ensemble(
     model: Model, options: StepperOptions, paths: int, keep_energy: bool = False,
     progress: Callable[[float], None] | None = None, excitation=None, peak_from: float | None = None,
+    rows: Callable[[EnsembleRows], None] | None = None,
 ) -> EnsembleResult:
     """Run ``paths`` sample paths from the model's initial state to t_end (see module doc).
 
     ``excitation`` (default: the model's own time functions, seeded) gives the values per path;
-    with ``peak_from`` the result's ``peak`` holds max |angle| of every path over t >= peak_from."""
+    with ``peak_from`` the result's ``peak`` holds max |angle| of every path over t >= peak_from.
+    With ``rows``, the statistics and the first path go to it block by block of output rows, and
+    the result's ``mean``, ``mean_square``, ``mean_square_stderr``, ``first_angle`` and
+    ``first_velocity`` are empty (0 rows); the same bits either way."""
     reason = refusal(model)
     if reason:
         raise ValueError(reason)
@@ -130,9 +150,7 @@ def run_ensemble(
         k_band = to_symmetric_banded(stiffness.tocsr(), state.w)
     q_all = np.tile(state.q, (paths, 1))
     v_all = np.tile(state.v, (paths, 1))
-    rows_q = [q_all[None].copy()]
-    rows_v = [v_all[None].copy()]
-    stats = _Accumulator(model, keep_energy)
+    stats = _Accumulator(model, keep_energy, outputs, rows)
     peak = np.zeros((paths, n))
     rows_done = 1  # the row at t = 0
     stats.add(q_all[None], v_all[None])
@@ -147,9 +165,9 @@ def run_ensemble(
         left, right = excitation.steps(np.repeat(t0, seg_count) + offsets * hs, hs)
         fn_left = np.ascontiguousarray(left)  # (steps, functions, paths)
         fn_right = fn_left if right is left else np.ascontiguousarray(right)
-        rows = int(seg_output.sum())
-        out_q = np.empty((max(rows, 1), paths, n))
-        out_v = np.empty((max(rows, 1), paths, n))
+        count = int(seg_output.sum())  # output rows in this batch
+        out_q = np.empty((max(count, 1), paths, n))
+        out_v = np.empty((max(count, 1), paths, n))
         if k_band is not None:
             code, path, seg = ensemble_kernel.run_paths_linear(
                 seg_h, seg_count, seg_output, q_all, v_all, state.inertia, k_band, state.c_band, state.w,
@@ -170,48 +188,57 @@ def run_ensemble(
                     kernel.ERR_NOT_POSITIVE: "the step matrix is not positive definite (try a smaller solve.dt)"}[code]
             raise NumericalError(f"{what} on path {path + 1} near t = {t0[seg]:.6g} s")
         steps += int(seg_count.sum())
-        if rows:
-            stats.add(out_q[:rows], out_v[:rows])
+        if count:
+            stats.add(out_q[:count], out_v[:count])
             if peak_from is not None:
-                late = outputs[rows_done : rows_done + rows] >= peak_from
+                late = outputs[rows_done : rows_done + count] >= peak_from
                 if late.any():
-                    peak = np.maximum(peak, np.max(np.abs(out_q[:rows][late]), axis=0))
-            rows_q.append(out_q[:rows, :1].copy())
-            rows_v.append(out_v[:rows, :1].copy())
-            rows_done += rows
+                    peak = np.maximum(peak, np.max(np.abs(out_q[:count][late]), axis=0))
+            rows_done += count
         if progress is not None:
             progress(float(t0[-1] + seg_h[-1] * seg_count[-1]))
-    first_q = np.concatenate([r[:, 0] for r in rows_q])
-    first_v = np.concatenate([r[:, 0] for r in rows_v])
-    return EnsembleResult(outputs, *stats.result(), first_q, first_v, stats.energy(), steps * paths,
+    return EnsembleResult(*stats.result(), stats.energy(), steps * paths,
                           peak if peak_from is not None else None)
 
 
 class _Accumulator:
-    """Per-row statistics over the paths (and the energies when kept)."""
+    """Per-row statistics over the paths and the first path, handed to ``sink`` block by block or
+    gathered (and the energies when kept)."""
 
-    def __init__(self, model: Model, keep_energy: bool) -> None:
-        self.mean: list[np.ndarray] = []
-        self.square: list[np.ndarray] = []
-        self.stderr: list[np.ndarray] = []
+    def __init__(self, model: Model, keep_energy: bool, times: np.ndarray,
+                 sink: Callable[[EnsembleRows], None] | None = None) -> None:
+        self.blocks: list[EnsembleRows] = []
+        self.times = times
+        self.done = 0
+        self.sink = sink
         self.keep = keep_energy
         self.energies: list[np.ndarray] = []
         self.inertia, self.stiffness = energy_weights(model) if keep_energy else (None, None)
 
     def add(self, q: np.ndarray, v: np.ndarray) -> None:
         """q, v: (rows, paths, n)."""
-        paths = q.shape[1]
+        count, paths = q.shape[0], q.shape[1]
         square = q * q
-        self.mean.append(q.mean(axis=1))
-        self.square.append(square.mean(axis=1))
         spread = square.std(axis=1, ddof=1) if paths > 1 else np.zeros_like(square[:, 0])
-        self.stderr.append(spread / np.sqrt(paths))
+        block = EnsembleRows(self.done, self.times[self.done:self.done + count], q.mean(axis=1),
+                             square.mean(axis=1), spread / np.sqrt(paths), q[:, 0].copy(), v[:, 0].copy())
+        self.done += count
+        if self.sink is not None:
+            self.sink(block)
+        else:
+            self.blocks.append(block)
         if self.keep:
             e = 0.5 * (np.einsum("rpi,i,rpi->rp", v, self.inertia, v) + np.einsum("rpi,ij,rpj->rp", q, self.stiffness, q))
             self.energies.append(e)
 
-    def result(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return np.concatenate(self.mean), np.concatenate(self.square), np.concatenate(self.stderr)
+    def result(self) -> tuple[np.ndarray, ...]:
+        """(time, mean, mean square, its standard error, first angle, first velocity) gathered
+        (0 rows each, but the times, when the blocks went to a sink)."""
+        if not self.blocks:
+            empty = np.empty((0, 0))
+            return self.times, empty, empty, empty, empty, empty
+        return (self.times, *(np.concatenate([getattr(b, name) for b in self.blocks]) for name in
+                              ("mean", "mean_square", "mean_square_stderr", "first_angle", "first_velocity")))
 
     def energy(self) -> np.ndarray | None:
         return np.concatenate(self.energies) if self.keep else None

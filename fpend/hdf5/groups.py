@@ -14,7 +14,7 @@ from fpend.result import Modes, Streamed, SystemTable, Trajectory, normalize_sha
 
 from .streamed import STREAM_ROWS, StreamedGroup
 from .trajectory import TrajectoryWriter
-from .values import MODES, SYSTEM, TRAJECTORY, _data_array, _refuse_non_finite, _set_attrs, _unpack
+from .values import _CHUNK_BYTES, MODES, SYSTEM, TRAJECTORY, _data_array, _refuse_non_finite, _set_attrs, _unpack
 
 
 class GroupWriters:
@@ -176,17 +176,17 @@ class GroupWriters:
         group = self.h5.create_group("stability", track_order=True)
         _set_attrs(group, {"method": "ensemble", **attrs})
 
-    def write_ensemble(self, time: np.ndarray, mean: np.ndarray, mean_square: np.ndarray,
-                       mean_square_stderr: np.ndarray, paths: int, seed: int, **attrs: Any) -> None:
-        """Group ``/ensemble`` (README.md "Ensembles"): dims (time, pendulum)."""
-        n = np.shape(mean)[1]
-        self.write_group(
+    def ensemble_group(self, rows: int, n: int, paths: int, seed: int, **attrs: Any) -> StreamedGroup:
+        """Group ``/ensemble`` (README.md "Ensembles"): dims (time, pendulum), ``rows`` output
+        times; the time and the statistics are filled row block by row block through the returned
+        :class:`StreamedGroup` (``write("time", start, t)``, ``write("angle_mean", start, rows)``)."""
+        return self.write_group(
             "ensemble",
-            {"time": (np.asarray(time, dtype=float), "s"), "pendulum": (np.arange(1, n + 1), "1")},
+            {"time": (Streamed(int(rows)), "s"), "pendulum": (np.arange(1, n + 1), "1")},
             {
-                "angle_mean": (("time", "pendulum"), mean, "rad", {"long_name": "mean angle over the paths"}),
-                "angle_mean_square": (("time", "pendulum"), mean_square, "rad^2", {"long_name": "mean of angle^2 over the paths"}),
-                "angle_mean_square_stderr": (("time", "pendulum"), mean_square_stderr, "rad^2",
+                "angle_mean": (("time", "pendulum"), None, "rad", {"long_name": "mean angle over the paths"}),
+                "angle_mean_square": (("time", "pendulum"), None, "rad^2", {"long_name": "mean of angle^2 over the paths"}),
+                "angle_mean_square_stderr": (("time", "pendulum"), None, "rad^2",
                                              {"long_name": "standard error of angle_mean_square"}),
             },
             {"paths": int(paths), "seed": int(seed), **attrs},
@@ -215,6 +215,7 @@ class GroupWriters:
         group = self.h5.create_group(name, track_order=True)
         scales: dict[str, h5py.Dataset] = {}
         streamed: dict[str, h5py.Dataset] = {}
+        leading: dict[str, bool] = {}  # streamed variables whose streamed axis is the first
         for cname, spec in coords.items():
             values, units, extra = _unpack(cname, spec, 2)
             if isinstance(values, Streamed):
@@ -239,11 +240,17 @@ class GroupWriters:
             dims, values, units, extra = _unpack(vname, spec, 3)
             dims = (dims,) if isinstance(dims, str) else tuple(dims)
             if values is None:  # filled later, through StreamedGroup.write
-                if not dims or dims[-1] not in streamed or any(d not in scales for d in dims):
-                    raise ValueError(f"{name}/{vname}: a streamed variable needs coords, the last one streamed")
+                if not dims or any(d not in scales for d in dims) or not (
+                        dims[-1] in streamed or (len(dims) > 1 and dims[0] in streamed)):
+                    raise ValueError(f"{name}/{vname}: a streamed variable needs coords, the last or the first one streamed")
                 shape = tuple(scales[d].shape[0] for d in dims)
-                ds = group.create_dataset(vname, shape=shape, dtype="f8",
-                                          chunks=(*(1 for _ in shape[:-1]), max(1, min(shape[-1], STREAM_ROWS))))
+                if dims[-1] in streamed:
+                    chunks = (*(1 for _ in shape[:-1]), max(1, min(shape[-1], STREAM_ROWS)))
+                else:  # streamed along its first axis, e.g. (time, pendulum): whole rows per chunk
+                    width = max(1, int(np.prod(shape[1:])))
+                    chunks = (max(1, min(shape[0], STREAM_ROWS, _CHUNK_BYTES // (8 * width))), *shape[1:])
+                    leading[vname] = True
+                ds = group.create_dataset(vname, shape=shape, dtype="f8", chunks=chunks)
                 _set_attrs(ds, {"units": str(units), **extra})
                 for axis, dim in enumerate(dims):
                     ds.dims[axis].attach_scale(scales[dim])
@@ -269,4 +276,4 @@ class GroupWriters:
                 ds.dims[axis].attach_scale(scales[dim])
         if attrs:
             _set_attrs(group, attrs)
-        return StreamedGroup(name, streamed)
+        return StreamedGroup(name, streamed, leading)
