@@ -108,3 +108,52 @@ def test_cached_loops_are_stamped_with_the_helper_modules(monkeypatch):
     monkeypatch.setattr(kernel_cache, "_helpers_stamp", lambda: "an edited helper module")
     after = locator.get_source_stamp()
     assert before[0] == after[0] and before[1] != after[1]
+
+
+_RUN_LOOP = """
+import hashlib, sys
+from fpend.api import Run, simulate, solve_trajectory
+from fpend.config import parse_config_text
+from fpend.model import build_model
+
+def run(path, *overrides):
+    loaded = parse_config_text(open(path).read(), overrides=list(overrides))
+    return Run(loaded, build_model(loaded.config))
+
+if sys.argv[1] == "ensemble":  # the ensemble loops (exact gravity: with Newton's method)
+    for gravity in ("linear", "exact"):
+        simulate(run(sys.argv[2], "solve.t_end=0.1", f"system.gravity_model={gravity}"), f"e_{gravity}.h5")
+else:
+    result = solve_trajectory(run(sys.argv[2], "solve.backend=timestep", "solve.dt=1e-3"))
+    print(hashlib.sha256(result.angle.tobytes()).hexdigest())
+"""
+
+
+@pytest.mark.slow
+def test_the_loops_bits_do_not_depend_on_what_was_compiled_before(tmp_path):
+    """Two cold numba caches: the step loop compiled first, and compiled after an earlier process
+    had compiled the ensemble loops (which use the same helpers); its output over 4e4 steps is
+    the same to the bit (helpers loaded from the disk cache were linked, not inlined: other last
+    bits after about 5 s of this run)."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    ensemble = repo / "configs" / "thermo_random_white.toml"
+    thermo = tmp_path / "thermo.toml"  # a harmonic temperature: the step loop
+    case = json.loads((repo / "tests" / "data" / "reference" / "thermo" / "TH2_tongue_in.json").read_text())
+    thermo.write_text(case["fpend"]["toml"])
+
+    def run(cache: str, *args: str) -> str:
+        env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / cache), "PYTHONPATH": str(repo)}
+        proc = subprocess.run([sys.executable, "-c", _RUN_LOOP, *args], capture_output=True, text=True, env=env,
+                              cwd=tmp_path, check=True)
+        return proc.stdout.strip()
+
+    alone = run("alone", "loop", str(thermo))
+    run("after", "ensemble", str(ensemble))
+    after = run("after", "loop", str(thermo))
+    assert alone and after == alone

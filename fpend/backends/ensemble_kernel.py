@@ -38,7 +38,7 @@ from .kernel_parts import (
 )
 
 
-@njit(cache=True, fastmath={"reassoc", "contract", "arcp", "nsz"})
+@njit(fastmath={"reassoc", "contract", "arcp", "nsz"})  # a helper: not cached on its own (see kernel_parts)
 def _factor_solve(ab, w, b, x, u, inv):
     """Banded Cholesky of ab (upper storage) and the solve of ab x = b, with the reciprocal
     diagonal kept so that each row costs one division (the dependent divisions, not the flops,

@@ -48,7 +48,7 @@ def block_layout(groups: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.array(starts, dtype=np.int64), np.array(tail, dtype=np.int64)
 
 
-@njit(cache=True, fastmath=FAST)
+@njit(fastmath=FAST)  # not cached on its own: see kernel_parts (compiled into the cached loop)
 def advance_histories(state, c_group, block_start, tail, decay, w_old, w_new, weights, x_old, x_new, total):
     """Advance every history by one step and store ``total[e] = sum_m weights[g, m] U_m`` of each
     element e (g its group): the recurrence of the module docstring with the elongations

@@ -6,7 +6,8 @@ that calls (and so has compiled into it) the helpers of ``kernel_parts.py`` and
 locator registered here wraps the one numba would choose for the files in :data:`DEPENDENT` (same
 cache folder, same names) and adds the content hashes of the modules they call to the freshness
 stamp, so an edit of any of them recompiles every loop that uses it. Imported by those modules
-before their ``@njit(cache=True)`` decorators run. It leans on numba's cache-locator hook
+before their ``@njit`` decorators run (the helpers themselves are not cached on disk, see
+``kernel_parts``; the loops are). It leans on numba's cache-locator hook
 (``numba.core.caching``); if that hook is missing the default behaviour stays (nothing breaks,
 edits of the helper modules then need ``__pycache__/*.nbi`` removed by hand).
 """

@@ -17,6 +17,13 @@ from numba import njit
 
 from . import kernel_cache  # noqa: F401  (before the decorators: cache keys see helper edits)
 
+# The helpers are not cached on disk (no cache=True): the loops that call them are, with the
+# helpers compiled into them. A helper loaded from numba's disk cache is machine code that the
+# loop can only link, not inline; compiled in the process it is inlined and takes the loop's
+# fastmath flags. So a loop compiled after another loop had cached the helpers gave other last
+# bits (1e-12 relative after 4e4 steps) than one compiled first: results depended on the cache's
+# history. Now a loop's code is the same whatever was compiled before it.
+
 ERR_OK = 0
 ERR_NOT_FINITE = 1
 ERR_NOT_POSITIVE = 2
@@ -26,7 +33,7 @@ REFACTOR_RATIO = 0.125  # modified Newton refactors when a correction shrinks le
 UNDERFLOW_EXPONENT = 460.0  # exp(-460) ~ 1e-200: a smaller decay is taken as 0 (see exp_weights)
 
 
-@njit(cache=True)
+@njit
 def step_workspace(n, w):
     """Scratch arrays of one step: (qe, q1, dq, rhs, base_band, a_band, j_band, u_band, f_old, f_new,
     resid, corr); the vectors with a ghost entry (qe, q1, dq, corr) have n + 1 entries, bands w + 1
@@ -36,7 +43,7 @@ def step_workspace(n, w):
             np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n + 1))
 
 
-@njit(cache=True)
+@njit
 def is_linear(exact_gravity, s_eps):
     """Whether f(q) is linear: linear gravity and no cubic spring (then one solve per step)."""
     linear = not exact_gravity
@@ -46,7 +53,7 @@ def is_linear(exact_gravity, s_eps):
     return linear
 
 
-@njit(cache=True)
+@njit
 def base_matrix(c_band, inertia, h, w, out):
     """out = C + 2 M / h in banded storage: the step matrix before stiffness and memory terms."""
     n = inertia.shape[0]
@@ -57,7 +64,7 @@ def base_matrix(c_band, inertia, h, w, out):
         out[w, col] += 2.0 * inertia[col] / h
 
 
-@njit(cache=True)
+@njit
 def store_row(out_q, out_v, q, v):
     """One output row: out_q[:] = q, out_v[:] = v (rows of the caller's output arrays)."""
     for i in range(q.shape[0]):
@@ -65,7 +72,7 @@ def store_row(out_q, out_v, q, v):
         out_v[i] = v[i]
 
 
-@njit(cache=True)
+@njit
 def cholesky_banded(ab, w, out):
     """Upper banded Cholesky (LAPACK 'U' storage) of ab into rows 0..w of out, and the reciprocals
     of its diagonal into row w + 1 (``out`` has w + 2 rows, see :func:`step_workspace`), for
@@ -86,7 +93,7 @@ def cholesky_banded(ab, w, out):
     return True
 
 
-@njit(cache=True)
+@njit
 def cho_solve_banded(u, w, b, x):
     """x = A^-1 b from the factor of :func:`cholesky_banded`: two triangular sweeps, multiplying by
     the stored reciprocal diagonal (a solve per step is a chain of dependent operations, and a
@@ -104,7 +111,7 @@ def cho_solve_banded(u, w, b, x):
         x[i] = s * u[w + 1, i]
 
 
-@njit(cache=True)
+@njit
 def sym_band_matvec(ab, w, x, y):
     """y = A x for symmetric A in upper banded storage; the terms of row i summed in column order
     (the lower part from column j's entry of row i, ``ab[w + j - i, i]``, the rest from row i's)."""
@@ -118,7 +125,7 @@ def sym_band_matvec(ab, w, x, y):
         y[i] = s
 
 
-@njit(cache=True)
+@njit
 def exp_weights(rate, h):
     """(decay, w_old, w_new) of memory.exponential_step_weights for one rate."""
     z = rate * h
@@ -137,7 +144,7 @@ def exp_weights(rate, h):
     return decay, h * e1 - w_new, w_new
 
 
-@njit(cache=True)
+@njit
 def add_link(a_band, w, n, i, j, value):
     """A += value * b b^T for the link row b (+1 at j, -1 at i; the ghost index n is the wall)."""
     if i < n:
@@ -149,7 +156,7 @@ def add_link(a_band, w, n, i, j, value):
         a_band[w + lo - hi, hi] -= value
 
 
-@njit(cache=True)
+@njit
 def scatter(rhs, n, i, j, value):
     """rhs += value * b for the link row b (+1 at j, -1 at i)."""
     if j < n:
@@ -158,7 +165,7 @@ def scatter(rhs, n, i, j, value):
         rhs[i] -= value
 
 
-@njit(cache=True)
+@njit
 def conservative(q, g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, qe, out):
     """f(q): gravity -m g l sin(phi) (or phi) plus spring moments B^T P, P = -c (x + eps x^3)."""
     n = q.shape[0]
@@ -171,7 +178,7 @@ def conservative(q, g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, qe, ou
         scatter(out, n, s_i[e], s_j[e], -s_arm[e] * s_c[e] * (x + s_eps[e] * x * x * x))
 
 
-@njit(cache=True)
+@njit
 def tangent(q, scale, base_band, w, g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, qe, out):
     """out = base + scale * (-df/dq): the step Jacobian at q."""
     n = q.shape[0]
@@ -188,7 +195,7 @@ def tangent(q, scale, base_band, w, g_moment, exact_gravity, s_i, s_j, s_arm, s_
         add_link(out, w, n, s_i[e], s_j[e], scale * s_arm[e] * s_arm[e] * k)
 
 
-@njit(cache=True)
+@njit
 def excitation(qe, n, values, th_i, th_j, th_arm, th_c, th_a, th_l0, th_f, ld_p, ld_f, out):
     """out = thermo moments B^T P, P = -cT [x (1 + aT) + a l0 T], plus the loads (qe[n] = 0: wall)."""
     for i in range(n):
@@ -202,7 +209,7 @@ def excitation(qe, n, values, th_i, th_j, th_arm, th_c, th_a, th_l0, th_f, ld_p,
         out[ld_p[e]] += values[ld_f[e]]
 
 
-@njit(cache=True)
+@njit
 def thermo_tangent(a_band, w, n, scale, values, th_i, th_j, th_arm, th_c, th_a, th_f):
     """a_band += scale * B^T diag(cT (1 + a T)) B."""
     for e in range(th_i.shape[0]):
@@ -210,7 +217,7 @@ def thermo_tangent(a_band, w, n, scale, values, th_i, th_j, th_arm, th_c, th_a, 
         add_link(a_band, w, n, th_i[e], th_j[e], scale * th_arm[e] * th_arm[e] * k)
 
 
-@njit(cache=True)
+@njit
 def newton(q, dq, trial, const, h, base_band, j_band, u_band, w, g_moment, exact_gravity, s_i, s_j, s_arm, s_c,
             s_eps, qe, f_new, resid, corr, tol, max_iter, factor_state,
             values, th_i, th_j, th_arm, th_c, th_a, th_l0, th_f, ld_p, ld_f, exc):
