@@ -236,13 +236,21 @@ def next_route(rung: Attempt, rung_m: int, options: StepperOptions, accuracy: fl
     m, rungs = choose_route(rung_m, lambda m: predicted(m) <= TARGET * accuracy, largest_m)
     if predicted(m) > TARGET * accuracy:
         _check_budget(options, accuracy, output_dt / (2 * largest_m), " (the error model finds none within it)")
-    if not rungs and m > 2 * rung_m and predicted(2 * rung_m) <= accuracy:
-        rungs = 1  # the next rung, held and checked whole, is predicted to meet the bound: no TARGET margin
+    if not rungs and m > 2 * rung_m and predicted(coarser_rung(m, rung_m)) <= accuracy:
+        # the last rung of the ladder before the step, held and checked whole, is itself predicted
+        # to meet the bound (no TARGET margin): climbing to it costs less than one run at M
+        rungs = 1
     agreed = previous is not None and abs(m - previous) <= AGREE * m
     untrusted = m > TRUST * rung_m or drift > DRIFT
     if (rungs or (untrusted and not agreed)) and climbs < RUNGS:
         return m, True
     return m, False
+
+
+def coarser_rung(steps_per_output: int, rung_steps_per_output: int) -> int:
+    """The dyadic refinement of the rung at D_k = output_dt / M_k at or above (coarser than or at)
+    D = output_dt / M: M_k 2^j with 2^j <= M / M_k < 2^(j+1)."""
+    return rung_steps_per_output << max(0, (steps_per_output // rung_steps_per_output).bit_length() - 1)
 
 
 def controlled_integrate(
