@@ -266,15 +266,16 @@ def _configs():
 @pytest.mark.parametrize("refinement", [2, 4, 8])
 def test_reused_levels_give_the_output_of_a_fresh_run_to_the_last_bit(which: int, refinement: int) -> None:
     """A rung at D = B/2, B/4, B/8 that hands on three, two, one of the probe's recorded levels
-    gives, bit for bit, the rows and estimate of the same run computing all four levels anew; and
+    (without creep, whose 4D level is not run, two, one, none) gives, bit for bit, the rows and estimate of the same run computing all four levels anew; and
     it runs only the levels it does not reuse (docs/NUMERICS.md, "Accuracy on request"). Without
     creep it is also, bit for bit, the run on D's own plan (base step 4D), each coarse level taking
     only the rows of its role (with time-varying coefficients the differences to 1e-16); with creep that plan's graded layer has ceil(r T0 / 4D) spans where
     the probe's plan has 2^j ceil(r T0 / 4B), so the two differ (by 4 % of the error on B_3)."""
     text = _configs()[which]
+    creep = which == 0  # without creep the 4D level is not run (nor recorded for the next rung)
     recorded: dict = {}
     _levels_run(text, 1, 1, recorded, True)  # the probe at B = output_dt: records levels 2, 4, 8
-    assert sorted(recorded) == [2, 4, 8]
+    assert sorted(recorded) == ([2, 4, 8] if creep else [4, 8])
     reused, reused_worst, reused_steps = _levels_run(text, refinement, 1, dict(recorded), True)
     fresh, fresh_worst, fresh_steps = _levels_run(text, refinement, 1, {}, False)
     for a, b in zip(reused, fresh):
@@ -290,10 +291,39 @@ def test_reused_levels_give_the_output_of_a_fresh_run_to_the_last_bit(which: int
             # more outputs there) move step times by an ulp: its differences agree to 1e-16
             exact = which == 1 or k < 4
             assert a.shape == b.shape and (np.array_equal(a, b) if exact else np.allclose(a, b, rtol=0, atol=1e-16))
-    shared = {2: 3, 4: 2, 8: 1}[refinement]
-    assert reused_steps < fresh_steps
-    # the levels run are the finest 4 - shared of 8: their steps are 2^k times those of the coarsest
-    assert reused_steps == pytest.approx(fresh_steps * sum(2**k for k in range(shared, 4)) / 15, rel=0.02)
+    needed = [refinement << k for k in range(0 if creep else 1, 4)]
+    run = [r for r in needed if r not in recorded]
+    assert reused_steps < fresh_steps if len(run) < len(needed) else reused_steps == fresh_steps
+    # the levels run are those not recorded: their steps are proportional to their refinement
+    assert reused_steps == pytest.approx(fresh_steps * sum(run) / sum(needed), rel=0.02)
+
+
+@pytest.mark.parametrize("which", [1, 2])
+def test_without_creep_the_coarsest_level_is_not_run(which: int) -> None:
+    """Without creep the estimate is |u_1| / 15 of the 2D run alone: the levels at 2D, D, D/2 give,
+    bit for bit, the pair, the differences and the estimate of all four levels (the 4D level only
+    fed the second difference of the two-term fit), at 3.5 instead of 3.75 units of t_end / D."""
+    text = _configs()[which]
+    loaded = parse_config_text(text, "<t>")
+    model = build_model(loaded.config)
+    assert not model.creep
+    options = dataclasses.replace(api.stepper_options(api.Run(loaded, model)), extrapolate="none", layer_end=0.0,
+                                  dt=4 * 0.025)
+    runs = {}
+    for coarsest in (True, False):
+        counters: dict = {}
+        chunks = list(acc_module.pair_chunks(model, options, counters, None, coarsest=coarsest))
+        estimate = acc_module.PairEstimate(model)
+        for c in chunks:
+            estimate.add(c[2], c[3], c[4], c[5])
+        fields = [np.concatenate([c[0][k] for c in chunks]) for k in range(3)] + [
+            np.concatenate([c[k] for c in chunks]) for k in (1, 2)]
+        runs[coarsest] = fields, estimate.factor() * estimate.largest, counters["steps"]
+    for a, b in zip(runs[True][0], runs[False][0]):
+        assert a.shape == b.shape and np.array_equal(a, b)
+    assert runs[True][1] == runs[False][1] > 0.0
+    assert runs[False][2] == pytest.approx(runs[True][2] * 3.5 / 3.75, rel=0.01)
+    assert acc_module.cost_units(model) == 3.5
 
 
 def _case_model(name: str, accuracy: float):

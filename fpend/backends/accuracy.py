@@ -40,7 +40,14 @@ from .accuracy_estimate import (  # noqa: F401  (leading_order, error_orders re-
     leading_order,
     step_scale,
 )
-from .accuracy_levels import KEEP_FIRST_ROWS, LEVELS, coarse_runs, pair_chunks  # noqa: F401  (re-exported)
+from .accuracy_levels import (  # noqa: F401  (re-exported)
+    KEEP_FIRST_ROWS,
+    LEVELS,
+    coarse_runs,
+    cost_units,
+    needed_levels,
+    pair_chunks,
+)
 from .accuracy_probe import ProbeModel, choose_route, dyadic_refinement
 from .timestep import (
     Chunk,
@@ -59,7 +66,6 @@ RESOLUTION_LIMIT = 0.5  # ... or when omega_max dt exceeds this (fewer than ~13 
 ERROR_FLOOR = 4e-11  # rad: an error the differences do not see, past FLOOR_STEPS steps of the run at D/2
 FLOOR_STEPS = 1e5  # (measured 1e-11 .. 4e-11 rad on creep and hereditary references; grows up to it)
 MAX_STEPS = 5e7  # a production run needing more steps than this is refused (exit 3), not attempted
-COST_UNITS = 3.75  # runs at D, D/2, 2D and 4D: 1 + 2 + 1/2 + 1/4 runs at D
 TRUST = 8.0  # a rung's error model is trusted for steps down to D_k / TRUST; beyond, the ladder climbs ...
 AGREE = 0.05  # ... until two rungs in a row predict the same step to within this share
 RUNGS = 10  # ... at most this many times (a factor 1024 in step); then the prediction is taken as it is
@@ -99,9 +105,10 @@ def steps_per_output(dt: float, output_dt: float) -> int:
     return max(1, math.ceil(output_dt / dt * (1 - 1e-10)))
 
 
-def _check_budget(options: StepperOptions, accuracy: float, dt: float, seen: str = "") -> None:
-    """Refuse (exit 3) a step whose production runs would exceed MAX_STEPS."""
-    if COST_UNITS * options.t_end / dt <= MAX_STEPS:
+def _check_budget(units: float, options: StepperOptions, accuracy: float, dt: float, seen: str = "") -> None:
+    """Refuse (exit 3) a step whose production runs (``units`` of t_end / dt, :func:`cost_units`)
+    would exceed MAX_STEPS."""
+    if units * options.t_end / dt <= MAX_STEPS:
         return
     raise NumericalError(
         f"solve.accuracy = {accuracy:.3g} rad cannot be met within {MAX_STEPS:.0e} steps{seen}, which predicts"
@@ -129,6 +136,7 @@ class Attempt:
     outcome: str = "done"  # or "abandoned"
     steps: float = 0.0
     min_step: float = 0.0
+    units: float = 3.75  # steps of a run of its levels in units of t_end / D (cost_units)
     held: list[Chunk] = field(default_factory=list)  # output rows not yet handed to the sink
     probe: ProbeModel | None = None
 
@@ -160,10 +168,11 @@ def run_levels(model: Model, options: StepperOptions, step: int, probe_m: int, p
     else:
         base_dt, first = 4.0 * output_dt / step, 1
         recorded = {}
-    levels = [first << k for k in range(LEVELS)]
+    levels = needed_levels(model, first)
+    following = needed_levels(model, 2 * first)[:-1]  # the levels of the next rung this run computes
     replay = {r: recorded[r] for r in levels if r in recorded} if reuse else {}
-    record = {r: [] for r in levels[1:] if r not in replay} if rung else None
-    attempt = Attempt(PairEstimate(model), output_dt / step)
+    record = {r: [] for r in following if r not in replay} if rung else None
+    attempt = Attempt(PairEstimate(model), output_dt / step, units=cost_units(model))
     attempt.floor = error_floor(t_end, attempt.step)
     attempt.probe = ProbeModel(attempt.estimate, t_end) if rung else None
     kernel_share = options.tolerance if model.creep else 0.0
@@ -173,7 +182,7 @@ def run_levels(model: Model, options: StepperOptions, step: int, probe_m: int, p
     amplitude = 0.0
     for (t, q, v), tc, difference, first_quarter, fitted, share, terms, t_terms in pair_chunks(
             model, base, counters, progress, compiled, chunk_rows=chunk_rows, first_refine=first,
-            replay=replay or None, record=record):
+            replay=replay or None, record=record, coarsest=bool(model.creep)):
         coordinates = q[:, : q.shape[1] - extra]
         amplitude = max(amplitude, float(np.max(np.abs(coordinates))))
         estimate = attempt.estimate
@@ -202,7 +211,7 @@ def run_levels(model: Model, options: StepperOptions, step: int, probe_m: int, p
             attempt.outcome = "abandoned"
             break
     if record is not None:  # the next rung reuses this one's three finer levels
-        kept = {**{r: replay[r] for r in levels[1:] if r in replay}, **record}
+        kept = {**{r: replay[r] for r in following if r in replay}, **record}
         recorded.clear()
         recorded.update(kept)
     attempt.steps = counters.get("steps", 0.0)
@@ -223,7 +232,7 @@ def next_route(rung: Attempt, rung_m: int, options: StepperOptions, accuracy: fl
     costs that rung, not a repeat), the ladder climbs one rung; else one run at M follows.
     After RUNGS climbs the prediction is taken as it is. Refused (exit 3) beyond the step budget."""
     output_dt, t_end = options.output_dt, options.t_end
-    largest_m = max(rung_m + 1, int(MAX_STEPS * output_dt / (COST_UNITS * t_end)))
+    largest_m = max(rung_m + 1, int(MAX_STEPS * output_dt / (rung.units * t_end)))
     if not math.isfinite(rung.worst) or rung.probe is None:
         if climbs >= RUNGS:
             raise NumericalError(f"solve.accuracy = {accuracy:.3g} rad not reached: the estimated angle error is not"
@@ -233,9 +242,9 @@ def next_route(rung: Attempt, rung_m: int, options: StepperOptions, accuracy: fl
     def predicted(m: int) -> float:
         return rung.probe.step_error(rung_m / m) + rung.kernel + error_floor(t_end, output_dt / m)
 
-    m, rungs = choose_route(rung_m, lambda m: predicted(m) <= TARGET * accuracy, largest_m)
+    m, rungs = choose_route(rung_m, lambda m: predicted(m) <= TARGET * accuracy, largest_m, rung.units)
     if predicted(m) > TARGET * accuracy:
-        _check_budget(options, accuracy, output_dt / (2 * largest_m), " (the error model finds none within it)")
+        _check_budget(rung.units, options, accuracy, output_dt / (2 * largest_m), " (the error model finds none within it)")
     if not rungs and m > 2 * rung_m and predicted(coarser_rung(m, rung_m)) <= accuracy:
         # the last rung of the ladder before the step, held and checked whole, is itself predicted
         # to meet the bound (no TARGET margin): climbing to it costs less than one run at M
@@ -272,12 +281,13 @@ def controlled_integrate(
     omega = (a_priori_error(model, options.dt, options.t_end)["omega_max"]
              if model.creep or not options.dt_given else 0.0)  # the fastest elastic mode (rad/s)
     probe_m = steps_per_output(first_guess(model, options, options.dt_given, omega), output_dt)
+    units = cost_units(model)
     recorded: dict[int, list[Chunk]] = {}
     steps = probe_steps = 0.0
     attempts = 0
     m, climb, climbs, predicted = probe_m, True, 0, None
     while climb:  # the ladder: the probe at B, then rungs at B/2, B/4, ... each reusing three levels
-        _check_budget(options, accuracy, output_dt / m)
+        _check_budget(units, options, accuracy, output_dt / m)
         rung = run_levels(model, options, m, probe_m, progress, compiled, None, False, recorded, True)
         steps += rung.steps
         attempts += 1
@@ -295,7 +305,7 @@ def controlled_integrate(
     retries = 0
     check_rows = max(16, math.ceil(options.t_end / output_dt / CHECKS))
     while True:
-        _check_budget(options, accuracy, output_dt / m)
+        _check_budget(units, options, accuracy, output_dt / m)
         # checked in chunks of 1/CHECKS of the span: the start layer, where an optimistic model
         # is often first found out, is then not paid for by a whole run
         attempt = run_levels(model, options, m, probe_m, progress, compiled, sink,

@@ -44,6 +44,21 @@ def coarse_runs(model: Model, options: StepperOptions, first_refine: int = 1) ->
     return tuple(level_options(model, options, first_refine << k) for k in range(LEVELS))
 
 
+def needed_levels(model: Model, first_refine: int) -> list[int]:
+    """The refinements a run of the levels ``first_refine`` (1, 2, 4, 8) computes: all four with
+    creep; without creep not the coarsest (4D), whose only use is the second difference of the
+    two-term fit, while the estimate without creep is the single term ``|u_1| / 15`` of the 2D run
+    (docs/NUMERICS.md, "Accuracy on request")."""
+    levels = [first_refine << k for k in range(LEVELS)]
+    return levels if model.creep else levels[1:]
+
+
+def cost_units(model: Model) -> float:
+    """The steps of a run of the levels at D in units of ``t_end / D``: 1/4 + 1/2 + 1 + 2 = 3.75 with
+    creep, 3.5 without (the 4D level not run, :func:`needed_levels`)."""
+    return sum(2.0 ** (k - 2) for k in range(LEVELS)) - (0.0 if model.creep else 0.25)
+
+
 def thinned_grid(model: Model, options: StepperOptions) -> ThinnedOutputGrid:
     """The output grid of the plan (as :func:`.step_plan.plan_steps` builds it for a level)."""
     layer_end = float(options.layer_end or 0.0)
@@ -63,7 +78,7 @@ def role_rows(t: np.ndarray, grid: ThinnedOutputGrid, hand_on: int) -> np.ndarra
 def pair_chunks(model: Model, options: StepperOptions, counters: dict, progress: Progress | None,
                 compiled: bool = True, chunk_rows: int = 4096, first_refine: int = 1,
                 replay: dict[int, list[Chunk]] | None = None, record: dict[int, list[Chunk]] | None = None,
-                ) -> Iterator[tuple]:
+                coarsest: bool = True) -> Iterator[tuple]:
     """Runs at 4D, 2D, D and D/2, the levels ``first_refine`` (1, 2, 4, 8) of the plan of base step
     ``options.dt`` (:func:`coarse_runs`): yields per chunk ``((t, P, v_P), t_2, d_1, d_1', e, w,
     terms)``: P the pair of D and D/2 on every output row; on the rows t_2 of the 2D run
@@ -73,7 +88,9 @@ def pair_chunks(model: Model, options: StepperOptions, counters: dict, progress:
     fitted terms (A, B) per row and coordinate (None without creep) and ``t_terms`` their times. ``P_2D = (4 q_D - q_2D)/3``,
     ``P_4D = (4 q_2D - q_4D)/3``. A level whose refinement is a key of ``replay`` is not run: its
     recorded chunks are handed on; the chunks of a level whose refinement is a key of ``record``
-    are appended there. ``counters['steps']`` stays current, so an abandoned run is counted."""
+    are appended there. ``coarsest`` False: the 4D level is not run (its rows, ``d_1'``, ``e``,
+    ``w`` and the terms are then empty), for a model without creep, whose estimate does not use it
+    (:func:`needed_levels`). ``counters['steps']`` stays current, so an abandoned run is counted."""
     # the estimate is of the coordinates, not the energy or element columns after them
     extra = extra_columns(model, options)
     orders = error_orders(model, options.grading)
@@ -82,7 +99,9 @@ def pair_chunks(model: Model, options: StepperOptions, counters: dict, progress:
     refines = [first_refine << k for k in range(LEVELS)]
     sources: list[Iterator[Chunk]] = []
     for i, run_options in enumerate(coarse_runs(model, options, first_refine)):
-        if replay is not None and refines[i] in replay:
+        if i == 0 and not coarsest:
+            sources.append(iter(()))
+        elif replay is not None and refines[i] in replay:
             sources.append(iter(replay[refines[i]]))
         else:
             source = run_chunks(model, run_options, level_counters[i], progress if i == LEVELS - 1 else None,

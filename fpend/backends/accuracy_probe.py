@@ -141,10 +141,11 @@ def dyadic_refinement(steps_per_output: int, probe_steps_per_output: int) -> int
     return ratio if ratio & (ratio - 1) == 0 else None
 
 
-def fresh_cost(steps_per_output: int, rung_steps_per_output: int) -> float:
+def fresh_cost(steps_per_output: int, rung_steps_per_output: int, units: float = 3.75) -> float:
     """A run at D = output_dt / M that reuses nothing, in units of the level the next rung of the
-    ladder adds to the current one at D_k = output_dt / M_k (a run at D_k / 4): 3.75 D_k / D / 4."""
-    return 0.9375 * steps_per_output / rung_steps_per_output
+    ladder adds to the current one at D_k = output_dt / M_k (a run at D_k / 4): ``units`` D_k / D / 4
+    (``units`` the steps of a run of the levels in units of t_end / D: 3.75, 3.5 without creep)."""
+    return units / 4.0 * steps_per_output / rung_steps_per_output
 
 
 def climb_cost(rungs: int) -> float:
@@ -152,10 +153,11 @@ def climb_cost(rungs: int) -> float:
     return float(2**rungs - 1)
 
 
-def choose_route(rung_m: int, passes: Callable[[int], bool], largest_m: int) -> tuple[int, int]:
+def choose_route(rung_m: int, passes: Callable[[int], bool], largest_m: int, units: float = 3.75) -> tuple[int, int]:
     """(M, rungs) from the rung at D_k = output_dt / rung_m: M the smallest step count predicted to
     pass (doubling, then bisection; largest_m when none up to it), rungs the climbs to the first
-    dyadic refinement of D_k at or below output_dt / M, 0 when one run at M costs less."""
+    dyadic refinement of D_k at or below output_dt / M, 0 when one run at M (of ``units``,
+    :func:`fresh_cost`) costs less."""
     low, m = rung_m, rung_m + 1
     while not passes(m):
         if m >= largest_m:
@@ -169,5 +171,5 @@ def choose_route(rung_m: int, passes: Callable[[int], bool], largest_m: int) -> 
         else:
             low = middle
     rungs = max(1, math.ceil(math.log2(high / rung_m) - 1e-12))
-    return high, (rungs if climb_cost(rungs) <= fresh_cost(high, rung_m) else 0)
+    return high, (rungs if climb_cost(rungs) <= fresh_cost(high, rung_m, units) else 0)
 
