@@ -8,7 +8,8 @@ error is estimated from two more runs, at 2D and 4D, of which the finer runs are
 its own step): the pairs ``P_2D``, ``P_4D`` and a two-term error model ``A D^p1 + B D^p2`` fitted
 on the rows of the 4D run (:mod:`.accuracy_estimate`). The 4D run hands on every fourth output
 after the graded layer, the 2D run every other, so D may be any output_dt / m; they cost 3/4 of a
-run at D: 3.75 units of t_end/D against 3 for the bare pair.
+run at D: 3.75 units of t_end/D against 3 for the bare pair. Without creep the estimate is the
+single term |u_1|/15 and the 4D run, which only feeds the two-term fit, is not made: 3.5 units.
 
 The step: a probe at the first guess B runs the four levels over the whole span. If its estimate
 meets the accuracy it is the output. Else the error model, fitted on every row of the probe, predicts
@@ -17,7 +18,7 @@ rung at B/2 on the probe's plan reuses three of the probe's four levels and runs
 ladder. From each rung that misses the accuracy the ladder climbs while the prediction reaches
 beyond TRUST of the rung's step or, with creep, while the rung's coarsest level drifts in phase
 by more than DRIFT over the span (until two rungs agree on the step), while climbing to it costs
-less than one run that reuses nothing, or when the next rung is itself predicted to meet the
+less than one run that reuses nothing, or when the last rung at or above that step is itself predicted to meet the
 accuracy; else that one run, at the M predicted to reach TARGET of the accuracy, follows. That
 run, checked every 1/CHECKS of the span, if its estimate passes the accuracy, is abandoned and
 repeated, the sink rewound, at most RETRIES times; after that it fails (exit 3) naming the first
@@ -227,9 +228,11 @@ def next_route(rung: Attempt, rung_m: int, options: StepperOptions, accuracy: fl
     when the phase ``drift`` of the rung's coarsest level (:func:`coarse_drift`) exceeds DRIFT
     (either unless the rung before, ``previous``, predicted the same M to within AGREE), or when the climb
     to a dyadic refinement at or below D costs less than one run at D
-    (:func:`.accuracy_probe.choose_route`), or when the next rung (at D_k / 2) is itself predicted
-    to meet the accuracy (a rung is held and checked whole, so it needs no TARGET margin: missing
-    costs that rung, not a repeat), the ladder climbs one rung; else one run at M follows.
+    (:func:`.accuracy_probe.choose_route`), or when the last rung of the ladder at or above D
+    (:func:`coarser_rung`, D_k / 2^j) is itself predicted to meet the accuracy (a rung is held and
+    checked whole, so it needs no TARGET margin: missing costs that rung, not a repeat; and the
+    climb to it, 2^j - 1 levels, costs less than the run at M), the ladder climbs one rung and
+    decides again on that rung's own model; else one run at M follows.
     After RUNGS climbs the prediction is taken as it is. Refused (exit 3) beyond the step budget."""
     output_dt, t_end = options.output_dt, options.t_end
     largest_m = max(rung_m + 1, int(MAX_STEPS * output_dt / (rung.units * t_end)))
