@@ -4,6 +4,7 @@ true error, estimate and cost against the cheapest fixed dt that meets the same 
     python benchmarks/accuracy.py [--full]        # chain + thermo reference cases, double pendulum
     python benchmarks/accuracy.py --quick         # one chain case per family + the double pendulum
     python benchmarks/accuracy.py --only D_1,B_2  # these cases
+    python benchmarks/accuracy.py --breakdown     # the controlled runs only, run by run (no fixed dt)
 
 For each case and accuracy 1e-6, 1e-8, 1e-10: the controlled run's step D, its steps (all runs:
 probe, rungs and repeats included), estimate, true error (against tests/data/reference, or for the
@@ -14,6 +15,10 @@ plain scheme (searched only where it could take fewer steps than the pair), its 
 and the ratios controlled / cheapest in steps (the robust measure on a loaded machine) and in
 time (one run each, after a warm-up: noisy under load). PASS when every true error is below the
 bound and every step ratio is at most 2.
+
+With --breakdown only the controlled runs are made, each printed run by run (the probe, the rungs
+of the ladder, the final run and its repeats: steps per output interval m, steps, wall time and
+estimate of each), then the shares of steps and wall time of each role over all rows.
 """
 
 from __future__ import annotations
@@ -121,9 +126,80 @@ def double_pendulum_case():
     return text, error, 0.01
 
 
+def traced_runs() -> list[dict]:
+    """Record every run of the levels the controller makes (wrapping accuracy.run_levels): the
+    list is cleared by the caller before each controlled run."""
+    from fpend.backends import accuracy
+
+    runs: list[dict] = []
+    run_levels = accuracy.run_levels
+
+    def traced(model, options, step, probe_m, progress, compiled, sink, abandon, recorded, rung, *args, **kwargs):
+        start = time.perf_counter()
+        attempt = run_levels(model, options, step, probe_m, progress, compiled, sink, abandon, recorded, rung,
+                             *args, **kwargs)
+        runs.append({"m": step, "rung": rung, "steps": attempt.steps, "seconds": time.perf_counter() - start,
+                     "estimate": attempt.worst, "abandoned": attempt.outcome != "done"})
+        return attempt
+
+    accuracy.run_levels = traced
+    return runs
+
+
+def roles(runs: list[dict]) -> list[str]:
+    """probe (the first run; output probe when it is the output), rung (of the ladder, not the
+    output), output rung, run (the final one), repeat (a final run abandoned or missed, repeated)."""
+    names = []
+    for i, run in enumerate(runs):
+        last = i == len(runs) - 1
+        if i == 0:
+            names.append("output probe" if last else "probe")
+        elif run["rung"]:
+            names.append("output rung" if last else "rung")
+        else:
+            names.append("run" if last else "repeat")
+    return names
+
+
+def breakdown(quick: bool, only: list[str] | None) -> int:
+    """The controlled runs only, run by run, and the shares of each role (module docstring)."""
+    runs = traced_runs()
+    totals: dict[str, list[float]] = {}
+    probe_shares = []
+    warmed = False
+    for name, text_of, _, _ in cases(quick, only):
+        for accuracy in ACCURACIES:
+            if not warmed:
+                solve(text_of(accuracy=accuracy))
+                warmed = True
+            runs.clear()
+            solution, seconds = timed(text_of(accuracy=accuracy))
+            parts = []
+            for role, run in zip(roles(runs), runs):
+                parts.append(f"{role} m={run['m']} {run['steps']:.0f} steps {1e3 * run['seconds']:.0f} ms"
+                             f" est {run['estimate']:.2e}{' abandoned' if run['abandoned'] else ''}")
+                slot = totals.setdefault(role, [0.0, 0.0])
+                slot[0] += run["steps"]
+                slot[1] += run["seconds"]
+            steps = sum(run["steps"] for run in runs)
+            probe_shares.append((runs[0]["steps"] / steps, runs[0]["seconds"] / sum(r["seconds"] for r in runs)))
+            print(f"{name:18s} {accuracy:8.0e} {solution.counters['steps']:9.0f} steps {seconds * 1e3:6.0f} ms: "
+                  + "; ".join(parts), flush=True)
+    all_steps = sum(v[0] for v in totals.values())
+    all_seconds = sum(v[1] for v in totals.values())
+    for role, (steps, seconds) in totals.items():
+        print(f"{role:12s} {steps / all_steps:6.1%} of the steps, {seconds / all_seconds:6.1%} of the wall time,"
+              f" {1e6 * seconds / max(steps, 1.0):.2f} us per step")
+    print(f"the probe per row (median): {np.median([p[0] for p in probe_shares]):.1%} of the steps,"
+          f" {np.median([p[1] for p in probe_shares]):.1%} of the wall time")
+    return 0
+
+
 def main() -> int:
     quick = "--quick" in sys.argv
     only = sys.argv[sys.argv.index("--only") + 1].split(",") if "--only" in sys.argv else None
+    if "--breakdown" in sys.argv:
+        return breakdown(quick, only)
     header = (f"{'case':18s} {'accuracy':>8s} {'D':>9s} {'steps':>9s} {'estimate':>9s} {'error':>9s} {'time s':>7s}"
               f" | {'fixed dt':>9s} {'kind':>5s} {'steps':>9s} {'time s':>7s} | {'steps x':>7s} {'time x':>6s}")
     print(header)
