@@ -405,3 +405,18 @@ def test_a_rung_predicted_to_meet_the_bound_is_climbed_to() -> None:
     error = float(np.max(np.abs(solution.q[: len(case.t)] - case.q)))
     assert error <= solution.counters["estimated_error"] <= 1e-6
     assert solution.counters["estimated_error"] > acc_module.TARGET * 1e-6
+
+
+def test_the_ladder_climbs_to_the_last_rung_above_the_predicted_step() -> None:
+    """D_2 at 1e-10: the probe at output_dt predicts output_dt/5, the rung at output_dt/4 (the last
+    rung of the ladder at or above that step) is itself predicted to meet the bound, so the ladder
+    climbs to it, a rung at a time (two levels), instead of one run at output_dt/5 (four levels);
+    it meets the bound (docs/NUMERICS.md, "Accuracy on request")."""
+    assert [acc_module.coarser_rung(m, 1) for m in (2, 3, 4, 5, 7, 8, 17)] == [2, 2, 4, 4, 4, 8, 16]
+    assert acc_module.coarser_rung(25, 4) == 16 and acc_module.coarser_rung(11, 2) == 8
+    case = load_case("D_2")
+    solution = solve(case_config(case, dt=None, tolerance=1e-8, solve_extra={"accuracy": 1e-10}))
+    assert solution.counters["dt_used"] == pytest.approx(case.t[1] / 4)
+    assert solution.counters["attempts"] == 3
+    error = float(np.max(np.abs(solution.q[: len(case.t)] - case.q)))
+    assert error <= solution.counters["estimated_error"] <= 1e-10
