@@ -18,11 +18,11 @@ rung at B/2 on the probe's plan reuses three of the probe's four levels and runs
 ladder. From each rung that misses the accuracy the ladder climbs while the prediction reaches
 beyond TRUST of the rung's step or, with creep, while the rung's coarsest level drifts in phase
 by more than DRIFT over the span (until two rungs agree on the step), while climbing to it costs
-less than one run that reuses nothing, or when the last rung at or above that step is itself predicted to meet the
-accuracy; else that one run, at the M predicted to reach TARGET of the accuracy, follows. That
-run, checked every 1/CHECKS of the span, if its estimate passes the accuracy, is abandoned and
-repeated, the sink rewound, at most RETRIES times; after that it fails (exit 3) naming the first
-time the estimate exceeded the accuracy.
+less than one run that reuses nothing, or when the last rung at or above that step is itself
+predicted to meet the accuracy; else that one run, at the M predicted to reach TARGET of the
+accuracy, follows. That run, checked every 1/CHECKS of the span, if its estimate passes the
+accuracy, is abandoned and repeated, the sink rewound, at most RETRIES times; after that it fails
+(exit 3) naming the first time the estimate exceeded the accuracy.
 """
 
 from __future__ import annotations
@@ -211,7 +211,7 @@ def run_levels(model: Model, options: StepperOptions, step: int, probe_m: int, p
         if abandon and attempt.t_last < t_end and attempt.worst > accuracy:
             attempt.outcome = "abandoned"
             break
-    if record is not None:  # the next rung reuses this one's three finer levels
+    if record is not None:  # the next rung reuses this one's finer levels (all but the coarsest)
         kept = {**{r: replay[r] for r in following if r in replay}, **record}
         recorded.clear()
         recorded.update(kept)
@@ -289,7 +289,7 @@ def controlled_integrate(
     steps = probe_steps = 0.0
     attempts = 0
     m, climb, climbs, predicted = probe_m, True, 0, None
-    while climb:  # the ladder: the probe at B, then rungs at B/2, B/4, ... each reusing three levels
+    while climb:  # the ladder: the probe at B, then rungs at B/2, B/4, ... each running one level
         _check_budget(units, options, accuracy, output_dt / m)
         rung = run_levels(model, options, m, probe_m, progress, compiled, None, False, recorded, True)
         steps += rung.steps
