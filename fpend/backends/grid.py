@@ -9,10 +9,13 @@ by the model's time scale, not by dt, so the grading refines with dt.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Iterable, Iterator
 
 import numpy as np
+
+from .plan_arrays import Segments, segment_blocks, with_skipped
 
 
 def output_times(t_end: float, output_dt: float) -> np.ndarray:
@@ -115,34 +118,16 @@ def step_segments(
     """The steps of :func:`step_points` run-length encoded: ``(t_segment_end, h, count, is_output)``.
 
     Each segment is ``count`` equal steps of size h, the last landing exactly on
-    ``t_segment_end``; a compiled kernel walks them without a Python call per step. With
-    ``layer_grading`` r (the accuracy controller's levels) a span inside the layer is not cut into
-    equal steps but equally in ``s = (t/T0)^(1/r)``, the variable in which the layer is
-    uniform: the refined layers are then graded layers themselves, nested in one another
-    (:func:`graded_substeps`).
+    ``t_segment_end``; a compiled kernel walks them without a Python call per step. Every span
+    between two breakpoints (outputs and layer points) is cut by :func:`_split`: ``count`` steps
+    h, or ``count - 1`` of them and a last one of its own size. With ``layer_grading`` r (the
+    accuracy controller's levels) a span inside the layer is not cut into equal steps but equally
+    in ``s = (t/T0)^(1/r)``, the variable in which the layer is uniform: the refined layers are
+    then graded layers themselves, nested in one another (:func:`graded_substeps`). Computed
+    chunk by chunk of outputs with numpy (:func:`.plan_arrays.segment_blocks`, the same bits).
     """
-    t = 0.0
-    regraded = layer_grading is not None and layer is not None and len(layer) > 1
-    layer_last = float(layer[-1]) if regraded else -1.0
-    for breaks, is_output in _breakpoint_chunks(outputs, layer):
-        for t_next, out in zip(breaks.tolist(), is_output.tolist()):  # floats: no numpy scalar per step
-            span = t_next - t
-            if span <= 0.0:  # t = 0 itself, and a layer point equal to an output
-                continue
-            count, h, last = _split(span, dt, refine)
-            if regraded and t_next <= layer_last * (1 + 1e-12):
-                points = graded_substeps(t, float(t_next), count, layer_last, float(layer_grading))
-                for k in range(1, count + 1):
-                    yield float(points[k]), float(points[k] - points[k - 1]), 1, bool(out) if k == count else False
-                t = float(t_next)
-                continue
-            if last == h:
-                yield float(t_next), h, count, bool(out)
-            else:
-                if count > 1:
-                    yield t + (count - 1) * h, h, count - 1, False
-                yield float(t_next), last, 1, bool(out)
-            t = float(t_next)
+    for block in segment_blocks(t_end, dt, outputs, layer, refine, layer_grading):
+        yield from block.tuples()
 
 
 class OutputGrid:
@@ -253,33 +238,23 @@ class ThinnedOutputGrid(OutputGrid):
 
 
 def with_skipped_outputs(
-    segments: Iterator[tuple[float, float, int, bool]], grid: ThinnedOutputGrid, hand_on: int = 1
+    segments: Iterable[tuple[float, float, int, bool]], grid: ThinnedOutputGrid, hand_on: int = 1
 ) -> Iterator[tuple[float, float, int, bool]]:
     """A plan on a :class:`ThinnedOutputGrid`, refined so that its step points include them,
     handing on the skipped output times of index a multiple of ``hand_on`` too: each is a step
-    point between two kept outputs, where the segment holding it is split."""
-    buffer: list[tuple[float, float, int, bool]] = []
-    start = 0.0
-    for segment in segments:
-        buffer.append(segment)
-        if not segment[3]:
-            continue
-        total = sum(c for _, _, c, _ in buffer)
-        cuts = grid.skipped(start, segment[0], total, hand_on)
-        if not cuts:
-            yield from buffer
-        else:
-            walked, k = 0, 0
-            for t_end, h, count, is_output in buffer:
-                done = 0  # steps of this segment already handed on
-                while k < len(cuts) and cuts[k][0] <= walked + count:
-                    position, middle = cuts[k]
-                    yield middle, h, position - walked - done, True
-                    done = position - walked
-                    k += 1
-                if done < count:
-                    yield t_end, h, count - done, is_output
-                walked += count
-        buffer = []
-        start = segment[0]
-    yield from buffer
+    point between two kept outputs, where the segment holding it is split
+    (:func:`.plan_arrays.with_skipped` on the segments gathered into arrays)."""
+    for block in with_skipped(_gathered(segments), grid, hand_on):
+        yield from block.tuples()
+
+
+def _gathered(segments: Iterable[tuple[float, float, int, bool]], rows: int = 65536) -> Iterator[Segments]:
+    """Segment tuples as :class:`.plan_arrays.Segments` of at most ``rows`` each."""
+    iterator = iter(segments)
+    while True:
+        part = list(itertools.islice(iterator, rows))
+        if not part:
+            return
+        end, h, count, output = zip(*part)
+        yield Segments(np.array(end, dtype=float), np.array(h, dtype=float), np.array(count, dtype=np.int64),
+                       np.array(output, dtype=bool))
