@@ -26,9 +26,10 @@ from .step_plan import (
     Progress,
     StepperOptions,
     creep_terms,
-    plan_segments,
+    plan_blocks,
     plan_steps,
 )
+from .plan_arrays import Segments, batches
 
 
 def ghost_indices(n: int, links: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:
@@ -176,16 +177,11 @@ def compiled_chunks(
     out_v = np.empty((chunk_rows, model.n))
     yield np.array([0.0]), state.q[None, :].copy(), state.v[None, :].copy()
     steps = 0
-    pending: list[tuple[float, float, int, bool]] = []
-    batch_steps = batch_outputs = 0
     t_done = 0.0
 
-    def run(batch: list[tuple[float, float, int, bool]]) -> Chunk:
+    def run(batch: Segments) -> Chunk:
         nonlocal steps, t_done
-        seg_t = np.array([b[0] for b in batch])
-        seg_h = np.array([b[1] for b in batch])
-        seg_count = np.array([b[2] for b in batch], dtype=np.int64)
-        seg_output = np.array([b[3] for b in batch], dtype=np.bool_)
+        seg_t, seg_h, seg_count, seg_output = batch
         # segment k runs from the end of segment k-1 (the first from where the last call ended)
         seg_start = np.concatenate([[t_done], seg_t[:-1]])
         fn_left, fn_right = state.values(seg_start, seg_h, seg_count)
@@ -204,21 +200,13 @@ def compiled_chunks(
         counters["steps"] = float(steps)  # kept current: an abandoned run's steps are still counted
         return seg_t[seg_output], out_q[:rows].copy(), out_v[:rows].copy()
 
-    for segment in plan_segments(options, outputs, layer, model):
-        pending.append(segment)
-        batch_steps += segment[2]
-        batch_outputs += segment[3]
-        if batch_steps >= steps_per_call or batch_outputs >= chunk_rows:
-            chunk = run(pending)
-            if len(chunk[0]):
-                yield chunk
-            if progress is not None:
-                progress(pending[-1][0])
-            pending, batch_steps, batch_outputs = [], 0, 0
-    if pending:
-        chunk = run(pending)
+    # batches of at most about steps_per_call steps and chunk_rows outputs (plan_arrays.batches)
+    for batch in batches(plan_blocks(options, outputs, layer, model), steps_per_call, chunk_rows):
+        chunk = run(batch)
         if len(chunk[0]):
             yield chunk
+        if progress is not None and (batch.count.sum() >= steps_per_call or batch.output.sum() >= chunk_rows):
+            progress(float(batch.end[-1]))
     counters.update(steps=float(steps), min_step=float(min_step))
     if state.factor_state[1]:
         counters.update(newton_iterations=float(state.factor_state[1]), jacobian_factorizations=float(state.factor_state[2]))

@@ -5,7 +5,7 @@ memory must resolve, the memory terms built for it, and which loop serves a mode
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,9 +17,8 @@ from .grid import (
     _split,
     graded_layer,
     graded_substeps,
-    step_segments,
-    with_skipped_outputs,
 )
+from .plan_arrays import Segments, first_steps_min, segment_blocks, with_skipped
 from .memory_terms import CreepTerm
 
 Sink = Callable[[np.ndarray, np.ndarray, np.ndarray], None]
@@ -153,12 +152,9 @@ def plan_steps(model: Model, options: StepperOptions):
         min_step = min(min_step, float(layer[1] - layer[0]) / options.refine)
     # the SOE must resolve every lag the run takes: short steps can only arise in the graded layer
     # and in a last output interval shorter than dt (walking those, not every segment of the run)
-    taken = min_step
-    for t_segment, h, _, _ in step_segments(options.t_end, options.dt, outputs, layer, options.refine,
-                                            regrading):
-        taken = min(taken, h)
-        if layer is None or t_segment > layer[-1]:
-            break
+    taken = min(min_step, first_steps_min(
+        segment_blocks(options.t_end, options.dt, outputs, layer, options.refine, regrading),
+        None if layer is None else float(layer[-1])))
     tail = np.zeros(0)
     for chunk in outputs.chunks():
         tail = np.concatenate([tail, chunk])[-2:]
@@ -178,14 +174,23 @@ def layer_grading(model: Model, options: StepperOptions) -> float | None:
 
 
 def plan_segments(options: StepperOptions, outputs: OutputGrid, layer: np.ndarray | None, model: Model | None = None):
-    """The run-length encoded steps of a run (:func:`.grid.step_segments`); a thinned plan handing
-    on more than its grid also stops at the output times its grid skipped
-    (:func:`.grid.with_skipped_outputs`), and with ``model`` a refined one grades its layer anew."""
-    segments = step_segments(options.t_end, options.dt, outputs, layer, options.refine,
-                             layer_grading(model, options) if model is not None else None)
+    """The run-length encoded steps of a run (:func:`.grid.step_segments`) as tuples
+    ``(end, h, count, is_output)``: :func:`plan_blocks`, segment by segment."""
+    for block in plan_blocks(options, outputs, layer, model):
+        yield from block.tuples()
+
+
+def plan_blocks(options: StepperOptions, outputs: OutputGrid, layer: np.ndarray | None,
+                model: Model | None = None) -> Iterator[Segments]:
+    """The run-length encoded steps of a run as arrays, a block per chunk of output rows
+    (:func:`.plan_arrays.segment_blocks`); a thinned plan handing on more than its grid also
+    stops at the output times its grid skipped (:func:`.plan_arrays.with_skipped`), and with
+    ``model`` a refined one grades its layer anew."""
+    blocks = segment_blocks(options.t_end, options.dt, outputs, layer, options.refine,
+                            layer_grading(model, options) if model is not None else None)
     if isinstance(outputs, ThinnedOutputGrid) and options.hand_on < outputs.stride:
-        return with_skipped_outputs(segments, outputs, options.hand_on)
-    return segments
+        return with_skipped(blocks, outputs, options.hand_on)
+    return blocks
 
 
 def compiled_applies(model: Model, options: StepperOptions) -> bool:
