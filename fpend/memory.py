@@ -260,11 +260,27 @@ def soe_kernel(alpha: float, delta: float, horizon: float, tolerance: float, com
     With ``compress``, the compressed (nonnegative least-squares) node set when its fit reaches
     the tolerance (10-50 ms to build, about half the nodes); else, or without ``compress``, the
     trapezoidal one (about 1 ms). docs/NUMERICS.md, "Fractional memory", says which a run takes.
+    The last SOE_CACHE_SIZE kernels are kept, keyed on the exact inputs: a process that builds the
+    same kernel again (repeated runs, sweep points sharing alpha and the step) takes the kept one,
+    whose arrays are read-only (it is shared).
     """
     if not 0.0 < alpha < 1.0:
         raise ValueError("alpha must lie in (0, 1)")
-    compressed = compressed_soe(alpha, delta, horizon, tolerance) if compress else None
-    return compressed or trapezoidal_soe(alpha, delta, horizon, tolerance)
+    key = (float(alpha), float(delta), float(horizon), float(tolerance), bool(compress))
+    kernel = _soe_cache.pop(key, None)
+    if kernel is None:
+        compressed = compressed_soe(alpha, delta, horizon, tolerance) if compress else None
+        kernel = compressed or trapezoidal_soe(alpha, delta, horizon, tolerance)
+        kernel.rates.flags.writeable = False
+        kernel.weights.flags.writeable = False
+    _soe_cache[key] = kernel  # most recently used last
+    while len(_soe_cache) > SOE_CACHE_SIZE:
+        _soe_cache.pop(next(iter(_soe_cache)))
+    return kernel
+
+
+SOE_CACHE_SIZE = 32
+_soe_cache: dict[tuple[float, float, float, float, bool], SOEKernel] = {}
 
 
 # --------------------------------------------------------------------------------------------

@@ -292,10 +292,7 @@ class Model:
         modes (docs/MODEL.md §3-4). ``dense``: a numpy array with the same numbers, no scipy.
         Assembled once per model and representation (the step plan and the a-priori error
         estimate of one run both need it); each call returns a copy of its own."""
-        cache = self.__dict__.setdefault("_momentary_stiffness", {})
-        if dense not in cache:
-            cache[dense] = self._assemble_momentary_stiffness(dense)
-        return cache[dense].copy()
+        return self._assembled(("momentary_stiffness", dense), lambda: self._assemble_momentary_stiffness(dense))
 
     def _assemble_momentary_stiffness(self, dense: bool) -> sp.csr_matrix | np.ndarray:
         total = self.springs.stiffness_matrix(self.springs.params["stiffness"], dense)
@@ -309,7 +306,29 @@ class Model:
         return _plus_diagonal(total, gravity, dense)
 
     def damping_matrix(self, dense: bool = False) -> sp.csr_matrix | np.ndarray:
-        return self.dampers.stiffness_matrix(self.dampers.params["coefficient"], dense)
+        """B^T diag(c) B of the dampers (docs/MODEL.md §3); assembled once per model and
+        representation (every level of a controlled run builds a stepper), a copy per call."""
+        return self._assembled(("damping", dense),
+                               lambda: self.dampers.stiffness_matrix(self.dampers.params["coefficient"], dense))
+
+    def _assembled(self, key: tuple, assemble):
+        """A matrix of this model assembled on first use and kept; each call returns a copy of its
+        own, so a caller that changes it in place changes nothing else. The model is frozen and its
+        element parameters are never changed after :func:`build_model` (``dataclasses.replace``
+        makes a new model with an empty store), so a kept matrix cannot go stale."""
+        store = self.__dict__.setdefault("_assembled_store", {})
+        if key not in store:
+            store[key] = assemble()
+        return store[key].copy()
+
+    def derived(self, key: str, compute):
+        """A value the numerics derive from this model alone (a float, a tuple: immutable), computed
+        on first use and kept for the model's life, as :meth:`_assembled` keeps matrices. What it
+        is stays with the caller; the model only holds it (physics knows nothing of numerics)."""
+        store = self.__dict__.setdefault("_derived_store", {})
+        if key not in store:
+            store[key] = compute()
+        return store[key]
 
     def hereditary_momentary(self) -> np.ndarray:
         h = self.hereditary.params

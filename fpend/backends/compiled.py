@@ -13,7 +13,7 @@ import numpy as np
 from scipy.special import gamma as gamma_fn
 
 from ..errors import NumericalError
-from ..model import Model
+from ..model import DENSE_LIMIT, Model
 from . import kernel
 from .excitation import Excitation
 from .history_blocks import block_layout
@@ -68,7 +68,8 @@ class KernelState:
         self.s_arm = np.asarray(springs.arms, dtype=float)
         self.s_c = np.asarray(springs.params["stiffness"], dtype=float)
         self.s_eps = np.asarray(springs.params["cubic"], dtype=float)
-        self.c_band = to_symmetric_banded(model.damping_matrix(), self.w)
+        # a small model's damping matrix dense (the same numbers, no scipy.sparse assembly)
+        self.c_band = to_symmetric_banded(model.damping_matrix(dense=model.dof <= DENSE_LIMIT), self.w)
         self._creep(creep)
         self._hereditary(model)
         # [Jacobian factor valid, Newton iterations, factorizations] (kernel._newton)

@@ -12,13 +12,19 @@ if TYPE_CHECKING:
 BANDED_LIMIT = 64  # wider bands go to the sparse LU
 
 
-def to_symmetric_banded(matrix: sp.spmatrix, bandwidth: int) -> np.ndarray:
-    """Upper symmetric banded storage (LAPACK 'U' form) of a symmetric sparse matrix."""
+def to_symmetric_banded(matrix: sp.spmatrix | np.ndarray, bandwidth: int) -> np.ndarray:
+    """Upper symmetric banded storage (LAPACK 'U' form) of a symmetric sparse (or dense) matrix:
+    entry (i, j), j >= i, at row ``bandwidth + i - j`` of column j, added onto zeros (so a dense
+    matrix's zeros and a sparse one's missing entries give the same bits)."""
+    n = matrix.shape[0]
+    banded = np.zeros((bandwidth + 1, n))
+    if isinstance(matrix, np.ndarray):
+        for offset in range(min(bandwidth, n - 1) + 1):
+            banded[bandwidth - offset, offset:] += np.diagonal(matrix, offset)
+        return banded
     import scipy.sparse as sp
 
-    n = matrix.shape[0]
     coo = sp.triu(matrix).tocoo()
-    banded = np.zeros((bandwidth + 1, n))
     banded[bandwidth + coo.row - coo.col, coo.col] += coo.data
     return banded
 

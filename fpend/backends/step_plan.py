@@ -108,13 +108,24 @@ def default_layer_end(model: Model, t_end: float) -> float:
     """T0: one radian of the fastest elastic motion (at least 1/ w of the creep-free frequency)."""
     if not model.creep:
         return 0.0
-    n = model.n  # the pendula set the time scale; massless nodes add no inertia
-    stiffness = model.momentary_stiffness_matrix().diagonal()[:n]
-    creep = sum(
-        group.elements.stiffness_matrix(group.elements.params["c_alpha"]).diagonal()[:n] for group in model.creep
-    )
-    rate = float(np.max(np.sqrt((stiffness + creep) / model.inertia)))
+    rate = model.derived("fastest_elastic_rate", lambda: _fastest_elastic_rate(model))
     return min(t_end, 1.0 / max(rate, 1e-300)) if rate > 0 else min(t_end, 1.0)
+
+
+def _fastest_elastic_rate(model: Model) -> float:
+    """max over the pendula of sqrt((momentary + creep c_alpha stiffness) / inertia), from the
+    diagonals; a small model's from the dense matrices (the same numbers as the sparse ones,
+    :meth:`fpend.incidence.Incidence.gram`; the a-priori estimate assembles the same dense one)."""
+    from ..model import DENSE_LIMIT
+
+    n = model.n  # the pendula set the time scale; massless nodes add no inertia
+    dense = model.dof <= DENSE_LIMIT
+    stiffness = model.momentary_stiffness_matrix(dense).diagonal()[:n]
+    creep = sum(
+        group.elements.stiffness_matrix(group.elements.params["c_alpha"], dense).diagonal()[:n]
+        for group in model.creep
+    )
+    return float(np.max(np.sqrt((stiffness + creep) / model.inertia)))
 
 
 def extra_columns(model: Model, options: StepperOptions) -> int:
