@@ -163,9 +163,10 @@ def plan_steps(model: Model, options: StepperOptions):
         min_step = min(min_step, float(layer[1] - layer[0]) / options.refine)
     # the SOE must resolve every lag the run takes: short steps can only arise in the graded layer
     # and in a last output interval shorter than dt (walking those, not every segment of the run)
+    layer_last = None if layer is None else float(layer[-1])
     taken = min(min_step, first_steps_min(
-        segment_blocks(options.t_end, options.dt, outputs, layer, options.refine, regrading),
-        None if layer is None else float(layer[-1])))
+        segment_blocks(options.t_end, options.dt, _head(outputs, layer_last), layer, options.refine, regrading),
+        layer_last))
     tail = np.zeros(0)
     for chunk in outputs.chunks():
         tail = np.concatenate([tail, chunk])[-2:]
@@ -173,6 +174,19 @@ def plan_steps(model: Model, options: StepperOptions):
         _, h, last = _split(float(tail[1] - tail[0]), options.dt, options.refine)
         taken = min(taken, h, last)
     return outputs, layer, taken
+
+
+def _head(outputs: OutputGrid, bound: float | None) -> OutputGrid | np.ndarray:
+    """The first output times up to the first one past ``bound`` (past 0 without a layer): the
+    plan there is that of the whole grid (a span's steps depend on its two ends alone, and the
+    layer points near them on the outputs around them, all inside the head), so the short steps of
+    the start are found without planning the whole first chunk. The grid itself when its first
+    chunk does not reach past ``bound``."""
+    first = next(iter(outputs.chunks()), None)
+    if first is None:
+        return outputs
+    stop = int(np.searchsorted(first, 0.0 if bound is None else bound, side="right")) + 1
+    return first[:stop] if stop < len(first) else outputs
 
 
 def layer_grading(model: Model, options: StepperOptions) -> float | None:
