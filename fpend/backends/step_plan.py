@@ -95,6 +95,11 @@ def default_grading(model: Model) -> float:
     """
     if not model.creep:
         return 1.0
+    return model.derived("default_grading", lambda: _creep_grading(model))
+
+
+def _creep_grading(model: Model) -> float:
+    """:func:`default_grading` of a creep model, computed once per model (:meth:`Model.derived`)."""
     alpha = max(group.alpha for group in model.creep)
     grading = 1.25 * 2.0 / (2.0 - alpha)
     from ..network import creep_orders_loaded_at_start  # creep models only: not on a memory-free run's start-up
