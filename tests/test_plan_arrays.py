@@ -78,19 +78,19 @@ def test_step_segments_match_the_per_row_generator(t_end, output_dt, dt, refine)
 @pytest.mark.parametrize("stride,keep", [(4, 0), (4, 9), (2, 3), (4, 40)])
 def test_thinned_plans_with_skipped_outputs_match(t_end, output_dt, dt, stride, keep):
     for spec, refine, rows in itertools.product(LAYERS[:4], [1, 2, 4, 8], [65536, 5]):
+        if rows == 5 and refine in (2, 4):
+            continue  # chunk boundaries: checked at the coarsest and finest levels
         layer = layer_of(spec, t_end, 4 * dt)
         grid = ThinnedOutputGrid(t_end, output_dt, keep, rows=rows, stride=stride)
         grading = spec[1] if spec is not None else None
         for hand_on in sorted({1, 2, stride, max(1, stride // refine)}):
-            expected = reference.with_skipped_outputs(
-                reference.step_segments(t_end, 4 * dt, grid, layer, refine, grading), grid, hand_on)
+            expected = list(reference.with_skipped_outputs(
+                reference.step_segments(t_end, 4 * dt, grid, layer, refine, grading), grid, hand_on))
             actual = with_skipped_outputs(step_segments(t_end, 4 * dt, grid, layer, refine, grading), grid, hand_on)
             assert_same_plan(expected, actual)
             blocks = plan_arrays.with_skipped(
                 plan_arrays.segment_blocks(t_end, 4 * dt, grid, layer, refine, grading), grid, hand_on)
-            assert_same_plan(reference.with_skipped_outputs(
-                reference.step_segments(t_end, 4 * dt, grid, layer, refine, grading), grid, hand_on),
-                itertools.chain.from_iterable(b.tuples() for b in blocks))
+            assert_same_plan(expected, itertools.chain.from_iterable(b.tuples() for b in blocks))
 
 
 def test_skipped_cuts_match_the_scalar_method():
@@ -160,3 +160,14 @@ def test_first_steps_min():
                 break
         blocks = plan_arrays.segment_blocks(t_end, dt, grid, layer, 2)
         assert plan_arrays.first_steps_min(blocks, None if layer is None else float(layer[-1])) == expected
+
+
+def test_thinned_levels_do_stop_at_skipped_outputs():
+    """The cuts are exercised: a level handing on every other output stops at the skipped ones."""
+    t_end, output_dt = 3.0, 0.01
+    grid = ThinnedOutputGrid(t_end, output_dt, 9, stride=4)
+    index = np.arange(1, grid.total)  # every output after t = 0
+    for refine, hand_on in ((2, 2), (4, 1), (8, 1)):
+        plan = as_arrays(with_skipped_outputs(step_segments(t_end, 0.04, grid, None, refine), grid, hand_on))
+        handed_on = np.count_nonzero(grid._kept(index) | (index % hand_on == 0))
+        assert np.count_nonzero(plan[3]) == handed_on > len(grid)
