@@ -19,6 +19,7 @@ from .excitation import Excitation
 from .history_blocks import block_layout
 from .linsolve import to_symmetric_banded
 from .memory_terms import CreepTerm
+from .plan_arrays import Segments, batches
 from .step_plan import (
     NEWTON_MAX_ITERATIONS,
     NEWTON_TOLERANCE,
@@ -29,7 +30,6 @@ from .step_plan import (
     plan_blocks,
     plan_steps,
 )
-from .plan_arrays import Segments, batches
 
 
 def ghost_indices(n: int, links: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray]:

@@ -61,10 +61,10 @@ def split_spans(spans: np.ndarray, dt: float, refine: int) -> tuple[np.ndarray, 
     return count, h, last
 
 
-def _linspace_rows(start: np.ndarray, stop: np.ndarray, count: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _linspace_rows(start: np.ndarray, stop: np.ndarray, count: np.ndarray) -> np.ndarray:
     """``np.linspace(start[i], stop[i], count[i] + 1)`` for every i, concatenated, computed as
     numpy's linspace computes each (``k * step + start``, or ``k / count * delta + start`` where
-    the step underflows to 0, the last point ``stop``); also the row of every point."""
+    the step underflows to 0, the last point ``stop``)."""
     row = np.repeat(np.arange(len(count)), count + 1)
     first = np.cumsum(count + 1) - (count + 1)
     k = (np.arange(len(row)) - first[row]).astype(float)
@@ -76,7 +76,7 @@ def _linspace_rows(start: np.ndarray, stop: np.ndarray, count: np.ndarray) -> tu
         values[flat] = k[flat] / count[row][flat] * delta[row][flat]
     values += start[row]
     values[first + count] = stop
-    return values, row
+    return values
 
 
 def graded_spans(starts: np.ndarray, ends: np.ndarray, count: np.ndarray, outputs: np.ndarray,
@@ -87,7 +87,7 @@ def graded_spans(starts: np.ndarray, ends: np.ndarray, count: np.ndarray, output
     # the span ends' s in Python floats, as graded_substeps forms them (one pow per point)
     s_start = np.array([(t / layer_end) ** inverse for t in starts.tolist()], dtype=float)
     s_end = np.array([(t / layer_end) ** inverse for t in ends.tolist()], dtype=float)
-    s, row = _linspace_rows(s_start, s_end, count)
+    s = _linspace_rows(s_start, s_end, count)
     points = layer_end * s ** grading
     first = np.cumsum(count + 1) - (count + 1)
     points[first] = starts
@@ -123,10 +123,8 @@ def block_segments(t: float, breaks: np.ndarray, is_output: np.ndarray, dt: floa
         layer_end, grading = regrade
         inside = ends <= layer_end * (1 + 1e-12)
         if np.any(inside):
-            # graded spans come first (the layer starts the run): graded, then uniform
+            # the ends ascend, so the spans inside the layer are the first ``cut``: graded, then uniform
             cut = int(np.count_nonzero(inside))
-            if not np.all(inside[:cut]):
-                raise AssertionError("layer spans must precede the others")
             graded = graded_spans(starts[:cut], ends[:cut], count[:cut], flags[:cut], layer_end, grading)
             rest = _uniform(starts[cut:], ends[cut:], flags[cut:], count[cut:], h[cut:], last[cut:])
             return concatenate([graded, rest]), t_new

@@ -18,8 +18,8 @@ from .grid import (
     graded_layer,
     graded_substeps,
 )
-from .plan_arrays import Segments, first_steps_min, segment_blocks, with_skipped
 from .memory_terms import CreepTerm
+from .plan_arrays import Segments, first_steps_min, segment_blocks, with_skipped
 
 Sink = Callable[[np.ndarray, np.ndarray, np.ndarray], None]
 Progress = Callable[[float], None]
@@ -108,6 +108,7 @@ def _creep_grading(model: Model) -> float:
     if loaded:
         grading = max(grading, min(2.0 / min(loaded), MAX_NODE_GRADING))
     return grading
+
 
 def default_layer_end(model: Model, t_end: float) -> float:
     """T0: one radian of the fastest elastic motion (at least 1/ w of the creep-free frequency)."""
