@@ -220,22 +220,6 @@ class ThinnedOutputGrid(OutputGrid):
             if len(kept):
                 yield kept
 
-    def skipped(self, start: float, end: float, count: int, hand_on: int = 1) -> list[tuple[int, float]]:
-        """The output times this grid skipped between two kept ones, ``start`` and ``end``, that a
-        run handing on every ``hand_on``-th output must stop at, as (step position among the
-        ``count`` steps between them, time); empty when there are none or the steps miss them."""
-        index = round(end / self.output_dt)
-        first = index - self.stride
-        if first < self.keep_until or index > self.tail_start or index % self.stride:
-            return []
-        tolerance = 1e-9 * self.output_dt
-        if abs(end - self.output_dt * index) > tolerance or abs(start - self.output_dt * first) > tolerance:
-            return []
-        wanted = [j for j in range(1, self.stride) if j % hand_on == 0]
-        if any(count * j % self.stride for j in wanted):
-            return []
-        return [(count * j // self.stride, self.output_dt * (first + j)) for j in wanted]
-
 
 def with_skipped_outputs(
     segments: Iterable[tuple[float, float, int, bool]], grid: ThinnedOutputGrid, hand_on: int = 1

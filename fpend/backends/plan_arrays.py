@@ -171,8 +171,12 @@ def segment_blocks(t_end: float, dt: float, outputs, layer: np.ndarray | None = 
 
 def skipped_cuts(grid, starts: np.ndarray, ends: np.ndarray, counts: np.ndarray, hand_on: int
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:meth:`.grid.ThinnedOutputGrid.skipped` of many kept pairs (``starts[i]``, ``ends[i]``,
-    ``counts[i]`` steps between): (pair, step position among its steps, time) of every cut."""
+    """The output times a :class:`.grid.ThinnedOutputGrid` skipped between kept pairs (``starts[i]``,
+    ``ends[i]``, ``counts[i]`` steps between) that a level handing on every ``hand_on``-th output
+    must stop at: (pair, step position among its steps, time) of every cut. A pair has cuts when it
+    lies in the thinned part (past ``keep_until``, before the tail), both its ends are on output
+    times ``stride`` intervals apart, and each wanted skipped output falls on a step point (its
+    ``j/stride`` of the pair's steps is whole)."""
     stride, output_dt = grid.stride, grid.output_dt
     index = np.rint(ends / output_dt)
     first = index - stride
