@@ -283,6 +283,12 @@ SOE_CACHE_SIZE = 32
 _soe_cache: dict[tuple[float, float, float, float, bool], SOEKernel] = {}
 
 
+def clear_soe_cache() -> None:
+    """Forget the kept SOE kernels (:func:`soe_kernel`): a benchmark timing a run as a fresh
+    process would see it, after a warm-up run that built the same kernels."""
+    _soe_cache.clear()
+
+
 # --------------------------------------------------------------------------------------------
 # Fractional integral I^(1-alpha) of a piecewise-linear signal
 

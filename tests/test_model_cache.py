@@ -130,7 +130,8 @@ def test_banded_storage_of_dense_and_sparse_matrices_agree(name):
 
 
 def test_soe_kernels_are_kept_by_exact_inputs_and_read_only():
-    memory._soe_cache.clear()
+    memory.clear_soe_cache()
+    assert not memory._soe_cache
     first = memory.soe_kernel(0.4, 1e-4, 10.0, 1e-9, compress=False)
     assert memory.soe_kernel(0.4, 1e-4, 10.0, 1e-9, compress=False) is first
     assert memory.soe_kernel(0.4, 1e-4 * (1 + 1e-15), 10.0, 1e-9, compress=False) is not first
