@@ -177,7 +177,11 @@ def trapezoidal_soe(alpha: float, delta: float, horizon: float, tolerance: float
     for _ in range(12):
         u, du, _ = soe_nodes(delta, horizon, target)
         rates, weights = _soe_weights(alpha, u, du)
-        approx = np.exp(-np.multiply.outer(samples, rates)) @ weights
+        # exp(-samples rates) in place, one matrix instead of three (the same numbers: negation is exact)
+        decays = np.multiply.outer(samples, rates)
+        np.negative(decays, out=decays)
+        np.exp(decays, out=decays)
+        approx = decays @ weights
         error = float(np.max(np.abs(approx - exact) / exact))
         if error <= tolerance:
             return SOEKernel(alpha, rates, weights, delta, horizon, error)

@@ -183,3 +183,29 @@ def test_plan_steps_finds_the_former_smallest_step(name):
     variants += list(coarse_runs(run.model, dataclasses.replace(options, layer_end=default_layer_end(run.model, options.t_end)), 2))
     for variant in variants:
         assert plan_steps(run.model, variant)[2] == _taken_reference(run.model, variant)
+
+
+def _trapezoidal_soe_reference(alpha, delta, horizon, tolerance):
+    """memory.trapezoidal_soe as it was before its check matrix was formed in place."""
+    horizon = max(horizon, delta * (1 + 1e-12))
+    samples = np.geomspace(delta, horizon, 2000)
+    exact = memory.fractional_kernel(alpha, samples)
+    target = tolerance
+    for _ in range(12):
+        u, du, _ = memory.soe_nodes(delta, horizon, target)
+        rates, weights = memory._soe_weights(alpha, u, du)
+        approx = np.exp(-np.multiply.outer(samples, rates)) @ weights
+        error = float(np.max(np.abs(approx - exact) / exact))
+        if error <= tolerance:
+            return rates, weights, error
+        target /= 3.0
+    raise ValueError("no kernel")
+
+
+@pytest.mark.parametrize("alpha", [0.05, 0.5, 0.99])
+def test_trapezoidal_soe_is_the_former_one_to_the_bit(alpha):
+    for delta, horizon, tolerance in [(1e-3, 1.0, 1e-6), (1e-5, 50.0, 1e-10), (1e-7, 10.0, 1e-12), (0.5, 0.5, 1e-8)]:
+        rates, weights, error = _trapezoidal_soe_reference(alpha, delta, horizon, tolerance)
+        kernel = memory.trapezoidal_soe(alpha, delta, horizon, tolerance)
+        assert np.array_equal(kernel.rates, rates) and np.array_equal(kernel.weights, weights)
+        assert kernel.max_relative_error == error
