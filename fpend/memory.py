@@ -162,6 +162,16 @@ def _soe_weights(alpha: float, u: np.ndarray, du: float) -> tuple[np.ndarray, np
     return rates, np.concatenate(([lumped], weights))
 
 
+def decay_matrix(t: np.ndarray, rates: np.ndarray) -> np.ndarray:
+    """``exp(-t[i] rates[j])``, formed in place in one array: the numbers of
+    ``np.exp(-np.multiply.outer(t, rates))`` (negation is exact) without its two temporaries of
+    the same size (a kernel's checks take 2000 and up to some 20 000 times M of them)."""
+    decays = np.multiply.outer(t, rates)
+    np.negative(decays, out=decays)
+    np.exp(decays, out=decays)
+    return decays
+
+
 def trapezoidal_soe(alpha: float, delta: float, horizon: float, tolerance: float) -> SOEKernel:
     """SOE of ``t^-alpha/Gamma(1-alpha)`` on ``[delta, horizon]`` by the trapezoidal rule in ``u``.
 
@@ -177,11 +187,7 @@ def trapezoidal_soe(alpha: float, delta: float, horizon: float, tolerance: float
     for _ in range(12):
         u, du, _ = soe_nodes(delta, horizon, target)
         rates, weights = _soe_weights(alpha, u, du)
-        # exp(-samples rates) in place, one matrix instead of three (the same numbers: negation is exact)
-        decays = np.multiply.outer(samples, rates)
-        np.negative(decays, out=decays)
-        np.exp(decays, out=decays)
-        approx = decays @ weights
+        approx = decay_matrix(samples, rates) @ weights
         error = float(np.max(np.abs(approx - exact) / exact))
         if error <= tolerance:
             return SOEKernel(alpha, rates, weights, delta, horizon, error)
@@ -203,7 +209,8 @@ def _nnls_fit(alpha: float, ratio: float, count: int, log_tol: float) -> tuple[n
     rates = np.concatenate(([0.0], np.geomspace(0.3 / ratio, max(log_tol, 3.0), count - 1)))
     samples = np.geomspace(1.0, ratio, max(1000, int(400 * math.log10(ratio)) + 1))
     exact = fractional_kernel(alpha, samples)
-    design = np.exp(-np.multiply.outer(samples, rates)) / exact[:, None]
+    design = decay_matrix(samples, rates)
+    np.divide(design, exact[:, None], out=design)
     weights, _ = nnls(design, np.ones_like(samples), maxiter=50 * count)
     on_grid = float(np.max(np.abs(design @ weights - 1.0)))
     keep = weights > 0.0
@@ -214,7 +221,7 @@ def _relative_error(alpha: float, ratio: float, rates: np.ndarray, weights: np.n
     """Largest relative error of the SOE on a log grid of ``per_decade`` points per decade of [1, ratio]."""
     check = np.geomspace(1.0, ratio, max(2000, int(per_decade * math.log10(ratio))))
     exact = fractional_kernel(alpha, check)
-    return float(np.max(np.abs(np.exp(-np.multiply.outer(check, rates)) @ weights - exact) / exact))
+    return float(np.max(np.abs(decay_matrix(check, rates) @ weights - exact) / exact))
 
 
 @functools.lru_cache(maxsize=256)

@@ -209,3 +209,12 @@ def test_trapezoidal_soe_is_the_former_one_to_the_bit(alpha):
         kernel = memory.trapezoidal_soe(alpha, delta, horizon, tolerance)
         assert np.array_equal(kernel.rates, rates) and np.array_equal(kernel.weights, weights)
         assert kernel.max_relative_error == error
+
+
+def test_the_decay_matrix_is_the_former_expression_to_the_bit():
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        t = np.geomspace(10.0 ** rng.uniform(-9, -2), 10.0 ** rng.uniform(0, 3), int(rng.integers(1, 3000)))
+        rates = np.concatenate(([0.0], np.exp(rng.uniform(-20, 25, int(rng.integers(1, 150))))))
+        former = np.exp(-np.multiply.outer(t, rates))
+        assert np.array_equal(memory.decay_matrix(t, rates).view(np.int64), former.view(np.int64))
