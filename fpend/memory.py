@@ -162,6 +162,16 @@ def _soe_weights(alpha: float, u: np.ndarray, du: float) -> tuple[np.ndarray, np
     return rates, np.concatenate(([lumped], weights))
 
 
+def decay_matrix(t: np.ndarray, rates: np.ndarray) -> np.ndarray:
+    """``exp(-t[i] rates[j])``, formed in place in one array: the numbers of
+    ``np.exp(-np.multiply.outer(t, rates))`` (negation is exact) without its two temporaries of
+    the same size (a kernel's checks take 2000 and up to some 20 000 times M of them)."""
+    decays = np.multiply.outer(t, rates)
+    np.negative(decays, out=decays)
+    np.exp(decays, out=decays)
+    return decays
+
+
 def trapezoidal_soe(alpha: float, delta: float, horizon: float, tolerance: float) -> SOEKernel:
     """SOE of ``t^-alpha/Gamma(1-alpha)`` on ``[delta, horizon]`` by the trapezoidal rule in ``u``.
 
@@ -177,7 +187,7 @@ def trapezoidal_soe(alpha: float, delta: float, horizon: float, tolerance: float
     for _ in range(12):
         u, du, _ = soe_nodes(delta, horizon, target)
         rates, weights = _soe_weights(alpha, u, du)
-        approx = np.exp(-np.multiply.outer(samples, rates)) @ weights
+        approx = decay_matrix(samples, rates) @ weights
         error = float(np.max(np.abs(approx - exact) / exact))
         if error <= tolerance:
             return SOEKernel(alpha, rates, weights, delta, horizon, error)
@@ -199,7 +209,8 @@ def _nnls_fit(alpha: float, ratio: float, count: int, log_tol: float) -> tuple[n
     rates = np.concatenate(([0.0], np.geomspace(0.3 / ratio, max(log_tol, 3.0), count - 1)))
     samples = np.geomspace(1.0, ratio, max(1000, int(400 * math.log10(ratio)) + 1))
     exact = fractional_kernel(alpha, samples)
-    design = np.exp(-np.multiply.outer(samples, rates)) / exact[:, None]
+    design = decay_matrix(samples, rates)
+    np.divide(design, exact[:, None], out=design)
     weights, _ = nnls(design, np.ones_like(samples), maxiter=50 * count)
     on_grid = float(np.max(np.abs(design @ weights - 1.0)))
     keep = weights > 0.0
@@ -210,7 +221,7 @@ def _relative_error(alpha: float, ratio: float, rates: np.ndarray, weights: np.n
     """Largest relative error of the SOE on a log grid of ``per_decade`` points per decade of [1, ratio]."""
     check = np.geomspace(1.0, ratio, max(2000, int(per_decade * math.log10(ratio))))
     exact = fractional_kernel(alpha, check)
-    return float(np.max(np.abs(np.exp(-np.multiply.outer(check, rates)) @ weights - exact) / exact))
+    return float(np.max(np.abs(decay_matrix(check, rates) @ weights - exact) / exact))
 
 
 @functools.lru_cache(maxsize=256)
@@ -260,11 +271,33 @@ def soe_kernel(alpha: float, delta: float, horizon: float, tolerance: float, com
     With ``compress``, the compressed (nonnegative least-squares) node set when its fit reaches
     the tolerance (10-50 ms to build, about half the nodes); else, or without ``compress``, the
     trapezoidal one (about 1 ms). docs/NUMERICS.md, "Fractional memory", says which a run takes.
+    The last SOE_CACHE_SIZE kernels are kept, keyed on the exact inputs: a process that builds the
+    same kernel again (repeated runs, sweep points sharing alpha and the step) takes the kept one,
+    whose arrays are read-only (it is shared).
     """
     if not 0.0 < alpha < 1.0:
         raise ValueError("alpha must lie in (0, 1)")
-    compressed = compressed_soe(alpha, delta, horizon, tolerance) if compress else None
-    return compressed or trapezoidal_soe(alpha, delta, horizon, tolerance)
+    key = (float(alpha), float(delta), float(horizon), float(tolerance), bool(compress))
+    kernel = _soe_cache.pop(key, None)
+    if kernel is None:
+        compressed = compressed_soe(alpha, delta, horizon, tolerance) if compress else None
+        kernel = compressed or trapezoidal_soe(alpha, delta, horizon, tolerance)
+        kernel.rates.flags.writeable = False
+        kernel.weights.flags.writeable = False
+    _soe_cache[key] = kernel  # most recently used last
+    while len(_soe_cache) > SOE_CACHE_SIZE:
+        _soe_cache.pop(next(iter(_soe_cache)))
+    return kernel
+
+
+SOE_CACHE_SIZE = 32
+_soe_cache: dict[tuple[float, float, float, float, bool], SOEKernel] = {}
+
+
+def clear_soe_cache() -> None:
+    """Forget the kept SOE kernels (:func:`soe_kernel`): a benchmark timing a run as a fresh
+    process would see it, after a warm-up run that built the same kernels."""
+    _soe_cache.clear()
 
 
 # --------------------------------------------------------------------------------------------

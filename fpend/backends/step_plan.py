@@ -5,7 +5,7 @@ memory must resolve, the memory terms built for it, and which loop serves a mode
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,10 +17,9 @@ from .grid import (
     _split,
     graded_layer,
     graded_substeps,
-    step_segments,
-    with_skipped_outputs,
 )
 from .memory_terms import CreepTerm
+from .plan_arrays import Segments, first_steps_min, segment_blocks, with_skipped
 
 Sink = Callable[[np.ndarray, np.ndarray, np.ndarray], None]
 Progress = Callable[[float], None]
@@ -96,6 +95,11 @@ def default_grading(model: Model) -> float:
     """
     if not model.creep:
         return 1.0
+    return model.derived("default_grading", lambda: _creep_grading(model))
+
+
+def _creep_grading(model: Model) -> float:
+    """:func:`default_grading` of a creep model, computed once per model (:meth:`Model.derived`)."""
     alpha = max(group.alpha for group in model.creep)
     grading = 1.25 * 2.0 / (2.0 - alpha)
     from ..network import creep_orders_loaded_at_start  # creep models only: not on a memory-free run's start-up
@@ -105,17 +109,29 @@ def default_grading(model: Model) -> float:
         grading = max(grading, min(2.0 / min(loaded), MAX_NODE_GRADING))
     return grading
 
+
 def default_layer_end(model: Model, t_end: float) -> float:
     """T0: one radian of the fastest elastic motion (at least 1/ w of the creep-free frequency)."""
     if not model.creep:
         return 0.0
-    n = model.n  # the pendula set the time scale; massless nodes add no inertia
-    stiffness = model.momentary_stiffness_matrix().diagonal()[:n]
-    creep = sum(
-        group.elements.stiffness_matrix(group.elements.params["c_alpha"]).diagonal()[:n] for group in model.creep
-    )
-    rate = float(np.max(np.sqrt((stiffness + creep) / model.inertia)))
+    rate = model.derived("fastest_elastic_rate", lambda: _fastest_elastic_rate(model))
     return min(t_end, 1.0 / max(rate, 1e-300)) if rate > 0 else min(t_end, 1.0)
+
+
+def _fastest_elastic_rate(model: Model) -> float:
+    """max over the pendula of sqrt((momentary + creep c_alpha stiffness) / inertia), from the
+    diagonals; a small model's from the dense matrices (the same numbers as the sparse ones,
+    :meth:`fpend.incidence.Incidence.gram`; the a-priori estimate assembles the same dense one)."""
+    from ..model import DENSE_LIMIT
+
+    n = model.n  # the pendula set the time scale; massless nodes add no inertia
+    dense = model.dof <= DENSE_LIMIT
+    stiffness = model.momentary_stiffness_matrix(dense).diagonal()[:n]
+    creep = sum(
+        group.elements.stiffness_matrix(group.elements.params["c_alpha"], dense).diagonal()[:n]
+        for group in model.creep
+    )
+    return float(np.max(np.sqrt((stiffness + creep) / model.inertia)))
 
 
 def extra_columns(model: Model, options: StepperOptions) -> int:
@@ -153,12 +169,10 @@ def plan_steps(model: Model, options: StepperOptions):
         min_step = min(min_step, float(layer[1] - layer[0]) / options.refine)
     # the SOE must resolve every lag the run takes: short steps can only arise in the graded layer
     # and in a last output interval shorter than dt (walking those, not every segment of the run)
-    taken = min_step
-    for t_segment, h, _, _ in step_segments(options.t_end, options.dt, outputs, layer, options.refine,
-                                            regrading):
-        taken = min(taken, h)
-        if layer is None or t_segment > layer[-1]:
-            break
+    layer_last = None if layer is None else float(layer[-1])
+    taken = min(min_step, first_steps_min(
+        segment_blocks(options.t_end, options.dt, _head(outputs, layer_last), layer, options.refine, regrading),
+        layer_last))
     tail = np.zeros(0)
     for chunk in outputs.chunks():
         tail = np.concatenate([tail, chunk])[-2:]
@@ -166,6 +180,19 @@ def plan_steps(model: Model, options: StepperOptions):
         _, h, last = _split(float(tail[1] - tail[0]), options.dt, options.refine)
         taken = min(taken, h, last)
     return outputs, layer, taken
+
+
+def _head(outputs: OutputGrid, bound: float | None) -> OutputGrid | np.ndarray:
+    """The first output times up to the first one past ``bound`` (past 0 without a layer): the
+    plan there is that of the whole grid (a span's steps depend on its two ends alone, and the
+    layer points near them on the outputs around them, all inside the head), so the short steps of
+    the start are found without planning the whole first chunk. The grid itself when its first
+    chunk does not reach past ``bound``."""
+    first = next(iter(outputs.chunks()), None)
+    if first is None:
+        return outputs
+    stop = int(np.searchsorted(first, 0.0 if bound is None else bound, side="right")) + 1
+    return first[:stop] if stop < len(first) else outputs
 
 
 def layer_grading(model: Model, options: StepperOptions) -> float | None:
@@ -178,14 +205,23 @@ def layer_grading(model: Model, options: StepperOptions) -> float | None:
 
 
 def plan_segments(options: StepperOptions, outputs: OutputGrid, layer: np.ndarray | None, model: Model | None = None):
-    """The run-length encoded steps of a run (:func:`.grid.step_segments`); a thinned plan handing
-    on more than its grid also stops at the output times its grid skipped
-    (:func:`.grid.with_skipped_outputs`), and with ``model`` a refined one grades its layer anew."""
-    segments = step_segments(options.t_end, options.dt, outputs, layer, options.refine,
-                             layer_grading(model, options) if model is not None else None)
+    """The run-length encoded steps of a run (:func:`.grid.step_segments`) as tuples
+    ``(end, h, count, is_output)``: :func:`plan_blocks`, segment by segment."""
+    for block in plan_blocks(options, outputs, layer, model):
+        yield from block.tuples()
+
+
+def plan_blocks(options: StepperOptions, outputs: OutputGrid, layer: np.ndarray | None,
+                model: Model | None = None) -> Iterator[Segments]:
+    """The run-length encoded steps of a run as arrays, a block per chunk of output rows
+    (:func:`.plan_arrays.segment_blocks`); a thinned plan handing on more than its grid also
+    stops at the output times its grid skipped (:func:`.plan_arrays.with_skipped`), and with
+    ``model`` a refined one grades its layer anew."""
+    blocks = segment_blocks(options.t_end, options.dt, outputs, layer, options.refine,
+                            layer_grading(model, options) if model is not None else None)
     if isinstance(outputs, ThinnedOutputGrid) and options.hand_on < outputs.stride:
-        return with_skipped_outputs(segments, outputs, options.hand_on)
-    return segments
+        return with_skipped(blocks, outputs, options.hand_on)
+    return blocks
 
 
 def compiled_applies(model: Model, options: StepperOptions) -> bool:
