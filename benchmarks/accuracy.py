@@ -50,6 +50,11 @@ MAX_M = 1 << 16  # steps per output interval searched at most
 
 
 def timed(text: str, **overrides):
+    """A run timed as a fresh process would see it: the memory kernels kept by earlier runs of this
+    process (fpend.memory's cache, which the bisection's runs fill) are forgotten first."""
+    from fpend.memory import clear_soe_cache
+
+    clear_soe_cache()
     start = time.perf_counter()
     solution = solve(text, **overrides)
     return solution, time.perf_counter() - start
