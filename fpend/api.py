@@ -137,7 +137,8 @@ def _output_file(run: Run, path: Path) -> OutputFile:
     replaces the config itself (fpend/outputs.py). A :class:`fpend.hdf5.MemoryOutput` given as
     the output gets the same provenance and collects the same content in memory."""
     if _in_memory(path):
-        return path.provenance(run.loaded.text, resolved_text(run.config), system_table(run.config))
+        text = run.loaded.text if getattr(path, "keep_config_text", True) else None
+        return path.provenance(text, resolved_text(run.config), system_table(run.config))
     return OutputFile(path, run.loaded.text, resolved_text(run.config), system_table(run.config),
                       _protected(run))
 

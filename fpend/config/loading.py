@@ -4,6 +4,7 @@ files read), with the limits on nesting and integer size checked first."""
 from __future__ import annotations
 
 import copy
+import functools
 import os
 import re
 import tomllib
@@ -24,14 +25,24 @@ from .tablewise import validate_by_table
 
 @dataclass(frozen=True)
 class LoadedConfig:
-    """A validated config together with the TOML text as run and where it came from."""
+    """A validated config together with the TOML text as run and where it came from.
+
+    ``text`` (the config as run: the file's text, or with ``--set`` applied the TOML of the data
+    they made) is written out on first use only: a sweep validates every point up front and
+    stores no point's text (its file keeps the config once), so its points never pay for it."""
 
     config: Config
-    text: str
+    _text: str | None  # None: ``text`` is the TOML of ``_run_data``, made when first asked for
     source: str
     _file_text: str = field(default="", repr=False, compare=False)
     _overrides: tuple[tuple[str, ...], ...] = field(default=(), repr=False, compare=False)
     _lines: bool = field(default=True, repr=False, compare=False)  # False: no text to point into (a dict)
+    _run_data: dict[str, Any] | None = field(default=None, repr=False, compare=False)
+
+    @functools.cached_property
+    def text(self) -> str:
+        """The config as run (TOML text)."""
+        return self._text if self._text is not None else _run_text(self._run_data, self.source)
 
     @property
     def path(self) -> str:
@@ -145,16 +156,21 @@ def _validate(data: dict[str, Any], text: str, source: str, overrides: Sequence[
         # own; on the raw data they report their errors together with the others
         raise _collect(exc.errors(), data, source, text, paths, _pendula_problems(data)) from None
     _read_tables(config, source, text, paths)
-    if parsed or not verbatim:
-        import tomli_w
+    if not verbatim:  # a dict may hold what TOML cannot: refused now
+        return LoadedConfig(config, _run_text(data, source), source, _file_text=text, _overrides=paths, _lines=False)
+    if parsed:  # TOML text and --set values (TOML literals): their TOML is written when asked for
+        return LoadedConfig(config, None, source, _file_text=text, _overrides=paths, _run_data=data)
+    return LoadedConfig(config, text, source, _file_text=text, _overrides=paths)
 
-        try:
-            run_text = tomli_w.dumps(plain_toml(data))
-        except TypeError as exc:
-            raise ConfigError(f"not representable as TOML: {exc}", file=source) from None
-    else:
-        run_text = text
-    return LoadedConfig(config, run_text, source, _file_text=text, _overrides=paths, _lines=verbatim)
+
+def _run_text(data: dict[str, Any], source: str) -> str:
+    """The TOML text of validated config data (the config as run)."""
+    import tomli_w
+
+    try:
+        return tomli_w.dumps(plain_toml(data))
+    except TypeError as exc:
+        raise ConfigError(f"not representable as TOML: {exc}", file=source) from None
 
 
 def plain_toml(value: Any) -> Any:

@@ -93,14 +93,21 @@ class MemoryDimension:
 
 
 class MemoryDataset:
-    """A dataset held as a numpy array; a resizable one keeps spare rows (amortized growth)."""
+    """A dataset held as a numpy array; a resizable one keeps spare rows (amortized growth),
+    from the start as many as ``reserve`` (the rows of one HDF5 chunk: a run whose rows fit in
+    one chunk then never copies its rows to grow)."""
 
-    def __init__(self, name: str, array: np.ndarray, resizable: bool) -> None:
+    def __init__(self, name: str, array: np.ndarray, resizable: bool, reserve: int = 0) -> None:
         self.name = name
         self.attrs = MemoryAttributes(track_order=False)
         self.is_scale = False
-        self._buffer = array
         self._rows = array.shape[0] if array.ndim else 0
+        if resizable and array.ndim and reserve > self._rows:
+            spare = np.zeros((reserve, *array.shape[1:]), dtype=array.dtype)
+            spare[: self._rows] = array
+            array = spare
+        self._buffer = array
+        self._used = self._rows  # rows below this may have been written; those from here on are still zeros
         self._resizable = resizable
         self._final = False  # the run is over: whole reads give a read-only view, not a copy
         self.dims = [MemoryDimension() for _ in range(array.ndim)]
@@ -133,8 +140,10 @@ class MemoryDataset:
             grown = np.zeros((max(rows, 2 * self._buffer.shape[0]), *shape[1:]), dtype=self._buffer.dtype)
             grown[: self._rows] = self._buffer[: self._rows]
             self._buffer = grown
-        elif rows > self._rows:
-            self._buffer[self._rows : rows] = 0
+            self._used = self._rows
+        elif rows > self._rows and self._used > self._rows:  # rows written before a shrink: zeros again
+            self._buffer[self._rows : min(rows, self._used)] = 0
+        self._used = max(self._used, rows)
         self._rows = rows
 
     def finish(self) -> None:
@@ -223,7 +232,9 @@ class MemoryGroup:
                 raise TypeError(f"{self._path(name)}: give data, or shape and dtype")
             array = np.zeros(tuple(shape), dtype=dtype)
         resizable = maxshape is not None and len(maxshape) > 0 and maxshape[0] is None
-        dataset = MemoryDataset(self._path(name), array, resizable)
+        chunks = storage.get("chunks")
+        reserve = int(chunks[0]) if resizable and isinstance(chunks, (tuple, list)) and chunks else 0
+        dataset = MemoryDataset(self._path(name), array, resizable, reserve)
         self._add(name, dataset)
         return dataset
 
@@ -274,27 +285,36 @@ class MemoryOutput(GroupWriters):
 
     in_memory = True  # how fpend.api tells it from a path without importing this package
 
-    def __init__(self) -> None:
+    def __init__(self, keep_config_text: bool = True) -> None:
+        """``keep_config_text=False``: the root attribute ``config`` (the config as run) is left
+        out, and fpend.api does not write it (a sweep point: the sweep file keeps the config once,
+        in its own root, and each point's overrides as its coordinates)."""
         self._root: MemoryGroup | None = None
         self._done = False
-        self.config_text = ""
+        self.keep_config_text = keep_config_text
+        self.config_text: str | None = ""
         self.config_resolved: str | None = None
         self.system: SystemTable | None = None
 
     def __str__(self) -> str:
         return "<memory>"
 
-    def provenance(self, config_text: str, config_resolved: str | None = None,
+    def provenance(self, config_text: str | None, config_resolved: str | None = None,
                    system: SystemTable | None = None) -> MemoryOutput:
-        """Set what :class:`OutputFile` takes as arguments (the root attributes and ``/system``)."""
-        self.config_text, self.config_resolved, self.system = str(config_text), config_resolved, system
+        """Set what :class:`OutputFile` takes as arguments (the root attributes and ``/system``);
+        ``config_text`` None: no root attribute ``config``."""
+        self.config_text = None if config_text is None else str(config_text)
+        self.config_resolved, self.system = config_resolved, system
         return self
 
     def __enter__(self) -> MemoryOutput:
         if self._root is not None or self._done:
             raise RuntimeError("a MemoryOutput holds one run")
         root = MemoryGroup("/", track_order=True)
-        _set_attrs(root, root_attrs(self.config_text, self.config_resolved))
+        attrs = root_attrs(self.config_text or "", self.config_resolved)
+        if self.config_text is None:
+            del attrs["config"]
+        _set_attrs(root, attrs)
         self._root = root
         if self.system is not None:
             self.write_system(self.system)

@@ -1,17 +1,33 @@
 """The journal: an append-only sidecar ``OUT.h5.journal`` of finished points.
 
 Each finished point is appended here *before* it is written into the HDF5 file, as one record
-(magic, point, length, CRC-32, payload). A process killed at any instant leaves at worst a torn
-last record, which the reader drops by its length or checksum. ``--resume`` replays the records
-the HDF5 file lacks, and rebuilds the HDF5 file from the journal should it be unreadable. The
-journal is removed when the sweep completes. The payload is the plain outcome (arrays, strings,
-numbers) that this same program wrote, encoded as the worker sent it (:func:`.transfer.encode`:
-pickle protocol 5 with the arrays' bytes beside the pickle; records of magic ``PNT1``, from
-earlier versions, hold a plain pickle); nothing foreign is ever unpickled.
+(magic, point, length, check, payload), in one system call. ``--resume`` replays the records the
+HDF5 file lacks, and rebuilds the HDF5 file from the journal should it be unreadable. The journal
+is removed when the sweep completes. The payload is the plain outcome (arrays, strings, numbers)
+that this same program wrote, encoded as the worker sent it (:func:`.transfer.encode`: pickle
+protocol 5 with the arrays' bytes beside the pickle); nothing foreign is ever unpickled.
+
+What a record must survive, and how it is checked (README.md, "Sweeps": "Interrupts and
+``--resume``"): the process is killed at any instant (Ctrl-C, SIGTERM, SIGKILL, the OOM killer, a
+job's time limit). What was written is then in the operating system, which writes it out whatever
+becomes of the process, so the only damage is a *torn last record*: a prefix of the record that
+was being written (a write to a file is cut short by a fatal signal, never reordered). A record
+``PNT3`` (this version) therefore carries its head a second time at its end, and its head holds
+the CRC-32 of the body's first ``_CHECKED_BYTES`` (the encoding's header and the pickle of
+everything but the arrays): a torn record lacks its end (or its length runs past the end of the
+file) and is dropped, with nothing after it; a foreign or misplaced one fails the CRC. A write
+cut short by a full disk raises (nothing is appended after a torn record). The arrays' bytes are
+not checksummed: no kill can change bytes that were written, and computing a CRC of each point's
+megabyte cost more than any other step of the journal (README.md, "Cost per point"). Nothing is
+fsynced, here or in the HDF5 file: a power loss or an operating-system crash may lose or damage
+what the system had not yet written to disk, in the journal and in the file alike; after one,
+run the sweep afresh. Journals of earlier versions are read as they were written: records
+``PNT2`` (the same encoding, a CRC-32 of the whole body) and ``PNT1`` (a plain pickle).
 """
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import os
 import pickle
@@ -25,8 +41,10 @@ from .worker import PointOutcome
 
 _MAGIC = b"FPENDJ1\n"
 _RECORD = struct.Struct("<4sQQI")
-_RECORD_MAGIC = b"PNT2"  # the body as .transfer.encode lays it out
+_RECORD_MAGIC = b"PNT3"  # the body as .transfer.encode lays it out, then the record's head again
+_CRC_MAGIC = b"PNT2"  # the same body with a CRC-32 of all of it (journals of earlier versions)
 _PICKLE_MAGIC = b"PNT1"  # the body a plain pickle (journals of earlier versions)
+_CHECKED_BYTES = 4096  # of a PNT3 body, the CRC-32 covers this many first bytes
 
 
 def journal_path(output: Path) -> Path:
@@ -67,10 +85,19 @@ class Journal:
                 if len(head) < _RECORD.size:
                     return
                 magic, _, length, crc = _RECORD.unpack(head)
-                known = magic in (_RECORD_MAGIC, _PICKLE_MAGIC)
-                body = f.read(length) if known else b""
-                if not known or len(body) != length or zlib.crc32(body) != crc:
+                known = magic in (_RECORD_MAGIC, _CRC_MAGIC, _PICKLE_MAGIC)
+                payload = f.read(length) if known else b""
+                if not known or len(payload) != length:
                     return
+                if magic == _RECORD_MAGIC:
+                    body = memoryview(payload)[: length - _RECORD.size]
+                    if (length < _RECORD.size or payload[length - _RECORD.size :] != head
+                            or zlib.crc32(body[:_CHECKED_BYTES]) != crc):
+                        return
+                else:
+                    body = payload
+                    if zlib.crc32(body) != crc:
+                        return
                 pos += _RECORD.size + length
                 yield pos, magic, body
 
@@ -78,7 +105,7 @@ class Journal:
         """The intact records of this sweep's journal, one at a time (none if absent or foreign)."""
         for _, magic, body in self._scan():
             if body:
-                outcome = decode(body) if magic == _RECORD_MAGIC else pickle.loads(body)
+                outcome = pickle.loads(body) if magic == _PICKLE_MAGIC else decode(body)
                 if isinstance(outcome, PointOutcome):
                     yield outcome
 
@@ -101,15 +128,23 @@ class Journal:
 
     def append(self, outcome: PointOutcome, payload: bytes | memoryview | None = None, crc: int | None = None) -> None:
         """One record; ``payload``: the outcome already encoded (by the worker, :func:`.transfer.encode`),
-        written as it is, and ``crc`` its CRC-32 when the worker computed it."""
-        body = payload if payload is not None else b"".join(encode(outcome)[0])
-        if crc is None:
-            crc = zlib.crc32(body)
-        head = _RECORD.pack(_RECORD_MAGIC, outcome.point, len(body), crc)
+        written as it is. ``crc``, when given, is the CRC-32 of the whole body, computed elsewhere:
+        the record is then of the earlier kind ``PNT2``, checked by it."""
+        body = memoryview(payload if payload is not None else b"".join(encode(outcome)[0])).cast("B")
+        if crc is not None:
+            record = [_RECORD.pack(_CRC_MAGIC, outcome.point, body.nbytes, crc), body]
+        else:
+            head = _RECORD.pack(_RECORD_MAGIC, outcome.point, body.nbytes + _RECORD.size,
+                                zlib.crc32(body[:_CHECKED_BYTES]))
+            record = [head, body, head]
         assert self._fd is not None
         # one system call (no copy of the body to join it to its head): the kernel keeps the
         # record even if this process is killed right after
-        os.writev(self._fd, [head, body])
+        written = os.writev(self._fd, record)
+        if written != sum(memoryview(part).nbytes for part in record):  # a full disk: nothing may follow a torn record
+            os.close(self._fd)
+            self._fd = None
+            raise OSError(errno.ENOSPC, f"{self.path}: the journal's record was cut short (disk full?)")
 
     def close(self) -> None:
         if self._fd is not None:

@@ -50,15 +50,17 @@ class PointOutcome:
 _points_run = 0
 _templates: dict = {}  # (config text, source) -> fpend.config.loading.ConfigTemplate: the last one parsed
 _slots = None  # the local pool's shared slots (.transfer.SharedSlots); None: outcomes go inline
+_freeze_after_first = False  # a local pool's worker: freeze what its first point leaves alive (initialize)
 
 
 def initialize(slots=None) -> None:
     """Process-pool initializer: single-threaded numerics; called before numpy is imported.
     ``slots``: the :class:`.transfer.SharedSlots` the outcomes are handed back in."""
-    global _slots
+    global _slots, _freeze_after_first
     for name in _THREAD_VARIABLES:
         os.environ.setdefault(name, "1")
     _slots = slots
+    _freeze_after_first = True
     keep_large_blocks()
     import signal
 
@@ -131,6 +133,19 @@ def config_template(text: str, source: str):
     return template
 
 
+def _freeze_start_up() -> None:
+    """Move every object alive after a pool worker's first point (the imports, numba's and
+    LLVM's objects, the compiled kernels: some 130,000) into the permanent generation of the
+    garbage collector, which its later collections skip: each point allocates enough to start a
+    young collection or two, and these objects, alive to the end of the process, would be walked
+    again whenever an older generation is collected (the command line's own process does the
+    same after its imports: fpend/collector.py). Only in processes fpend owns (the local pool's
+    workers), never in a Dask worker."""
+    import gc
+
+    gc.freeze()
+
+
 def run_point(task: PointTask) -> PointOutcome:
     """Run one point; every failure becomes a status and a message, never an exception.
 
@@ -140,6 +155,14 @@ def run_point(task: PointTask) -> PointOutcome:
     start, cpu = time.perf_counter(), time.process_time()
     first = _points_run == 0
     _points_run += 1
+    try:
+        return _run_point(task, start, cpu, first)
+    finally:
+        if first and _freeze_after_first:
+            _freeze_start_up()
+
+
+def _run_point(task: PointTask, start: float, cpu: float, first: bool) -> PointOutcome:
     from fpend.errors import EXIT_INTERNAL, FpendError
 
     try:
@@ -151,7 +174,7 @@ def run_point(task: PointTask) -> PointOutcome:
 
         loaded = config_template(task.config_text, task.source).load(task.overrides)
         run = api.Run(loaded, build_model(loaded.config))
-        output = MemoryOutput()
+        output = MemoryOutput(keep_config_text=False)  # the sweep file keeps the config once, not per point
         summary = getattr(api, POINT_COMMANDS[task.command].api_function)(run, output)
         snapshot = output.snapshot()
         # every point carries the attribute, so that /sweep/warnings exists whichever point lays out the file
@@ -177,8 +200,9 @@ class PackedOutcome:
     """A :class:`PointOutcome` encoded once, in the worker (:func:`.transfer.encode`: protocol 5,
     the arrays out of band): the parent journals this very body and decodes it once, its arrays
     as views, to write the file. The body is ``payload`` (inline) or lies in slot ``slot`` of the
-    local pool's shared memory (:class:`.transfer.SharedSlots`, ``length`` bytes); ``crc`` is its
-    CRC-32 for the journal; ``pack_seconds`` the worker's time to encode it.
+    local pool's shared memory (:class:`.transfer.SharedSlots`, ``length`` bytes); ``crc``, when
+    set, is the CRC-32 of the whole body (none is computed: :mod:`.journal` checks its records
+    without one); ``pack_seconds`` the worker's time to encode it.
 
     ``process``, ``cpu_start`` and ``cpu_end`` (the worker's process id and its CPU clock when the
     point started and when its outcome was packed) let the parent count the CPU a worker spends
@@ -207,12 +231,11 @@ class PackedOutcome:
 
 def run_point_packed(task: PointTask) -> PackedOutcome:
     """:func:`run_point`, its outcome encoded here (what a sweep's executor returns to the parent)."""
-    from .transfer import crc_of, encode
+    from .transfer import encode
 
     outcome = run_point(task)
     start = time.perf_counter()
     pieces, length = encode(outcome)
-    crc = crc_of(pieces)
     slot = _slots.take(length) if _slots is not None else None
     if slot is None:
         payload, slot = b"".join(pieces), -1
@@ -220,7 +243,7 @@ def run_point_packed(task: PointTask) -> PackedOutcome:
         _slots.write(slot, pieces)
         payload = None
     return PackedOutcome(outcome.point, payload, time.perf_counter() - start, os.getpid(), outcome.cpu_start,
-                         time.process_time(), crc, slot, length)
+                         time.process_time(), None, slot, length)
 
 
 def run_points_packed(tasks: tuple[PointTask, ...]) -> list[PackedOutcome]:
