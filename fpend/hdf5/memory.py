@@ -93,21 +93,14 @@ class MemoryDimension:
 
 
 class MemoryDataset:
-    """A dataset held as a numpy array; a resizable one keeps spare rows (amortized growth),
-    from the start as many as ``reserve`` (the rows of one HDF5 chunk: a run whose rows fit in
-    one chunk then never copies its rows to grow)."""
+    """A dataset held as a numpy array; a resizable one keeps spare rows (amortized growth)."""
 
-    def __init__(self, name: str, array: np.ndarray, resizable: bool, reserve: int = 0) -> None:
+    def __init__(self, name: str, array: np.ndarray, resizable: bool) -> None:
         self.name = name
         self.attrs = MemoryAttributes(track_order=False)
         self.is_scale = False
-        self._rows = array.shape[0] if array.ndim else 0
-        if resizable and array.ndim and reserve > self._rows:
-            spare = np.zeros((reserve, *array.shape[1:]), dtype=array.dtype)
-            spare[: self._rows] = array
-            array = spare
         self._buffer = array
-        self._used = self._rows  # rows below this may have been written; those from here on are still zeros
+        self._rows = array.shape[0] if array.ndim else 0
         self._resizable = resizable
         self._final = False  # the run is over: whole reads give a read-only view, not a copy
         self.dims = [MemoryDimension() for _ in range(array.ndim)]
@@ -140,10 +133,8 @@ class MemoryDataset:
             grown = np.zeros((max(rows, 2 * self._buffer.shape[0]), *shape[1:]), dtype=self._buffer.dtype)
             grown[: self._rows] = self._buffer[: self._rows]
             self._buffer = grown
-            self._used = self._rows
-        elif rows > self._rows and self._used > self._rows:  # rows written before a shrink: zeros again
-            self._buffer[self._rows : min(rows, self._used)] = 0
-        self._used = max(self._used, rows)
+        elif rows > self._rows:
+            self._buffer[self._rows : rows] = 0
         self._rows = rows
 
     def finish(self) -> None:
@@ -232,9 +223,7 @@ class MemoryGroup:
                 raise TypeError(f"{self._path(name)}: give data, or shape and dtype")
             array = np.zeros(tuple(shape), dtype=dtype)
         resizable = maxshape is not None and len(maxshape) > 0 and maxshape[0] is None
-        chunks = storage.get("chunks")
-        reserve = int(chunks[0]) if resizable and isinstance(chunks, (tuple, list)) and chunks else 0
-        dataset = MemoryDataset(self._path(name), array, resizable, reserve)
+        dataset = MemoryDataset(self._path(name), array, resizable)
         self._add(name, dataset)
         return dataset
 
