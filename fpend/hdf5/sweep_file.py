@@ -8,6 +8,13 @@ dataset allocated (and filled) at creation, and strings are fixed-length: after 
 point touches raw data only, never metadata. Status is written last, after the point's data, and
 the file is flushed after every batch; a point whose status is still -1 is not done.
 
+The datasets of the layout are allocated at creation but not filled: writing a fill value into
+each point's block first and its data over it later would write every byte of the file twice
+(for a sweep of time series, some 1 MB a point). Instead every point that is done has every block
+written: its values, or the dataset's fill value (NaN for numbers) where it has none (a failed
+point, a dataset its output lacks). The values of a point not yet done (status -1) are undefined
+(zeros as a rule); ``status`` and ``message`` are filled at creation (-1 and empty).
+
 A point's large blocks (its time series) are written as it comes; its small ones (the scalars
 and short arrays of ``/system`` and ``/sweep``, a few dozen of some bytes each), its message
 and its status wait in memory for the next :meth:`SweepFile.flush` (or at most
@@ -63,10 +70,15 @@ def _fixed_text(value: Any, length: int) -> bytes:
     return str(value).encode("utf-8")[:length].decode("utf-8", "ignore").encode("utf-8")
 
 
-def _preallocated(group: h5py.Group, name: str, shape: tuple[int, ...], dtype: Any, fill: Any) -> h5py.Dataset:
-    """A contiguous dataset whose storage is allocated and filled now, so later writes touch no metadata."""
+def _preallocated(group: h5py.Group, name: str, shape: tuple[int, ...], dtype: Any, fill: Any,
+                  filled: bool = True) -> h5py.Dataset:
+    """A contiguous dataset whose storage is allocated now, so later writes touch no metadata;
+    filled with ``fill`` now unless ``filled`` is False (then every point's block is written when
+    the point is: see the notes above)."""
     dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
     dcpl.set_alloc_time(h5py.h5d.ALLOC_TIME_EARLY)
+    if not filled:
+        dcpl.set_fill_time(h5py.h5d.FILL_TIME_NEVER)
     return group.create_dataset(name, shape=shape, dtype=dtype, fillvalue=fill, dcpl=dcpl)
 
 
@@ -242,7 +254,7 @@ class SweepFile:
                         ds.make_scale(dim)
                         scales[dim] = ds
                 dtype, fill = _fill_for(var.values.dtype)
-                ds = _preallocated(target, vname, self.shape + var.values.shape, dtype, fill)
+                ds = _preallocated(target, vname, self.shape + var.values.shape, dtype, fill, filled=False)
                 _set_attrs(ds, {**var.attrs, "fpend_kind": "data"})
                 _attach(ds, scales, list(self.dims) + list(var.dims))
             for aname, value in group.attrs.items():
@@ -271,7 +283,7 @@ class SweepFile:
 
     def _per_point_dataset(self, group: h5py.Group, name: str, attr: str, kind: tuple, scales: dict,
                            source_root: bool = False) -> None:
-        ds = _preallocated(group, name, self.shape, *kind)
+        ds = _preallocated(group, name, self.shape, *kind, filled=False)
         where = "the root" if source_root else f"/{group.name.strip('/')}"
         _set_attrs(ds, {"units": _ATTR_UNITS.get(attr, "unknown"), "long_name": f"attribute {attr} of {where} of each point's run",
                         "fpend_source": attr, "fpend_kind": "root_attr" if source_root else "attr"})
@@ -299,29 +311,32 @@ class SweepFile:
 
     def write_point(self, point: int, status: int, message: str, snapshot: Snapshot | None) -> None:
         """Write one point's large datasets; its small ones, then its message and status, go with
-        the next :meth:`flush` (see the notes above)."""
+        the next :meth:`flush` (see the notes above). Every dataset of the layout gets the point's
+        block: its value, or the fill value where the point has none (a failure: all of them)."""
         index = tuple(int(i) for i in np.unravel_index(point, self.shape))
         small: dict[_PointBlock, Any] = {}
-        if snapshot is not None and status == 0:
-            for gname, entries in self._layout.items():
-                group = snapshot.groups.get(gname)
-                for vname, (source, kind) in entries.items():
-                    if kind == "root_attr":
-                        value = snapshot.attrs.get(source)
-                    elif group is None:
-                        continue
-                    elif kind == "attr":
-                        value = group.attrs.get(source)
-                    else:
-                        var = group.variables.get(vname)
-                        value = None if var is None else var.values
-                    if value is None:
-                        continue  # not in this point's output: the fill value stays
-                    block = self._open[(gname, vname)]
-                    if block.nbytes <= _SMALL_BLOCK_BYTES:
-                        small[block] = value
-                    else:
-                        block.write(index, value)
+        success = snapshot is not None and status == 0
+        for gname, entries in self._layout.items():
+            group = snapshot.groups.get(gname) if success else None
+            for vname, (source, kind) in entries.items():
+                if not success:
+                    value = None
+                elif kind == "root_attr":
+                    value = snapshot.attrs.get(source)
+                elif group is None:
+                    value = None
+                elif kind == "attr":
+                    value = group.attrs.get(source)
+                else:
+                    var = group.variables.get(vname)
+                    value = None if var is None else var.values
+                block = self._open[(gname, vname)]
+                if block.nbytes <= _SMALL_BLOCK_BYTES:
+                    small[block] = block.fill() if value is None else value
+                elif value is None:  # not in this point's output: the fill value
+                    block.write_fill(index)
+                else:
+                    block.write(index, value)
         self._waiting.append((index, small, message, int(status)))
         if len(self._waiting) >= _BATCH_POINTS:
             self._write_waiting()
@@ -374,6 +389,14 @@ class _PointBlock:
         # text goes with the file's own string type (the bytes are stored as they are), numbers
         # with the type of the dataset's dtype (no conversion)
         self._memory_type = self._id.get_type() if self.text_bytes is not None else h5py.h5t.py_create(self.dtype)
+        self._fill = dataset.fillvalue
+
+    def fill(self) -> Any:
+        """The block written where a point has no value: the dataset's fill value (text: empty)."""
+        if self.text_bytes is not None:
+            empty = str(_decode(self._fill))
+            return empty if not self.shape else np.full(self.shape, empty, dtype=object)
+        return np.full(self.shape, self._fill, dtype=self.dtype)
 
     def _block(self, value: Any) -> np.ndarray:
         """One point's value as the block that is written (the conversions of ``dataset[index] = value``)."""
@@ -390,6 +413,10 @@ class _PointBlock:
         block = np.ascontiguousarray(self._block(value).reshape(self._count))
         self._file_space.select_hyperslab(index + self._tail, self._count)
         self._id.write(self._memory_space, self._file_space, block, mtype=self._memory_type)
+
+    def write_fill(self, index: tuple[int, ...]) -> None:
+        """The fill value over one point's block."""
+        self.write(index, self.fill())
 
     def write_run(self, index: tuple[int, ...], values: list[Any]) -> None:
         """The blocks of consecutive points from ``index`` on along the last swept axis, in one write."""
