@@ -1,0 +1,197 @@
+"""What a sweep point no longer pays for, and that nothing it guaranteed is lost: the journal's
+records checked without a CRC of the whole body (fpend/sweep/journal.py), the sweep file's
+datasets allocated but not filled (fpend/hdf5/sweep_file.py), the config text as run written on
+first use (fpend.config.LoadedConfig.text), a sweep point's in-memory output without the per-point
+config text, and a pool worker's collector freeze (fpend/sweep/worker.py)."""
+
+from __future__ import annotations
+
+import copy
+import os
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+from test_sweep import CHAIN
+
+from fpend import api
+from fpend.config import parse_config_text
+from fpend.hdf5 import MemoryOutput, SweepFile
+from fpend.sweep import journal as journal_module
+from fpend.sweep.journal import Journal
+from fpend.sweep.worker import PointTask, run_point
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def outcomes():
+    found = [run_point(PointTask(p, CHAIN, "chain.toml", (f"element.0.stiffness={1.0 + p}",), "simulate"))
+             for p in range(3)]
+    assert all(o.status == 0 for o in found), [o.message for o in found]
+    return found
+
+
+def _angles(records) -> list[bytes]:
+    return [o.snapshot.groups["trajectory"].variables["angle"].values.tobytes() for o in records]
+
+
+def _journal(path: Path, outcomes) -> Journal:
+    journal = Journal(path, "k" * 8)
+    journal.open(fresh=True)
+    for outcome in outcomes:
+        journal.append(outcome)
+    journal.close()
+    return journal
+
+
+def test_a_journal_cut_anywhere_in_its_last_record_keeps_the_whole_ones_and_resumes_after_them(tmp_path, outcomes):
+    whole = _journal(tmp_path / "whole", outcomes)
+    data = whole.path.read_bytes()
+    two = _journal(tmp_path / "two", outcomes[:2]).path.stat().st_size
+    last = len(data) - two
+    assert last > 2 * 24 + 4096  # the cuts below fall in the head, the checked bytes, the arrays and the end
+    for cut in (1, 23, 24, 25, 24 + 4095, last // 2, last - 24, last - 1):
+        path = tmp_path / f"cut{cut}"
+        path.write_bytes(data[: two + cut])
+        journal = Journal(path, "k" * 8)
+        assert [o.point for o in journal.records()] == [0, 1], cut
+        journal.open(fresh=False)  # the torn tail goes, the next record follows the whole ones
+        journal.append(outcomes[2])
+        journal.close()
+        assert path.read_bytes() == data, cut
+        assert _angles(journal.records()) == _angles(outcomes)
+
+
+def test_a_record_with_a_wrong_end_or_checked_bytes_is_dropped_with_all_after_it(tmp_path, outcomes):
+    data = _journal(tmp_path / "j", outcomes).path.read_bytes()
+    header = len(b"FPENDJ1\n") + 8 + 1
+    first = _journal(tmp_path / "one", outcomes[:1]).path.stat().st_size
+    for at, what in ((first - 1, "the head repeated at its end"), (first - 24 - 1, "its last array byte is not checked"),
+                     (header + 24 + 100, "the encoding's header and pickle")):
+        spoiled = bytearray(data)
+        spoiled[at] ^= 0xFF
+        path = tmp_path / f"spoiled{at}"
+        path.write_bytes(bytes(spoiled))
+        points = [o.point for o in Journal(path, "k" * 8).records()]
+        if what.startswith("its last array byte"):
+            assert points == [0, 1, 2], what  # no kill changes written bytes: arrays carry no checksum
+        else:
+            assert points == [], what
+
+
+def test_a_short_write_of_the_journal_raises_and_leaves_a_torn_record_that_is_dropped(tmp_path, outcomes, monkeypatch):
+    journal = Journal(tmp_path / "j", "k" * 8)
+    journal.open(fresh=True)
+    journal.append(outcomes[0])
+    real = os.writev
+
+    def full_disk(fd, buffers):  # what a full disk does: part of the record, no error
+        return real(fd, [bytes(memoryview(buffers[0]))[:10]])
+
+    monkeypatch.setattr(journal_module.os, "writev", full_disk)
+    with pytest.raises(OSError, match="cut short"):
+        journal.append(outcomes[1])
+    monkeypatch.setattr(journal_module.os, "writev", real)
+    assert [o.point for o in journal.records()] == [0]
+
+
+def _small_sweep(tmp_path: Path, outcome) -> SweepFile:
+    sweep = SweepFile.create(tmp_path / "s.h5", CHAIN, [("element.0.stiffness", np.array([1.0, 2.0, 3.0]), "N/m")], {})
+    sweep.create_layout(outcome.snapshot, 0)
+    return sweep
+
+
+def test_the_layout_allocates_without_filling_and_every_done_point_writes_every_block(tmp_path, outcomes):
+    sweep = _small_sweep(tmp_path, outcomes[0])
+    lacking = copy.deepcopy(outcomes[2].snapshot)  # a success whose output lacks a large and a small dataset
+    del lacking.groups["trajectory"].variables["angular_velocity"]
+    del lacking.attrs["dt_used"]
+    sweep.write_point(0, 0, "", outcomes[0].snapshot)
+    sweep.write_point(1, 3, "the solution is not finite", None)
+    sweep.write_point(2, 0, "", lacking)
+    sweep.close()
+    with h5py.File(tmp_path / "s.h5", "r") as f:
+        status = f["sweep/status"]
+        assert status.id.get_create_plist().get_fill_time() != h5py.h5d.FILL_TIME_NEVER  # -1: not done
+        checked = 0
+
+        def check(name: str, ds) -> None:
+            nonlocal checked
+            if not isinstance(ds, h5py.Dataset) or ds.ndim == 0 or ds.shape[0] != 3 or name.startswith("sweep/status"):
+                return
+            if name in ("sweep/message", "sweep/element.0.stiffness") or ds.is_scale:
+                return
+            assert ds.id.get_create_plist().get_fill_time() == h5py.h5d.FILL_TIME_NEVER, name
+            failed = ds[1]
+            if ds.dtype.kind == "f":
+                assert np.isnan(failed).all(), name
+            elif ds.dtype.kind in "iu":
+                assert (np.asarray(failed) == 0).all(), name
+            else:
+                assert (np.asarray(failed, dtype=bytes) == b"").all(), name
+            checked += 1
+
+        f.visititems(check)
+        assert checked > 20
+        assert np.isnan(f["trajectory/angular_velocity"][2]).all() and np.isnan(f["sweep/dt_used"][2])
+        angle = outcomes[2].snapshot.groups["trajectory"].variables["angle"].values
+        assert f["trajectory/angle"][2].tobytes() == angle.tobytes()
+        assert f["sweep/dt_used"][0] == outcomes[0].snapshot.attrs["dt_used"]
+        assert list(f["sweep/status"][()]) == [0, 3, 0]
+
+
+def test_the_config_text_as_run_is_written_on_first_use_and_is_the_toml_of_the_overridden_config(tmp_path):
+    loaded = parse_config_text(CHAIN, "chain.toml", overrides=["element.0.stiffness=7.5", "solve.t_end=0.5"])
+    assert loaded._text is None  # nothing written yet
+    data = tomllib.loads(loaded.text)
+    assert data["element"][0]["stiffness"] == 7.5 and data["solve"]["t_end"] == 0.5
+    assert loaded.text is loaded.text  # made once
+    assert parse_config_text(loaded.text).config == loaded.config
+    plain = parse_config_text(CHAIN, "chain.toml")
+    assert plain.text == CHAIN  # without --set: the text as given
+
+
+def test_a_sweep_points_memory_output_is_the_single_runs_without_the_config_text():
+    run = api.load(CHAIN, ["element.0.stiffness=2.5"])
+    full, point = MemoryOutput(), MemoryOutput(keep_config_text=False)
+    api.simulate(run, full)
+    api.simulate(api.load(CHAIN, ["element.0.stiffness=2.5"]), point)
+    mine, theirs = point.snapshot(), full.snapshot()
+    assert "config" in theirs.attrs and "config" not in mine.attrs
+    volatile = {"config", "created", "solve_seconds"}
+    assert [k for k in theirs.attrs if k != "config"] == list(mine.attrs)
+    assert {k: v for k, v in mine.attrs.items() if k not in volatile} == {
+        k: v for k, v in theirs.attrs.items() if k not in volatile}
+    assert mine.groups.keys() == theirs.groups.keys()
+    for name, group in theirs.groups.items():
+        for vname, var in group.variables.items():
+            assert mine.groups[name].variables[vname].values.tobytes() == var.values.tobytes(), (name, vname)
+
+
+@pytest.mark.parametrize("pool_worker", [True, False], ids=["pool worker", "elsewhere"])
+def test_a_pool_worker_freezes_what_its_first_point_leaves_alive(tmp_path, pool_worker):
+    (tmp_path / "chain.toml").write_text(CHAIN)
+    script = (
+        "import gc, sys\n"
+        "from fpend.sweep import worker\n"
+        f"worker._freeze_after_first = {pool_worker}\n"
+        "task = worker.PointTask(0, open('chain.toml').read(), 'chain.toml', (), 'simulate')\n"
+        "assert worker.run_point(task).status == 0\n"
+        "first = gc.get_freeze_count()\n"
+        "worker.run_point(worker.PointTask(1, task.config_text, 'chain.toml', (), 'simulate'))\n"
+        "print(first, gc.get_freeze_count())\n"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True, env=env, check=False,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    first, later = map(int, proc.stdout.split())
+    if pool_worker:
+        assert first > 10000 and later == first  # once, after the first point only
+    else:
+        assert first == 0 and later == 0
