@@ -58,7 +58,8 @@ def encode(obj: Any) -> tuple[list[Any], int]:
 
 
 def crc_of(pieces: list[Any]) -> int:
-    """CRC-32 of the body made of ``pieces`` (what the journal checks a record with)."""
+    """CRC-32 of the body made of ``pieces`` (a journal record of the earlier kind ``PNT2`` is
+    checked with it; :mod:`.journal`)."""
     crc = 0
     for piece in pieces:
         crc = zlib.crc32(piece, crc)
