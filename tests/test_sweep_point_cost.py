@@ -195,3 +195,25 @@ def test_a_pool_worker_freezes_what_its_first_point_leaves_alive(tmp_path, pool_
         assert first > 10000 and later == first  # once, after the first point only
     else:
         assert first == 0 and later == 0
+
+
+@pytest.mark.parametrize("override, message", [
+    ("element.0.stiffness=3.5", None),  # a scalar: the data is not walked again, and nothing is wrong
+    ("system.pendula=" + "9" * 40, "integer with more than 30 digits"),
+    ("element.0.arm=" + "[" * 17 + "1" + "]" * 17, "nested more than 16 levels"),
+    ("a.b.c.d.e.f.g.h.i.j.k.l.m.n.o.p.q=1", "nested more than 16 levels"),
+])
+def test_a_template_load_checks_the_limits_of_its_overrides_as_a_fresh_parse_does(override, message):
+    from fpend.config.loading import parse_config_template
+    from fpend.errors import ConfigError
+
+    def outcome(load):
+        try:
+            return load().config.element[0].stiffness
+        except ConfigError as err:
+            return str(err)
+
+    template = parse_config_template(CHAIN, "chain.toml")
+    mine = outcome(lambda: template.load((override,)))
+    assert mine == outcome(lambda: parse_config_text(CHAIN, "chain.toml", overrides=[override]))
+    assert (message is None) == isinstance(mine, float) and (message is None or message in mine), mine

@@ -143,8 +143,8 @@ def _validate(data: dict[str, Any], text: str, source: str, overrides: Sequence[
         for override in parsed:
             _apply_override(data, override, source)
     paths = tuple(o.path for o in parsed)
-    if parsed:
-        _check_nesting(data, source, text, paths)
+    if not all(_within_limits(o.value, len(o.path)) for o in parsed):
+        _check_nesting(data, source, text, paths)  # the whole data again: the same error as ever
     try:
         # the tables present, each by its own validator (built on first use); any error, or a
         # shape that path does not take, goes through the whole schema, which reports every error
@@ -237,6 +237,16 @@ def _check_nesting(data: Any, source: str, text: str, overrides: Sequence[tuple[
             stack.extend((v, path + (i,)) for i, v in enumerate(node))
         elif isinstance(node, int) and not isinstance(node, bool) and node.bit_length() > 3.33 * MAX_INT_DIGITS:
             raise _located_error(path, f"integer with more than {MAX_INT_DIGITS} digits", source, text, overrides)
+
+
+def _within_limits(value: Any, depth: int) -> bool:
+    """A ``--set`` value that cannot break the limits :func:`_check_nesting` enforces, set at
+    ``depth`` into data that met them (every caller of :func:`_validate` checked its data): a
+    scalar (no table, no list) no deeper than MAX_NESTING and no over-long integer. Then the
+    overridden data need not be walked again (a sweep point's overrides are such values)."""
+    if isinstance(value, (dict, list)) or depth > MAX_NESTING:
+        return False
+    return not (isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 3.33 * MAX_INT_DIGITS)
 
 
 def load_config(path: str | os.PathLike[str], overrides: Sequence[str] = ()) -> LoadedConfig:
