@@ -217,3 +217,86 @@ def test_a_template_load_checks_the_limits_of_its_overrides_as_a_fresh_parse_doe
     mine = outcome(lambda: template.load((override,)))
     assert mine == outcome(lambda: parse_config_text(CHAIN, "chain.toml", overrides=[override]))
     assert (message is None) == isinstance(mine, float) and (message is None or message in mine), mine
+
+
+def test_a_time_series_written_into_the_sweep_file_survives_the_process_killed_right_after(tmp_path):
+    # what lets the journal leave a point's time series out once they are in the file: a block of
+    # at least _IN_FILE_BYTES reaches the operating system in the write itself (no copy kept by HDF5)
+    script = (
+        "import os, numpy as np\n"
+        "from fpend.hdf5 import GroupSnapshot, Snapshot, SweepFile, Variable\n"
+        "angle = np.random.default_rng(5).standard_normal((4000, 20))\n"
+        "snap = Snapshot({}, {'trajectory': GroupSnapshot(coords={'time': Variable(('time',), np.arange(4000.0))},"
+        " variables={'angle': Variable(('time', 'pendulum'), angle)})})\n"
+        "f = SweepFile.create('s.h5', '', [('k', np.array([1.0, 2.0]), '1')], {})\n"
+        "f.create_layout(snap, 0)\n"
+        "assert f.write_time_series(1, snap) == (('trajectory', 'angle'),)\n"
+        "np.save('angle.npy', angle)\n"
+        "os._exit(0)  # no flush, no close: as a killed process\n"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, capture_output=True, text=True, env=env,
+                          check=False, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    with h5py.File(tmp_path / "s.h5", "r") as f:
+        assert f["trajectory/angle"][1].tobytes() == np.load(tmp_path / "angle.npy").tobytes()
+        assert list(f["sweep/status"][()]) == [-1, -1]  # written, yet not done
+
+
+# points whose time series are 256 KiB each (16385 rows of 2 pendula): their records leave them
+# out once they are in the file
+SERIES = CHAIN.replace("t_end = 0.25", "t_end = 16.384").replace("dt = 0.01", "dt = 1e-3").replace(
+    "output_dt = 0.05", "output_dt = 1e-3")
+SERIES_GRID = ["--grid", "element.0.stiffness=1:4:6"]
+
+
+def _killed_sweep(folder: Path) -> list:
+    """A sweep of SERIES killed (SIGKILL) once its journal holds 4 whole records; its records."""
+    import signal
+    import time
+
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    proc = subprocess.Popen([sys.executable, "-m", "fpend", "sweep", "series.toml", *SERIES_GRID, "--workers", "1",
+                             "-o", "s.h5"], cwd=folder, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            env=env, start_new_session=True)
+    journal = Journal(folder / "s.h5.journal", "")
+    deadline = time.monotonic() + 180
+    try:
+        while time.monotonic() < deadline and proc.poll() is None:
+            key = (folder / "s.h5.journal").read_bytes().split(b"\n", 2)[1] if (folder / "s.h5.journal").exists() else b""
+            journal.key = key
+            if key and sum(1 for _ in journal._scan()) - 1 >= 4:
+                break
+            time.sleep(0.02)
+        assert proc.poll() is None, proc.communicate()
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    return list(journal.records())
+
+
+@pytest.mark.parametrize("file_kept", [True, False], ids=["file kept", "file lost"])
+def test_a_killed_sweep_whose_records_name_time_series_in_the_file_resumes_to_the_same_bits(tmp_path, file_kept):
+    import json
+
+    from test_sweep import assert_same_bits, datasets, fpend_cmd
+
+    (tmp_path / "series.toml").write_text(SERIES)
+    reference = fpend_cmd("sweep", "series.toml", *SERIES_GRID, "--workers", "1", "-o", "ref.h5", cwd=tmp_path)
+    assert reference.returncode == 0, reference.stderr
+    records = _killed_sweep(tmp_path)
+    assert any(r.in_file == (("trajectory", "angle"), ("trajectory", "angular_velocity")) for r in records)
+    assert all("angle" not in r.snapshot.groups["trajectory"].variables for r in records if r.in_file)
+    if not file_kept:
+        (tmp_path / "s.h5").unlink()
+    resumed = fpend_cmd("sweep", "series.toml", *SERIES_GRID, "--workers", "1", "--resume", "--json", "-o", "s.h5",
+                        cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr
+    summary = json.loads(resumed.stdout)
+    assert summary["already_done"] + summary["replayed"] + summary["ran"] == summary["points"]
+    if not file_kept:  # records naming time series in the lost file are not replayed: those points run again
+        assert summary["replayed"] == sum(1 for r in records if not r.in_file)
+    assert_same_bits(datasets(tmp_path / "ref.h5"), datasets(tmp_path / "s.h5"))

@@ -45,6 +45,9 @@ from .values import SWEEP, _attr_value, _data_array, _decode, _set_attrs
 
 _STATUS_UNDONE = -1
 _SMALL_BLOCK_BYTES = 4096  # a point's block of at most this size waits for the next flush, batched
+# a point's block of at least this size is written by one raw write that HDF5 hands to the
+# operating system at once (its sieve buffer, which could keep a copy, holds 64 KiB)
+_IN_FILE_BYTES = 256 << 10
 _BATCH_POINTS = 256  # points whose small blocks may wait
 _MESSAGE_BYTES = 240
 _TEXT_BYTES = 64
@@ -123,6 +126,7 @@ class SweepFile:
         # open datasets of the layout, each with its writer of one point's block: a point's
         # writes then cost one raw write per dataset, no lookup, no selection built anew
         self._open: dict[tuple[str, str], _PointBlock] = {}
+        self._large: list[tuple[tuple[str, str], _PointBlock]] = []  # data blocks of at least _IN_FILE_BYTES
         # points written but for their small blocks, message and status: (index, {block: value}, message, status)
         self._waiting: list[tuple[tuple[int, ...], dict, str, int]] = []
         self._has_layout = "layout_point" in group.attrs  # asked at every point: kept, not read from the file
@@ -210,6 +214,11 @@ class SweepFile:
     def has_layout(self) -> bool:
         return self._has_layout
 
+    @property
+    def has_time_series(self) -> bool:
+        """The layout holds blocks that :meth:`write_time_series` writes."""
+        return bool(self._large)
+
     # -- layout
 
     def _read_layout(self) -> None:
@@ -226,6 +235,8 @@ class SweepFile:
                     entries[key] = (str(_decode(ds.attrs.get("fpend_source", key))),
                                     str(_decode(ds.attrs.get("fpend_kind", "data"))))
                     self._open[(gname, key)] = _PointBlock(ds, len(self.shape))
+                    if entries[key][1] == "data" and self._open[(gname, key)].nbytes >= _IN_FILE_BYTES:
+                        self._large.append(((gname, key), self._open[(gname, key)]))
             self._layout[gname] = entries
         sweep = self.h5[SWEEP]
         self._status, self._message = _PointBlock(sweep["status"], len(self.shape)), _PointBlock(sweep["message"], len(self.shape))
@@ -279,6 +290,7 @@ class SweepFile:
         self._layout.clear()
         self._own_coords.clear()
         self._open.clear()
+        self._large.clear()
         self._read_layout()
 
     def _per_point_dataset(self, group: h5py.Group, name: str, attr: str, kind: tuple, scales: dict,
@@ -309,16 +321,35 @@ class SweepFile:
                     return f"its /{gname}/{vname} has shape {var.values.shape}, unlike the sweep's"
         return None
 
-    def write_point(self, point: int, status: int, message: str, snapshot: Snapshot | None) -> None:
+    def write_time_series(self, point: int, snapshot: Snapshot) -> tuple[tuple[str, str], ...]:
+        """Write a successful point's blocks of at least ``_IN_FILE_BYTES`` (its time series) now,
+        each in one raw write that reaches the operating system before this returns, so that a
+        process killed afterwards leaves them in the file; returns their (group, dataset), for
+        :meth:`write_point`'s ``written``. The point is not done until its status is written."""
+        index = tuple(int(i) for i in np.unravel_index(point, self.shape))
+        written = []
+        for key, block in self._large:
+            group = snapshot.groups.get(key[0])
+            var = None if group is None else group.variables.get(key[1])
+            if var is not None:
+                block.write(index, var.values)
+                written.append(key)
+        return tuple(written)
+
+    def write_point(self, point: int, status: int, message: str, snapshot: Snapshot | None,
+                    written: tuple[tuple[str, str], ...] = ()) -> None:
         """Write one point's large datasets; its small ones, then its message and status, go with
         the next :meth:`flush` (see the notes above). Every dataset of the layout gets the point's
-        block: its value, or the fill value where the point has none (a failure: all of them)."""
+        block: its value, or the fill value where the point has none (a failure: all of them),
+        except those ``written`` already (:meth:`write_time_series`)."""
         index = tuple(int(i) for i in np.unravel_index(point, self.shape))
         small: dict[_PointBlock, Any] = {}
         success = snapshot is not None and status == 0
         for gname, entries in self._layout.items():
             group = snapshot.groups.get(gname) if success else None
             for vname, (source, kind) in entries.items():
+                if written and (gname, vname) in written:
+                    continue
                 if not success:
                     value = None
                 elif kind == "root_attr":

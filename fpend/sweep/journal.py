@@ -1,7 +1,13 @@
 """The journal: an append-only sidecar ``OUT.h5.journal`` of finished points.
 
-Each finished point is appended here *before* it is written into the HDF5 file, as one record
-(magic, point, length, check, payload), in one system call. ``--resume`` replays the records the
+Each finished point is appended here *before* it is done in the HDF5 file (before its status
+is written there), as one record (magic, point, length, check, payload), in one system call.
+Once the file has its layout, a successful point's time series (its blocks of 256 KiB or more,
+some 1 MB a point) are written into the file first, each in one raw write that reaches the
+operating system at once (:meth:`fpend.hdf5.SweepFile.write_time_series`), and its record holds
+the rest of the outcome and names them (``PointOutcome.in_file``): a point's megabytes are written
+once, not twice. ``--resume`` replays such a record into the same file only; should the file be
+gone or unreadable, those points run again. ``--resume`` replays the records the
 HDF5 file lacks, and rebuilds the HDF5 file from the journal should it be unreadable. The journal
 is removed when the sweep completes. The payload is the plain outcome (arrays, strings, numbers)
 that this same program wrote, encoded as the worker sent it (:func:`.transfer.encode`: pickle

@@ -269,8 +269,16 @@ class _Collector:
     def _add(self, outcome: PointOutcome, journalled: bool, packed: PackedOutcome | None, slots) -> None:
         if self.done[outcome.point]:
             return
+        in_file = outcome.in_file
         if not journalled:
-            if packed is not None:
+            if (self.file.has_layout and self.file.has_time_series and outcome.status == 0
+                    and self.file.mismatch(outcome.snapshot) is None):
+                # its time series go into the file first, and the journal keeps the rest: the
+                # megabytes are written once (fpend/sweep/journal.py)
+                in_file = self.file.write_time_series(outcome.point, outcome.snapshot)
+            if in_file:
+                self.journal.append(_without(outcome, in_file))
+            elif packed is not None:
                 self.journal.append(outcome, packed.body(slots), packed.crc)
             else:
                 self.journal.append(outcome)
@@ -280,7 +288,7 @@ class _Collector:
             self.done[outcome.point] = True
             self._try_layout()
             return
-        self._write(outcome)
+        self._write(outcome, in_file)
 
     def _try_layout(self) -> None:
         while self.scan < self.done.size and self.done[self.scan]:
@@ -299,13 +307,14 @@ class _Collector:
         for point in [p for p, o in self.held.items() if o.status != 0]:
             self._write(self.held.pop(point))
 
-    def _write(self, outcome: PointOutcome) -> None:
+    def _write(self, outcome: PointOutcome, in_file: tuple[tuple[str, str], ...] = ()) -> None:
+        """Write one outcome (``in_file``: its datasets already in the file, checked against the layout)."""
         status, message, snapshot = outcome.status, outcome.message, outcome.snapshot
-        if status == 0:
+        if status == 0 and not in_file:
             reason = self.file.mismatch(snapshot)
             if reason is not None:
                 status, message, snapshot = 2, f"sweep point {outcome.point + 1} ({self.grid.describe(outcome.point)}): {reason}", None
-        self.file.write_point(outcome.point, status, message, snapshot)
+        self.file.write_point(outcome.point, status, message, snapshot, in_file)
         self.done[outcome.point] = True
         if status != 0:
             self.failures[status] = self.failures.get(status, 0) + 1
@@ -379,8 +388,8 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
     key = fingerprint(text, *request.overrides, command, str(int(reduce)),
                       *(f"{d.key}={','.join(d.literals)}" for d in grid.dims))
     journal = Journal(journal_path(path), key)
-    sweep_file, replay = _open_output(path, request.resume, base.text, grid, command, reduce, key, journal,
-                                      request.overrides)
+    sweep_file, replay, kept = _open_output(path, request.resume, base.text, grid, command, reduce, key, journal,
+                                            request.overrides)
     signals = _Signals()
     try:
         with signals:
@@ -388,6 +397,8 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
             already = int(collector.done.sum())
             replayed = 0
             for outcome in replay:  # lazily: one journalled point in memory at a time
+                if outcome.in_file and not kept:  # its time series were in the file that is gone: run it again
+                    continue
                 replayed += int(not collector.done[outcome.point])
                 collector.add(outcome, journalled=True)
             collector.flush()
@@ -440,6 +451,16 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
                         collector.warnings, collector.warned_points, collector.warnings_dropped)
 
 
+def _without(outcome: PointOutcome, in_file: tuple[tuple[str, str], ...]) -> PointOutcome:
+    """``outcome`` without the datasets ``in_file`` (written into the sweep file already), which it names."""
+    snapshot = outcome.snapshot
+    groups = dict(snapshot.groups)
+    for gname in {g for g, _ in in_file}:
+        left = {k: v for k, v in groups[gname].variables.items() if (gname, k) not in in_file}
+        groups[gname] = replace(groups[gname], variables=left)
+    return replace(outcome, snapshot=replace(snapshot, groups=groups), in_file=in_file)
+
+
 def _failures(status: np.ndarray) -> dict[int, int]:
     values, counts = np.unique(status[status > 0], return_counts=True)
     return {int(v): int(c) for v, c in zip(values, counts)}
@@ -447,7 +468,8 @@ def _failures(status: np.ndarray) -> dict[int, int]:
 
 def _open_output(path: Path, resume: bool, config_text: str, grid: spec.Grid, command: str, reduce: bool,
                  key: str, journal: Journal, overrides: Sequence[str]):
-    """The sweep file to write (fresh, or the one to resume) and the journalled outcomes to replay."""
+    """The sweep file to write (fresh, or the one to resume), the journalled outcomes to replay,
+    and whether the file is the one those outcomes were written into (not made afresh)."""
     from fpend.hdf5 import SweepFile
 
     def fresh():
@@ -457,24 +479,24 @@ def _open_output(path: Path, resume: bool, config_text: str, grid: spec.Grid, co
 
     if not resume:
         journal.path.unlink(missing_ok=True)
-        return fresh(), []
+        return fresh(), [], False
     records = journal.records()
     if not path.exists():
-        return fresh(), records
+        return fresh(), records, False
     try:
         sweep_file = SweepFile.open(path)
         stored = str(sweep_file.root_attrs.get("sweep_fingerprint", ""))
     except UsageError:
         if not journal.path.exists():
             raise
-        return fresh(), records  # unreadable: rebuilt from the journal
+        return fresh(), records, False  # unreadable: rebuilt from the journal
     if stored == key and not sweep_file.has_layout:
         # no point had succeeded (or the layout was being written when the process was killed):
         # everything the file may hold is in the journal too
         sweep_file.close()
-        return fresh(), records
+        return fresh(), records, False
     if stored != key:
         sweep_file.close()
         raise UsageError(f"--resume: {path} holds a different sweep (config, --set, dims, command or --reduce"
                          " differ); run without --resume to start afresh")
-    return sweep_file, records
+    return sweep_file, records, True

@@ -45,6 +45,9 @@ class PointOutcome:
     warnings: tuple[str, ...] = ()  # the run's warnings (Summary.warnings): the result may be inaccurate
     cpu_seconds: float = 0.0  # CPU time of the point inside the worker (beside its wall time: a loaded machine)
     cpu_start: float = 0.0  # the worker's CPU clock (time.process_time) when the point started
+    # (group, dataset) of the snapshot's time series written into the sweep file before this outcome
+    # was journalled, and left out of its snapshot (fpend/sweep/journal.py); () everywhere else
+    in_file: tuple[tuple[str, str], ...] = ()
 
 
 _points_run = 0
