@@ -277,7 +277,7 @@ class _Collector:
                 # megabytes are written once (fpend/sweep/journal.py)
                 in_file = self.file.write_time_series(outcome.point, outcome.snapshot)
             if in_file:
-                self.journal.append(_without(outcome, in_file))
+                self.journal.append(outcome.without(in_file))
             elif packed is not None:
                 self.journal.append(outcome, packed.body(slots), packed.crc)
             else:
@@ -449,16 +449,6 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
     return SweepSummary(str(path), command, grid.size, already, ran, failures, time.perf_counter() - start,
                         executor.name, executor.workers, [d.key for d in grid.dims], replayed, collector.timing,
                         collector.warnings, collector.warned_points, collector.warnings_dropped)
-
-
-def _without(outcome: PointOutcome, in_file: tuple[tuple[str, str], ...]) -> PointOutcome:
-    """``outcome`` without the datasets ``in_file`` (written into the sweep file already), which it names."""
-    snapshot = outcome.snapshot
-    groups = dict(snapshot.groups)
-    for gname in {g for g, _ in in_file}:
-        left = {k: v for k, v in groups[gname].variables.items() if (gname, k) not in in_file}
-        groups[gname] = replace(groups[gname], variables=left)
-    return replace(outcome, snapshot=replace(snapshot, groups=groups), in_file=in_file)
 
 
 def _failures(status: np.ndarray) -> dict[int, int]:

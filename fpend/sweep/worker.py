@@ -49,6 +49,17 @@ class PointOutcome:
     # was journalled, and left out of its snapshot (fpend/sweep/journal.py); () everywhere else
     in_file: tuple[tuple[str, str], ...] = ()
 
+    def without(self, in_file: tuple[tuple[str, str], ...]) -> PointOutcome:
+        """This outcome without the datasets ``in_file`` (written into the sweep file already),
+        which it then names (what the journal keeps of it)."""
+        from dataclasses import replace
+
+        groups = dict(self.snapshot.groups)
+        for gname in {g for g, _ in in_file}:
+            left = {k: v for k, v in groups[gname].variables.items() if (gname, k) not in in_file}
+            groups[gname] = replace(groups[gname], variables=left)
+        return replace(self, snapshot=replace(self.snapshot, groups=groups), in_file=in_file)
+
 
 _points_run = 0
 _templates: dict = {}  # (config text, source) -> fpend.config.loading.ConfigTemplate: the last one parsed
