@@ -288,8 +288,13 @@ def test_a_killed_sweep_whose_records_name_time_series_in_the_file_resumes_to_th
     reference = fpend_cmd("sweep", "series.toml", *SERIES_GRID, "--workers", "1", "-o", "ref.h5", cwd=tmp_path)
     assert reference.returncode == 0, reference.stderr
     records = _killed_sweep(tmp_path)
-    assert any(r.in_file == (("trajectory", "angle"), ("trajectory", "angular_velocity")) for r in records)
-    assert all("angle" not in r.snapshot.groups["trajectory"].variables for r in records if r.in_file)
+    series = (("trajectory", "angle"), ("trajectory", "angular_velocity"))
+    assert records[0].in_file == () and all(r.in_file == series for r in records[1:])  # the layout's point: all of it
+    for record in records[1:]:  # the time series left out of the record: zeros when read back
+        assert not record.snapshot.groups["trajectory"].variables["angle"].values.any()
+    size = (tmp_path / "s.h5.journal").stat().st_size
+    # one point's series, then per record its time coordinate (16385 values) and some small datasets
+    assert size < 2 * 16385 * 2 * 8 + len(records) * (16385 * 8 + 64 * 1024), size
     if not file_kept:
         (tmp_path / "s.h5").unlink()
     resumed = fpend_cmd("sweep", "series.toml", *SERIES_GRID, "--workers", "1", "--resume", "--json", "-o", "s.h5",
@@ -300,3 +305,23 @@ def test_a_killed_sweep_whose_records_name_time_series_in_the_file_resumes_to_th
     if not file_kept:  # records naming time series in the lost file are not replayed: those points run again
         assert summary["replayed"] == sum(1 for r in records if not r.in_file)
     assert_same_bits(datasets(tmp_path / "ref.h5"), datasets(tmp_path / "s.h5"))
+
+
+def test_leaving_buffers_out_of_a_body_keeps_the_rest_bit_for_bit(outcomes):
+    from fpend.sweep import transfer
+
+    body = b"".join(transfer.encode(outcomes[0])[0])
+    whole = transfer.decode(body)
+    angle = whole.snapshot.groups["trajectory"].variables["angle"].values
+    pieces = transfer.leave_out(body, [angle])
+    shorter = b"".join(bytes(memoryview(p)) for p in pieces)
+    assert len(shorter) == len(body) - angle.nbytes - (-angle.nbytes % 8)
+    back = transfer.decode(shorter)
+    for gname, group in whole.snapshot.groups.items():
+        for vname, var in group.variables.items():
+            mine = back.snapshot.groups[gname].variables[vname].values
+            assert mine.dtype == var.values.dtype and mine.shape == var.values.shape, vname
+            expected = np.zeros_like(var.values) if (gname, vname) == ("trajectory", "angle") else var.values
+            assert mine.tobytes() == expected.tobytes(), vname
+    assert back.snapshot.attrs == whole.snapshot.attrs
+    assert transfer.leave_out(body, [angle.copy()]) is None  # not one of the body's buffers

@@ -4,10 +4,11 @@ Each finished point is appended here *before* it is done in the HDF5 file (befor
 is written there), as one record (magic, point, length, check, payload), in one system call.
 Once the file has its layout, a successful point's time series (its blocks of 256 KiB or more,
 some 1 MB a point) are written into the file first, each in one raw write that reaches the
-operating system at once (:meth:`fpend.hdf5.SweepFile.write_time_series`), and its record holds
-the rest of the outcome and names them (``PointOutcome.in_file``): a point's megabytes are written
-once, not twice. ``--resume`` replays such a record into the same file only; should the file be
-gone or unreadable, those points run again. ``--resume`` replays the records the
+operating system at once (:meth:`fpend.hdf5.SweepFile.write_time_series`), and its record
+(``PNT4``) is the worker's body with their buffers left out (:func:`.transfer.leave_out`) after
+the names of those datasets (``PointOutcome.in_file``): a point's megabytes are written once, not
+twice, and nothing is encoded again. ``--resume`` replays such a record into the same file only;
+should the file be gone or unreadable, those points run again. ``--resume`` replays the records the
 HDF5 file lacks, and rebuilds the HDF5 file from the journal should it be unreadable. The journal
 is removed when the sweep completes. The payload is the plain outcome (arrays, strings, numbers)
 that this same program wrote, encoded as the worker sent it (:func:`.transfer.encode`: pickle
@@ -42,15 +43,24 @@ import zlib
 from collections.abc import Iterator
 from pathlib import Path
 
-from .transfer import decode, encode
+from .transfer import decode, encode, leave_out  # noqa: F401  (leave_out: what PNT4 bodies are made with)
 from .worker import PointOutcome
 
 _MAGIC = b"FPENDJ1\n"
 _RECORD = struct.Struct("<4sQQI")
 _RECORD_MAGIC = b"PNT3"  # the body as .transfer.encode lays it out, then the record's head again
+_IN_FILE_MAGIC = b"PNT4"  # u32 n, n bytes of names "group/dataset" (one a line), a body without their buffers, the head
 _CRC_MAGIC = b"PNT2"  # the same body with a CRC-32 of all of it (journals of earlier versions)
 _PICKLE_MAGIC = b"PNT1"  # the body a plain pickle (journals of earlier versions)
 _CHECKED_BYTES = 4096  # of a PNT3 body, the CRC-32 covers this many first bytes
+
+
+def _starts(pieces: list[memoryview]) -> Iterator[tuple[memoryview, int]]:
+    """Each piece with its offset in the record's payload."""
+    offset = 0
+    for piece in pieces:
+        yield piece, offset
+        offset += piece.nbytes
 
 
 def journal_path(output: Path) -> Path:
@@ -91,11 +101,11 @@ class Journal:
                 if len(head) < _RECORD.size:
                     return
                 magic, _, length, crc = _RECORD.unpack(head)
-                known = magic in (_RECORD_MAGIC, _CRC_MAGIC, _PICKLE_MAGIC)
+                known = magic in (_RECORD_MAGIC, _IN_FILE_MAGIC, _CRC_MAGIC, _PICKLE_MAGIC)
                 payload = f.read(length) if known else b""
                 if not known or len(payload) != length:
                     return
-                if magic == _RECORD_MAGIC:
+                if magic in (_RECORD_MAGIC, _IN_FILE_MAGIC):
                     body = memoryview(payload)[: length - _RECORD.size]
                     if (length < _RECORD.size or payload[length - _RECORD.size :] != head
                             or zlib.crc32(body[:_CHECKED_BYTES]) != crc):
@@ -110,10 +120,19 @@ class Journal:
     def records(self) -> Iterator[PointOutcome]:
         """The intact records of this sweep's journal, one at a time (none if absent or foreign)."""
         for _, magic, body in self._scan():
-            if body:
-                outcome = pickle.loads(body) if magic == _PICKLE_MAGIC else decode(body)
-                if isinstance(outcome, PointOutcome):
-                    yield outcome
+            if not body:
+                continue
+            in_file: tuple[tuple[str, str], ...] = ()
+            if magic == _IN_FILE_MAGIC:
+                size = struct.unpack_from("<I", body)[0]
+                names = bytes(body[4 : 4 + size]).decode("utf-8").splitlines()
+                in_file = tuple(tuple(name.split("/", 1)) for name in names)
+                body = body[4 + size + (-(4 + size) % 8) :]
+            outcome = pickle.loads(body) if magic == _PICKLE_MAGIC else decode(body)
+            if isinstance(outcome, PointOutcome):
+                if in_file:
+                    outcome.in_file = in_file
+                yield outcome
 
     def open(self, fresh: bool) -> None:
         """Open for appending; a journal kept (``fresh=False``) loses its torn tail first, and one
@@ -132,17 +151,27 @@ class Journal:
         if fresh:
             os.write(self._fd, header)
 
-    def append(self, outcome: PointOutcome, payload: bytes | memoryview | None = None, crc: int | None = None) -> None:
+    def append(self, outcome: PointOutcome, payload: bytes | memoryview | list | None = None, crc: int | None = None,
+               in_file: tuple[tuple[str, str], ...] = ()) -> None:
         """One record; ``payload``: the outcome already encoded (by the worker, :func:`.transfer.encode`),
-        written as it is. ``crc``, when given, is the CRC-32 of the whole body, computed elsewhere:
-        the record is then of the earlier kind ``PNT2``, checked by it."""
-        body = memoryview(payload if payload is not None else b"".join(encode(outcome)[0])).cast("B")
+        written as it is, or as pieces; ``in_file``: the datasets whose buffers the payload left out
+        (:func:`.transfer.leave_out`: they are in the sweep file). ``crc``, when given, is the
+        CRC-32 of the whole body, computed elsewhere: the record is then of the earlier kind
+        ``PNT2``, checked by it."""
+        pieces = payload if isinstance(payload, list) else [payload if payload is not None else b"".join(encode(outcome)[0])]
+        pieces = [memoryview(piece).cast("B") for piece in pieces]
         if crc is not None:
-            record = [_RECORD.pack(_CRC_MAGIC, outcome.point, body.nbytes, crc), body]
+            record = [_RECORD.pack(_CRC_MAGIC, outcome.point, sum(p.nbytes for p in pieces), crc), *pieces]
         else:
-            head = _RECORD.pack(_RECORD_MAGIC, outcome.point, body.nbytes + _RECORD.size,
-                                zlib.crc32(body[:_CHECKED_BYTES]))
-            record = [head, body, head]
+            magic = _RECORD_MAGIC
+            if in_file:
+                names = "\n".join(f"{g}/{v}" for g, v in in_file).encode("utf-8")
+                lead = struct.pack("<I", len(names)) + names
+                pieces = [memoryview(lead + bytes(-len(lead) % 8)), *pieces]  # the body stays aligned to 8
+                magic = _IN_FILE_MAGIC
+            check = zlib.crc32(b"".join(bytes(p[: _CHECKED_BYTES - i]) for p, i in _starts(pieces) if i < _CHECKED_BYTES))
+            head = _RECORD.pack(magic, outcome.point, sum(p.nbytes for p in pieces) + _RECORD.size, check)
+            record = [head, *pieces, head]
         assert self._fd is not None
         # one system call (no copy of the body to join it to its head): the kernel keeps the
         # record even if this process is killed right after

@@ -28,6 +28,7 @@ from . import spec
 from .commands import POINT_COMMANDS
 from .executors import batched, points_per_task
 from .journal import Journal, fingerprint, journal_path
+from .transfer import leave_out
 from .worker import CheckTask, PackedOutcome, PointOutcome, PointTask, check_points, run_points_packed
 
 DEFAULT_MAX_OUTPUT = 4 << 30  # bytes: a sweep estimated larger is refused unless --max-output says more
@@ -271,15 +272,19 @@ class _Collector:
             return
         in_file = outcome.in_file
         if not journalled:
-            if (self.file.has_layout and self.file.has_time_series and outcome.status == 0
+            body = packed.body(slots) if packed is not None else None
+            left_out = None
+            if (body is not None and self.file.has_layout and self.file.has_time_series and outcome.status == 0
                     and self.file.mismatch(outcome.snapshot) is None):
-                # its time series go into the file first, and the journal keeps the rest: the
-                # megabytes are written once (fpend/sweep/journal.py)
+                # its time series go into the file first, and the journal keeps the rest of the
+                # worker's bytes: the megabytes are written once (fpend/sweep/journal.py)
                 in_file = self.file.write_time_series(outcome.point, outcome.snapshot)
-            if in_file:
-                self.journal.append(outcome.without(in_file))
-            elif packed is not None:
-                self.journal.append(outcome, packed.body(slots), packed.crc)
+                groups = outcome.snapshot.groups
+                left_out = leave_out(body, [groups[g].variables[v].values for g, v in in_file]) if in_file else None
+            if left_out is not None:
+                self.journal.append(outcome, left_out, in_file=in_file)
+            elif body is not None:  # (written already or not: the whole body, replayed as it is)
+                self.journal.append(outcome, body, packed.crc)
             else:
                 self.journal.append(outcome)
         if not self.file.has_layout:

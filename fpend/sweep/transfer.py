@@ -66,21 +66,74 @@ def crc_of(pieces: list[Any]) -> int:
     return crc
 
 
-def decode(body: bytes | memoryview) -> Any:
-    """The object of a record body (:func:`encode`); its arrays are views into ``body``."""
-    view = memoryview(body)
+_LEFT_OUT = 1 << 63  # a buffer's length with this bit: the buffer is left out of the body (:func:`leave_out`)
+
+
+def _spans(view: memoryview) -> tuple[memoryview, list[tuple[int, int, bool]]]:
+    """The meta pickle of a body and (offset, length, left out) of each of its buffers."""
     meta_length, count = _HEAD.unpack_from(view, 0)
     lengths = struct.unpack_from(f"<{count}Q", view, _HEAD.size)
     pos = _HEAD.size + 8 * count
     meta = view[pos : pos + meta_length]
     pos += meta_length
     pos += _padding(pos)
-    buffers = []
+    spans = []
     for length in lengths:
-        buffers.append(view[pos : pos + length])
+        if length & _LEFT_OUT:
+            spans.append((pos, length & ~_LEFT_OUT, True))
+            continue
+        spans.append((pos, length, False))
         pos += length
         pos += _padding(pos)
+    return meta, spans
+
+
+def decode(body: bytes | memoryview) -> Any:
+    """The object of a record body (:func:`encode`); its arrays are views into ``body`` (those
+    left out of it, :func:`leave_out`, are zeros of their size)."""
+    view = memoryview(body)
+    meta, spans = _spans(view)
+    buffers = [bytearray(length) if left_out else view[pos : pos + length] for pos, length, left_out in spans]
     return pickle.loads(meta, buffers=buffers)
+
+
+def leave_out(body: bytes | memoryview, arrays: list[Any]) -> list[Any] | None:
+    """The pieces of ``body`` without the buffers of ``arrays`` (arrays :func:`decode` gave as
+    views into it), each marked as left out: its length stays in the header, with the bit
+    ``_LEFT_OUT``, and :func:`decode` gives zeros in its place. None when an array is not one of
+    the body's buffers."""
+    view = memoryview(body).cast("B")
+    meta, spans = _spans(view)
+    start = _address(view)
+    offsets = {pos: index for index, (pos, _, left_out) in enumerate(spans) if not left_out}
+    drop = set()
+    for array in arrays:
+        index = offsets.get(array.ctypes.data - start) if array.nbytes else None
+        if index is None or spans[index][1] != array.nbytes:
+            return None
+        drop.add(index)
+    lengths = [length | _LEFT_OUT if left_out or index in drop else length
+               for index, (_, length, left_out) in enumerate(spans)]
+    head = _HEAD.pack(len(meta), len(spans)) + struct.pack(f"<{len(spans)}Q", *lengths)
+    pieces: list[Any] = [head, meta]
+    length = len(head) + len(meta)
+    for index, (pos, size, left_out) in enumerate([(None, 0, False), *spans]):
+        if index and (left_out or index - 1 in drop):
+            continue
+        if index:
+            pieces.append(view[pos : pos + size])
+            length += size
+        pad = _padding(length)
+        if pad:
+            pieces.append(bytes(pad))
+            length += pad
+    return pieces
+
+
+def _address(view: memoryview) -> int:
+    import numpy as np
+
+    return np.frombuffer(view, dtype=np.uint8).ctypes.data if view.nbytes else 0
 
 
 class SharedSlots:

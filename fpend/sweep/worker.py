@@ -46,19 +46,8 @@ class PointOutcome:
     cpu_seconds: float = 0.0  # CPU time of the point inside the worker (beside its wall time: a loaded machine)
     cpu_start: float = 0.0  # the worker's CPU clock (time.process_time) when the point started
     # (group, dataset) of the snapshot's time series written into the sweep file before this outcome
-    # was journalled, and left out of its snapshot (fpend/sweep/journal.py); () everywhere else
+    # was journalled, and left out of its record (zeros when read back: fpend/sweep/journal.py)
     in_file: tuple[tuple[str, str], ...] = ()
-
-    def without(self, in_file: tuple[tuple[str, str], ...]) -> PointOutcome:
-        """This outcome without the datasets ``in_file`` (written into the sweep file already),
-        which it then names (what the journal keeps of it)."""
-        from dataclasses import replace
-
-        groups = dict(self.snapshot.groups)
-        for gname in {g for g, _ in in_file}:
-            left = {k: v for k, v in groups[gname].variables.items() if (gname, k) not in in_file}
-            groups[gname] = replace(groups[gname], variables=left)
-        return replace(self, snapshot=replace(self.snapshot, groups=groups), in_file=in_file)
 
 
 _points_run = 0
