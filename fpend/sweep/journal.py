@@ -43,16 +43,18 @@ import zlib
 from collections.abc import Iterator
 from pathlib import Path
 
-from .transfer import decode, encode, leave_out  # noqa: F401  (leave_out: what PNT4 bodies are made with)
+from .transfer import decode, encode
 from .worker import PointOutcome
 
 _MAGIC = b"FPENDJ1\n"
 _RECORD = struct.Struct("<4sQQI")
 _RECORD_MAGIC = b"PNT3"  # the body as .transfer.encode lays it out, then the record's head again
-_IN_FILE_MAGIC = b"PNT4"  # u32 n, n bytes of names "group/dataset" (one a line), a body without their buffers, the head
+# u32 n, n bytes of names "group/dataset" (one a line), padding to 8, a body without their
+# buffers (.transfer.leave_out), the head again
+_IN_FILE_MAGIC = b"PNT4"
 _CRC_MAGIC = b"PNT2"  # the same body with a CRC-32 of all of it (journals of earlier versions)
 _PICKLE_MAGIC = b"PNT1"  # the body a plain pickle (journals of earlier versions)
-_CHECKED_BYTES = 4096  # of a PNT3 body, the CRC-32 covers this many first bytes
+_CHECKED_BYTES = 4096  # of a PNT3 or PNT4 payload, the CRC-32 covers this many first bytes
 
 
 def _starts(pieces: list[memoryview]) -> Iterator[tuple[memoryview, int]]:
@@ -126,7 +128,7 @@ class Journal:
             if magic == _IN_FILE_MAGIC:
                 size = struct.unpack_from("<I", body)[0]
                 names = bytes(body[4 : 4 + size]).decode("utf-8").splitlines()
-                in_file = tuple(tuple(name.split("/", 1)) for name in names)
+                in_file = tuple(tuple(name.rsplit("/", 1)) for name in names)  # a dataset's name has no "/"
                 body = body[4 + size + (-(4 + size) % 8) :]
             outcome = pickle.loads(body) if magic == _PICKLE_MAGIC else decode(body)
             if isinstance(outcome, PointOutcome):
