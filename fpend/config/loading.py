@@ -4,6 +4,7 @@ files read), with the limits on nesting and integer size checked first."""
 from __future__ import annotations
 
 import copy
+import functools
 import os
 import re
 import tomllib
@@ -24,14 +25,24 @@ from .tablewise import validate_by_table
 
 @dataclass(frozen=True)
 class LoadedConfig:
-    """A validated config together with the TOML text as run and where it came from."""
+    """A validated config together with the TOML text as run and where it came from.
+
+    ``text`` (the config as run: the file's text, or with ``--set`` applied the TOML of the data
+    they made) is written out on first use only: a sweep validates every point up front and
+    stores no point's text (its file keeps the config once), so its points never pay for it."""
 
     config: Config
-    text: str
+    _text: str | None  # None: ``text`` is the TOML of ``_run_data``, made when first asked for
     source: str
     _file_text: str = field(default="", repr=False, compare=False)
     _overrides: tuple[tuple[str, ...], ...] = field(default=(), repr=False, compare=False)
     _lines: bool = field(default=True, repr=False, compare=False)  # False: no text to point into (a dict)
+    _run_data: dict[str, Any] | None = field(default=None, repr=False, compare=False)
+
+    @functools.cached_property
+    def text(self) -> str:
+        """The config as run (TOML text)."""
+        return self._text if self._text is not None else _run_text(self._run_data, self.source)
 
     @property
     def path(self) -> str:
@@ -132,8 +143,8 @@ def _validate(data: dict[str, Any], text: str, source: str, overrides: Sequence[
         for override in parsed:
             _apply_override(data, override, source)
     paths = tuple(o.path for o in parsed)
-    if parsed:
-        _check_nesting(data, source, text, paths)
+    if not all(_within_limits(o.value, len(o.path)) for o in parsed):
+        _check_nesting(data, source, text, paths)  # the whole data again: the same error as ever
     try:
         # the tables present, each by its own validator (built on first use); any error, or a
         # shape that path does not take, goes through the whole schema, which reports every error
@@ -145,16 +156,21 @@ def _validate(data: dict[str, Any], text: str, source: str, overrides: Sequence[
         # own; on the raw data they report their errors together with the others
         raise _collect(exc.errors(), data, source, text, paths, _pendula_problems(data)) from None
     _read_tables(config, source, text, paths)
-    if parsed or not verbatim:
-        import tomli_w
+    if not verbatim:  # a dict may hold what TOML cannot: refused now
+        return LoadedConfig(config, _run_text(data, source), source, _file_text=text, _overrides=paths, _lines=False)
+    if parsed:  # TOML text and --set values (TOML literals): their TOML is written when asked for
+        return LoadedConfig(config, None, source, _file_text=text, _overrides=paths, _run_data=data)
+    return LoadedConfig(config, text, source, _file_text=text, _overrides=paths)
 
-        try:
-            run_text = tomli_w.dumps(plain_toml(data))
-        except TypeError as exc:
-            raise ConfigError(f"not representable as TOML: {exc}", file=source) from None
-    else:
-        run_text = text
-    return LoadedConfig(config, run_text, source, _file_text=text, _overrides=paths, _lines=verbatim)
+
+def _run_text(data: dict[str, Any], source: str) -> str:
+    """The TOML text of validated config data (the config as run)."""
+    import tomli_w
+
+    try:
+        return tomli_w.dumps(plain_toml(data))
+    except TypeError as exc:
+        raise ConfigError(f"not representable as TOML: {exc}", file=source) from None
 
 
 def plain_toml(value: Any) -> Any:
@@ -221,6 +237,16 @@ def _check_nesting(data: Any, source: str, text: str, overrides: Sequence[tuple[
             stack.extend((v, path + (i,)) for i, v in enumerate(node))
         elif isinstance(node, int) and not isinstance(node, bool) and node.bit_length() > 3.33 * MAX_INT_DIGITS:
             raise _located_error(path, f"integer with more than {MAX_INT_DIGITS} digits", source, text, overrides)
+
+
+def _within_limits(value: Any, depth: int) -> bool:
+    """A ``--set`` value that cannot break the limits :func:`_check_nesting` enforces, set at
+    ``depth`` into data that met them (every caller of :func:`_validate` checked its data): a
+    scalar (no table, no list) no deeper than MAX_NESTING and no over-long integer. Then the
+    overridden data need not be walked again (a sweep point's overrides are such values)."""
+    if isinstance(value, (dict, list)) or depth > MAX_NESTING:
+        return False
+    return not (isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 3.33 * MAX_INT_DIGITS)
 
 
 def load_config(path: str | os.PathLike[str], overrides: Sequence[str] = ()) -> LoadedConfig:

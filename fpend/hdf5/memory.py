@@ -274,27 +274,36 @@ class MemoryOutput(GroupWriters):
 
     in_memory = True  # how fpend.api tells it from a path without importing this package
 
-    def __init__(self) -> None:
+    def __init__(self, keep_config_text: bool = True) -> None:
+        """``keep_config_text=False``: the root attribute ``config`` (the config as run) is left
+        out, and fpend.api does not write it (a sweep point: the sweep file keeps the config once,
+        in its own root, and each point's overrides as its coordinates)."""
         self._root: MemoryGroup | None = None
         self._done = False
-        self.config_text = ""
+        self.keep_config_text = keep_config_text
+        self.config_text: str | None = ""
         self.config_resolved: str | None = None
         self.system: SystemTable | None = None
 
     def __str__(self) -> str:
         return "<memory>"
 
-    def provenance(self, config_text: str, config_resolved: str | None = None,
+    def provenance(self, config_text: str | None, config_resolved: str | None = None,
                    system: SystemTable | None = None) -> MemoryOutput:
-        """Set what :class:`OutputFile` takes as arguments (the root attributes and ``/system``)."""
-        self.config_text, self.config_resolved, self.system = str(config_text), config_resolved, system
+        """Set what :class:`OutputFile` takes as arguments (the root attributes and ``/system``);
+        ``config_text`` None: no root attribute ``config``."""
+        self.config_text = None if config_text is None else str(config_text)
+        self.config_resolved, self.system = config_resolved, system
         return self
 
     def __enter__(self) -> MemoryOutput:
         if self._root is not None or self._done:
             raise RuntimeError("a MemoryOutput holds one run")
         root = MemoryGroup("/", track_order=True)
-        _set_attrs(root, root_attrs(self.config_text, self.config_resolved))
+        attrs = root_attrs(self.config_text or "", self.config_resolved)
+        if self.config_text is None:
+            del attrs["config"]
+        _set_attrs(root, attrs)
         self._root = root
         if self.system is not None:
             self.write_system(self.system)

@@ -8,6 +8,13 @@ dataset allocated (and filled) at creation, and strings are fixed-length: after 
 point touches raw data only, never metadata. Status is written last, after the point's data, and
 the file is flushed after every batch; a point whose status is still -1 is not done.
 
+The datasets of the layout are allocated at creation but not filled: writing a fill value into
+each point's block first and its data over it later would write every byte of the file twice
+(for a sweep of time series, some 1 MB a point). Instead every point that is done has every block
+written: its values, or the dataset's fill value (NaN for numbers) where it has none (a failed
+point, a dataset its output lacks). The values of a point not yet done (status -1) are undefined
+(zeros as a rule); ``status`` and ``message`` are filled at creation (-1 and empty).
+
 A point's large blocks (its time series) are written as it comes; its small ones (the scalars
 and short arrays of ``/system`` and ``/sweep``, a few dozen of some bytes each), its message
 and its status wait in memory for the next :meth:`SweepFile.flush` (or at most
@@ -38,6 +45,9 @@ from .values import SWEEP, _attr_value, _data_array, _decode, _set_attrs
 
 _STATUS_UNDONE = -1
 _SMALL_BLOCK_BYTES = 4096  # a point's block of at most this size waits for the next flush, batched
+# a point's block of at least this size is written by one raw write that HDF5 hands to the
+# operating system at once (its sieve buffer, which could keep a copy, holds 64 KiB)
+_IN_FILE_BYTES = 256 << 10
 _BATCH_POINTS = 256  # points whose small blocks may wait
 _MESSAGE_BYTES = 240
 _TEXT_BYTES = 64
@@ -63,10 +73,15 @@ def _fixed_text(value: Any, length: int) -> bytes:
     return str(value).encode("utf-8")[:length].decode("utf-8", "ignore").encode("utf-8")
 
 
-def _preallocated(group: h5py.Group, name: str, shape: tuple[int, ...], dtype: Any, fill: Any) -> h5py.Dataset:
-    """A contiguous dataset whose storage is allocated and filled now, so later writes touch no metadata."""
+def _preallocated(group: h5py.Group, name: str, shape: tuple[int, ...], dtype: Any, fill: Any,
+                  filled: bool = True) -> h5py.Dataset:
+    """A contiguous dataset whose storage is allocated now, so later writes touch no metadata;
+    filled with ``fill`` now unless ``filled`` is False (then every point's block is written when
+    the point is: see the notes above)."""
     dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
     dcpl.set_alloc_time(h5py.h5d.ALLOC_TIME_EARLY)
+    if not filled:
+        dcpl.set_fill_time(h5py.h5d.FILL_TIME_NEVER)
     return group.create_dataset(name, shape=shape, dtype=dtype, fillvalue=fill, dcpl=dcpl)
 
 
@@ -111,6 +126,7 @@ class SweepFile:
         # open datasets of the layout, each with its writer of one point's block: a point's
         # writes then cost one raw write per dataset, no lookup, no selection built anew
         self._open: dict[tuple[str, str], _PointBlock] = {}
+        self._large: list[tuple[tuple[str, str], _PointBlock]] = []  # data blocks of at least _IN_FILE_BYTES
         # points written but for their small blocks, message and status: (index, {block: value}, message, status)
         self._waiting: list[tuple[tuple[int, ...], dict, str, int]] = []
         self._has_layout = "layout_point" in group.attrs  # asked at every point: kept, not read from the file
@@ -198,6 +214,11 @@ class SweepFile:
     def has_layout(self) -> bool:
         return self._has_layout
 
+    @property
+    def has_time_series(self) -> bool:
+        """The layout holds blocks that :meth:`write_time_series` writes."""
+        return bool(self._large)
+
     # -- layout
 
     def _read_layout(self) -> None:
@@ -214,6 +235,8 @@ class SweepFile:
                     entries[key] = (str(_decode(ds.attrs.get("fpend_source", key))),
                                     str(_decode(ds.attrs.get("fpend_kind", "data"))))
                     self._open[(gname, key)] = _PointBlock(ds, len(self.shape))
+                    if entries[key][1] == "data" and self._open[(gname, key)].nbytes >= _IN_FILE_BYTES:
+                        self._large.append(((gname, key), self._open[(gname, key)]))
             self._layout[gname] = entries
         sweep = self.h5[SWEEP]
         self._status, self._message = _PointBlock(sweep["status"], len(self.shape)), _PointBlock(sweep["message"], len(self.shape))
@@ -242,7 +265,7 @@ class SweepFile:
                         ds.make_scale(dim)
                         scales[dim] = ds
                 dtype, fill = _fill_for(var.values.dtype)
-                ds = _preallocated(target, vname, self.shape + var.values.shape, dtype, fill)
+                ds = _preallocated(target, vname, self.shape + var.values.shape, dtype, fill, filled=False)
                 _set_attrs(ds, {**var.attrs, "fpend_kind": "data"})
                 _attach(ds, scales, list(self.dims) + list(var.dims))
             for aname, value in group.attrs.items():
@@ -267,11 +290,12 @@ class SweepFile:
         self._layout.clear()
         self._own_coords.clear()
         self._open.clear()
+        self._large.clear()
         self._read_layout()
 
     def _per_point_dataset(self, group: h5py.Group, name: str, attr: str, kind: tuple, scales: dict,
                            source_root: bool = False) -> None:
-        ds = _preallocated(group, name, self.shape, *kind)
+        ds = _preallocated(group, name, self.shape, *kind, filled=False)
         where = "the root" if source_root else f"/{group.name.strip('/')}"
         _set_attrs(ds, {"units": _ATTR_UNITS.get(attr, "unknown"), "long_name": f"attribute {attr} of {where} of each point's run",
                         "fpend_source": attr, "fpend_kind": "root_attr" if source_root else "attr"})
@@ -297,31 +321,53 @@ class SweepFile:
                     return f"its /{gname}/{vname} has shape {var.values.shape}, unlike the sweep's"
         return None
 
-    def write_point(self, point: int, status: int, message: str, snapshot: Snapshot | None) -> None:
+    def write_time_series(self, point: int, snapshot: Snapshot) -> tuple[tuple[str, str], ...]:
+        """Write a successful point's blocks of at least ``_IN_FILE_BYTES`` (its time series) now,
+        each in one raw write that reaches the operating system before this returns, so that a
+        process killed afterwards leaves them in the file; returns their (group, dataset), for
+        :meth:`write_point`'s ``written``. The point is not done until its status is written."""
+        index = tuple(int(i) for i in np.unravel_index(point, self.shape))
+        written = []
+        for key, block in self._large:
+            group = snapshot.groups.get(key[0])
+            var = None if group is None else group.variables.get(key[1])
+            if var is not None:
+                block.write(index, var.values)
+                written.append(key)
+        return tuple(written)
+
+    def write_point(self, point: int, status: int, message: str, snapshot: Snapshot | None,
+                    written: tuple[tuple[str, str], ...] = ()) -> None:
         """Write one point's large datasets; its small ones, then its message and status, go with
-        the next :meth:`flush` (see the notes above)."""
+        the next :meth:`flush` (see the notes above). Every dataset of the layout gets the point's
+        block: its value, or the fill value where the point has none (a failure: all of them),
+        except those ``written`` already (:meth:`write_time_series`)."""
         index = tuple(int(i) for i in np.unravel_index(point, self.shape))
         small: dict[_PointBlock, Any] = {}
-        if snapshot is not None and status == 0:
-            for gname, entries in self._layout.items():
-                group = snapshot.groups.get(gname)
-                for vname, (source, kind) in entries.items():
-                    if kind == "root_attr":
-                        value = snapshot.attrs.get(source)
-                    elif group is None:
-                        continue
-                    elif kind == "attr":
-                        value = group.attrs.get(source)
-                    else:
-                        var = group.variables.get(vname)
-                        value = None if var is None else var.values
-                    if value is None:
-                        continue  # not in this point's output: the fill value stays
-                    block = self._open[(gname, vname)]
-                    if block.nbytes <= _SMALL_BLOCK_BYTES:
-                        small[block] = value
-                    else:
-                        block.write(index, value)
+        success = snapshot is not None and status == 0
+        for gname, entries in self._layout.items():
+            group = snapshot.groups.get(gname) if success else None
+            for vname, (source, kind) in entries.items():
+                if written and (gname, vname) in written:
+                    continue
+                if not success:
+                    value = None
+                elif kind == "root_attr":
+                    value = snapshot.attrs.get(source)
+                elif group is None:
+                    value = None
+                elif kind == "attr":
+                    value = group.attrs.get(source)
+                else:
+                    var = group.variables.get(vname)
+                    value = None if var is None else var.values
+                block = self._open[(gname, vname)]
+                if block.nbytes <= _SMALL_BLOCK_BYTES:
+                    small[block] = block.fill() if value is None else value
+                elif value is None:  # not in this point's output: the fill value
+                    block.write_fill(index)
+                else:
+                    block.write(index, value)
         self._waiting.append((index, small, message, int(status)))
         if len(self._waiting) >= _BATCH_POINTS:
             self._write_waiting()
@@ -374,6 +420,14 @@ class _PointBlock:
         # text goes with the file's own string type (the bytes are stored as they are), numbers
         # with the type of the dataset's dtype (no conversion)
         self._memory_type = self._id.get_type() if self.text_bytes is not None else h5py.h5t.py_create(self.dtype)
+        self._fill = dataset.fillvalue
+
+    def fill(self) -> Any:
+        """The block written where a point has no value: the dataset's fill value (text: empty)."""
+        if self.text_bytes is not None:
+            empty = str(_decode(self._fill))
+            return empty if not self.shape else np.full(self.shape, empty, dtype=object)
+        return np.full(self.shape, self._fill, dtype=self.dtype)
 
     def _block(self, value: Any) -> np.ndarray:
         """One point's value as the block that is written (the conversions of ``dataset[index] = value``)."""
@@ -390,6 +444,10 @@ class _PointBlock:
         block = np.ascontiguousarray(self._block(value).reshape(self._count))
         self._file_space.select_hyperslab(index + self._tail, self._count)
         self._id.write(self._memory_space, self._file_space, block, mtype=self._memory_type)
+
+    def write_fill(self, index: tuple[int, ...]) -> None:
+        """The fill value over one point's block."""
+        self.write(index, self.fill())
 
     def write_run(self, index: tuple[int, ...], values: list[Any]) -> None:
         """The blocks of consecutive points from ``index`` on along the last swept axis, in one write."""

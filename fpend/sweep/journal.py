@@ -1,17 +1,40 @@
 """The journal: an append-only sidecar ``OUT.h5.journal`` of finished points.
 
-Each finished point is appended here *before* it is written into the HDF5 file, as one record
-(magic, point, length, CRC-32, payload). A process killed at any instant leaves at worst a torn
-last record, which the reader drops by its length or checksum. ``--resume`` replays the records
-the HDF5 file lacks, and rebuilds the HDF5 file from the journal should it be unreadable. The
-journal is removed when the sweep completes. The payload is the plain outcome (arrays, strings,
-numbers) that this same program wrote, encoded as the worker sent it (:func:`.transfer.encode`:
-pickle protocol 5 with the arrays' bytes beside the pickle; records of magic ``PNT1``, from
-earlier versions, hold a plain pickle); nothing foreign is ever unpickled.
+Each finished point is appended here *before* it is done in the HDF5 file (before its status
+is written there), as one record (magic, point, length, check, payload), in one system call.
+Once the file has its layout, a successful point's time series (its blocks of 256 KiB or more,
+some 1 MB a point) are written into the file first, each in one raw write that reaches the
+operating system at once (:meth:`fpend.hdf5.SweepFile.write_time_series`), and its record
+(``PNT4``) is the worker's body with their buffers left out (:func:`.transfer.leave_out`) after
+the names of those datasets (``PointOutcome.in_file``): a point's megabytes are written once, not
+twice, and nothing is encoded again. ``--resume`` replays such a record into the same file only;
+should the file be gone or unreadable, those points run again. ``--resume`` replays the records the
+HDF5 file lacks, and rebuilds the HDF5 file from the journal should it be unreadable. The journal
+is removed when the sweep completes. The payload is the plain outcome (arrays, strings, numbers)
+that this same program wrote, encoded as the worker sent it (:func:`.transfer.encode`: pickle
+protocol 5 with the arrays' bytes beside the pickle); nothing foreign is ever unpickled.
+
+What a record must survive, and how it is checked (README.md, "Sweeps": "Interrupts and
+``--resume``"): the process is killed at any instant (Ctrl-C, SIGTERM, SIGKILL, the OOM killer, a
+job's time limit). What was written is then in the operating system, which writes it out whatever
+becomes of the process, so the only damage is a *torn last record*: a prefix of the record that
+was being written (a write to a file is cut short by a fatal signal, never reordered). A record
+``PNT3`` (this version) therefore carries its head a second time at its end, and its head holds
+the CRC-32 of the body's first ``_CHECKED_BYTES`` (the encoding's header and the pickle of
+everything but the arrays): a torn record lacks its end (or its length runs past the end of the
+file) and is dropped, with nothing after it; a foreign or misplaced one fails the CRC. A write
+cut short by a full disk raises (nothing is appended after a torn record). The arrays' bytes are
+not checksummed: no kill can change bytes that were written, and computing a CRC of each point's
+megabyte cost more than any other step of the journal (README.md, "Cost per point"). Nothing is
+fsynced, here or in the HDF5 file: a power loss or an operating-system crash may lose or damage
+what the system had not yet written to disk, in the journal and in the file alike; after one,
+run the sweep afresh. Journals of earlier versions are read as they were written: records
+``PNT2`` (the same encoding, a CRC-32 of the whole body) and ``PNT1`` (a plain pickle).
 """
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import os
 import pickle
@@ -25,8 +48,21 @@ from .worker import PointOutcome
 
 _MAGIC = b"FPENDJ1\n"
 _RECORD = struct.Struct("<4sQQI")
-_RECORD_MAGIC = b"PNT2"  # the body as .transfer.encode lays it out
+_RECORD_MAGIC = b"PNT3"  # the body as .transfer.encode lays it out, then the record's head again
+# u32 n, n bytes of names "group/dataset" (one a line), padding to 8, a body without their
+# buffers (.transfer.leave_out), the head again
+_IN_FILE_MAGIC = b"PNT4"
+_CRC_MAGIC = b"PNT2"  # the same body with a CRC-32 of all of it (journals of earlier versions)
 _PICKLE_MAGIC = b"PNT1"  # the body a plain pickle (journals of earlier versions)
+_CHECKED_BYTES = 4096  # of a PNT3 or PNT4 payload, the CRC-32 covers this many first bytes
+
+
+def _starts(pieces: list[memoryview]) -> Iterator[tuple[memoryview, int]]:
+    """Each piece with its offset in the record's payload."""
+    offset = 0
+    for piece in pieces:
+        yield piece, offset
+        offset += piece.nbytes
 
 
 def journal_path(output: Path) -> Path:
@@ -67,20 +103,38 @@ class Journal:
                 if len(head) < _RECORD.size:
                     return
                 magic, _, length, crc = _RECORD.unpack(head)
-                known = magic in (_RECORD_MAGIC, _PICKLE_MAGIC)
-                body = f.read(length) if known else b""
-                if not known or len(body) != length or zlib.crc32(body) != crc:
+                known = magic in (_RECORD_MAGIC, _IN_FILE_MAGIC, _CRC_MAGIC, _PICKLE_MAGIC)
+                payload = f.read(length) if known else b""
+                if not known or len(payload) != length:
                     return
+                if magic in (_RECORD_MAGIC, _IN_FILE_MAGIC):
+                    body = memoryview(payload)[: length - _RECORD.size]
+                    if (length < _RECORD.size or payload[length - _RECORD.size :] != head
+                            or zlib.crc32(body[:_CHECKED_BYTES]) != crc):
+                        return
+                else:
+                    body = payload
+                    if zlib.crc32(body) != crc:
+                        return
                 pos += _RECORD.size + length
                 yield pos, magic, body
 
     def records(self) -> Iterator[PointOutcome]:
         """The intact records of this sweep's journal, one at a time (none if absent or foreign)."""
         for _, magic, body in self._scan():
-            if body:
-                outcome = decode(body) if magic == _RECORD_MAGIC else pickle.loads(body)
-                if isinstance(outcome, PointOutcome):
-                    yield outcome
+            if not body:
+                continue
+            in_file: tuple[tuple[str, str], ...] = ()
+            if magic == _IN_FILE_MAGIC:
+                size = struct.unpack_from("<I", body)[0]
+                names = bytes(body[4 : 4 + size]).decode("utf-8").splitlines()
+                in_file = tuple(tuple(name.rsplit("/", 1)) for name in names)  # a dataset's name has no "/"
+                body = body[4 + size + (-(4 + size) % 8) :]
+            outcome = pickle.loads(body) if magic == _PICKLE_MAGIC else decode(body)
+            if isinstance(outcome, PointOutcome):
+                if in_file:
+                    outcome.in_file = in_file
+                yield outcome
 
     def open(self, fresh: bool) -> None:
         """Open for appending; a journal kept (``fresh=False``) loses its torn tail first, and one
@@ -99,17 +153,35 @@ class Journal:
         if fresh:
             os.write(self._fd, header)
 
-    def append(self, outcome: PointOutcome, payload: bytes | memoryview | None = None, crc: int | None = None) -> None:
+    def append(self, outcome: PointOutcome, payload: bytes | memoryview | list | None = None, crc: int | None = None,
+               in_file: tuple[tuple[str, str], ...] = ()) -> None:
         """One record; ``payload``: the outcome already encoded (by the worker, :func:`.transfer.encode`),
-        written as it is, and ``crc`` its CRC-32 when the worker computed it."""
-        body = payload if payload is not None else b"".join(encode(outcome)[0])
-        if crc is None:
-            crc = zlib.crc32(body)
-        head = _RECORD.pack(_RECORD_MAGIC, outcome.point, len(body), crc)
+        written as it is, or as pieces; ``in_file``: the datasets whose buffers the payload left out
+        (:func:`.transfer.leave_out`: they are in the sweep file). ``crc``, when given, is the
+        CRC-32 of the whole body, computed elsewhere: the record is then of the earlier kind
+        ``PNT2``, checked by it."""
+        pieces = payload if isinstance(payload, list) else [payload if payload is not None else b"".join(encode(outcome)[0])]
+        pieces = [memoryview(piece).cast("B") for piece in pieces]
+        if crc is not None:
+            record = [_RECORD.pack(_CRC_MAGIC, outcome.point, sum(p.nbytes for p in pieces), crc), *pieces]
+        else:
+            magic = _RECORD_MAGIC
+            if in_file:
+                names = "\n".join(f"{g}/{v}" for g, v in in_file).encode("utf-8")
+                lead = struct.pack("<I", len(names)) + names
+                pieces = [memoryview(lead + bytes(-len(lead) % 8)), *pieces]  # the body stays aligned to 8
+                magic = _IN_FILE_MAGIC
+            check = zlib.crc32(b"".join(bytes(p[: _CHECKED_BYTES - i]) for p, i in _starts(pieces) if i < _CHECKED_BYTES))
+            head = _RECORD.pack(magic, outcome.point, sum(p.nbytes for p in pieces) + _RECORD.size, check)
+            record = [head, *pieces, head]
         assert self._fd is not None
         # one system call (no copy of the body to join it to its head): the kernel keeps the
         # record even if this process is killed right after
-        os.writev(self._fd, [head, body])
+        written = os.writev(self._fd, record)
+        if written != sum(memoryview(part).nbytes for part in record):  # a full disk: nothing may follow a torn record
+            os.close(self._fd)
+            self._fd = None
+            raise OSError(errno.ENOSPC, f"{self.path}: the journal's record was cut short (disk full?)")
 
     def close(self) -> None:
         if self._fd is not None:
