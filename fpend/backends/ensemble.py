@@ -13,7 +13,7 @@ every path is kept as well (docs/NUMERICS.md, "Random temperatures").
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,7 +23,7 @@ from ..model import Model, frozen, linearized
 from . import ensemble_kernel, kernel
 from .compiled import KernelState
 from .excitation import Excitation
-from .grid import output_times, step_segments
+from .grid import OutputGrid, output_times, step_segments
 from .step_plan import NEWTON_MAX_ITERATIONS, NEWTON_TOLERANCE, StepperOptions
 
 BATCH_VALUES = 1 << 19  # time-function values drawn per batch (x 2 arrays x 8 bytes)
@@ -72,7 +72,7 @@ class EnsembleRows:
     first_velocity: np.ndarray
 
 
-def _batches(segments: list[tuple[float, float, int, bool]], max_steps: int, max_rows: int):
+def _batches(segments: Iterable[tuple[float, float, int, bool]], max_steps: int, max_rows: int):
     """Group segments (split where longer than max_steps) into batches of at most max_steps
     steps and max_rows outputs; every piece carries its start time."""
     batch: list[tuple[float, float, int, bool]] = []  # (t_start, h, count, is_output)
@@ -137,7 +137,8 @@ def run_ensemble(
     excitation = excitation if excitation is not None else Excitation(model, options.seed, paths)
     n = model.n
     outputs = output_times(options.t_end, options.output_dt)
-    segments = list(step_segments(options.t_end, options.dt, outputs, None, 1))
+    # planned chunk by chunk of output rows (OutputGrid), never held whole; the same segments
+    segments = step_segments(options.t_end, options.dt, OutputGrid(options.t_end, options.output_dt), None, 1)
     functions = max(len(model.functions), 1)
     max_steps = max(1, BATCH_VALUES // (functions * paths))
     max_rows = max(1, BATCH_ROWS_BYTES // (16 * n * paths))
