@@ -418,7 +418,7 @@ def _incidence(n: int, links: list, arms: np.ndarray, nodes: tuple[str, ...] = (
     if nodes:
         return _incidence_with_nodes(n, links, arms, nodes)
     rows, cols, vals = [], [], []
-    for row, ((i, j), h) in enumerate(zip(links, arms)):
+    for row, ((i, j), h) in enumerate(zip(links, arms, strict=True)):
         if i == WALL or j == WALL:
             k = j if i == WALL else i
             rows.append(row), cols.append(k - 1), vals.append(h)
@@ -434,7 +434,7 @@ def _incidence_with_nodes(n: int, links: list, arms: np.ndarray, nodes: tuple[st
     a wall link reads x = d of its other end, as a pendulum-wall link does."""
     column = {name: n + k for k, name in enumerate(nodes)}
     rows, cols, vals = [], [], []
-    for row, ((i, j), h) in enumerate(zip(links, arms)):
+    for row, ((i, j), h) in enumerate(zip(links, arms, strict=True)):
         if i == WALL:
             i, j = j, WALL
         for end, sign in ((i, -1.0 if j != WALL else 1.0), (j, 1.0)):
@@ -510,7 +510,7 @@ def build_model(config: Config) -> Model:
         sets = [springs, dampers, hereditary, *[group.elements for group in groups]]
         exact = [_with_exact_geometry(config, elements) for elements in sets]
         springs, dampers, hereditary = exact[:3]
-        groups = [CreepGroup(g.alpha, g.derivative, e) for g, e in zip(groups, exact[3:])]
+        groups = [CreepGroup(g.alpha, g.derivative, e) for g, e in zip(groups, exact[3:], strict=True)]
     model = Model(
         n=n,
         masses=system.masses(),

@@ -239,6 +239,6 @@ def _gathered(segments: Iterable[tuple[float, float, int, bool]], rows: int = 65
         part = list(itertools.islice(iterator, rows))
         if not part:
             return
-        end, h, count, output = zip(*part)
+        end, h, count, output = zip(*part, strict=True)
         yield Segments(np.array(end, dtype=float), np.array(h, dtype=float), np.array(count, dtype=np.int64),
                        np.array(output, dtype=bool))

@@ -144,7 +144,7 @@ def run_schedule(
                 for i in range(n):
                     dv_last[i] = 0.0
             h_prev = h
-        for step in range(seg_count[s]):
+        for _step in range(seg_count[s]):
             if linear and varying and excited:
                 tangent(q, 0.5 * h, base_band, w, g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, qe, a_band)
                 thermo_tangent(a_band, w, n, 0.5 * h, fn_right[k], th_i, th_j, th_arm, th_c, th_a, th_f)

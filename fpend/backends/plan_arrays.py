@@ -31,7 +31,7 @@ class Segments(NamedTuple):
 
     def tuples(self) -> Iterator[tuple[float, float, int, bool]]:
         """The segments as ``(end, h, count, output)`` of Python floats, ints and bools."""
-        return zip(self.end.tolist(), self.h.tolist(), self.count.tolist(), self.output.tolist())
+        return zip(self.end.tolist(), self.h.tolist(), self.count.tolist(), self.output.tolist(), strict=True)
 
     def take(self, where: slice | np.ndarray) -> Segments:
         return Segments(self.end[where], self.h[where], self.count[where], self.output[where])

@@ -143,5 +143,5 @@ def _checked_rows(states: list[np.ndarray], ends: list[float], is_row: list[bool
     counters["steps"] = float(taken[-1])  # kept current: an abandoned controlled run is still counted
     if not all(is_row):
         block = block[np.array(is_row)]
-        ends = [t for t, out in zip(ends, is_row) if out]
+        ends = [t for t, out in zip(ends, is_row, strict=True) if out]
     return np.array(ends), block[:, :n].copy(), block[:, n:].copy()

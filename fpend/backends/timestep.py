@@ -133,7 +133,7 @@ class TimeStepper:
         import scipy.sparse as sp
 
         matrix = sp.csr_matrix((self.model.dof, self.model.dof))
-        for (_, elements), coef in zip(self._terms, coefs):
+        for (_, elements), coef in zip(self._terms, coefs, strict=True):
             matrix = matrix + elements.stiffness_matrix(coef)
         return matrix
 
@@ -142,7 +142,7 @@ class TimeStepper:
             # small systems: dense arrays throughout (the graded start changes h every
             # step, and sparse assembly costs more than the whole dense solve)
             matrix = np.diag(2.0 * self.inertia / h) + self._dense_damping
-            for (_, elements), coef in zip(self._terms, coefs):
+            for (_, elements), coef in zip(self._terms, coefs, strict=True):
                 matrix += elements.transposed @ (coef[:, None] * elements.elongation_matrix)
             return matrix
         import scipy.sparse as sp
@@ -193,7 +193,7 @@ class TimeStepper:
             raise NumericalError(f"the solution diverged (non-finite angles) at t = {self.t + h:.6g} s")
         q1 = q0 + dq
         absorbed = float(dq @ (self.damping @ dq)) / h if self.damping.nnz else 0.0
-        for (term, elements), (x0, base, coef) in zip(self._terms, predicted):
+        for (term, elements), (x0, base, coef) in zip(self._terms, predicted, strict=True):
             x1 = elements.elongation(q1)
             term.commit(x1, h)
             # the work the scheme's impulse -(base + coef x1) does along the step's elongation

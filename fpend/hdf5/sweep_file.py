@@ -258,7 +258,7 @@ class SweepFile:
                 ds.make_scale(cname)
                 scales[cname] = ds
             for vname, var in group.variables.items():
-                for dim, size in zip(var.dims, var.values.shape):
+                for dim, size in zip(var.dims, var.values.shape, strict=True):
                     if dim not in scales:  # an axis without a scale gets an index coordinate
                         ds = target.create_dataset(dim, data=np.arange(size, dtype=np.int64))
                         _set_attrs(ds, {"units": "1"})
@@ -315,7 +315,7 @@ class SweepFile:
                     return (f"its /{gname}/{cname} ({mine.values.size} values) differs from the sweep's"
                             f" ({values.size} values, from the first successful point): a key that changes the"
                             " output grid cannot be swept into one file")
-            for vname, (source, kind) in self._layout.get(gname, {}).items():
+            for vname, (_source, kind) in self._layout.get(gname, {}).items():
                 var = group.variables.get(vname) if kind == "data" else None
                 if var is not None and var.values.shape != self._open[(gname, vname)].shape:
                     return f"its /{gname}/{vname} has shape {var.values.shape}, unlike the sweep's"

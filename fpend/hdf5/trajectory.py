@@ -182,7 +182,7 @@ class TrajectoryWriter:
         start = self.rows
         self._time.resize((start + k,))
         self._time[start:] = t
-        for ds, arr in zip(self._vars, blocks):
+        for ds, arr in zip(self._vars, blocks, strict=True):
             ds.resize((start + k, self.n_pendula))
             ds[start:, :] = arr
         if self._nodes is not None:
@@ -196,7 +196,7 @@ class TrajectoryWriter:
         if self._elements:
             if elements is None:
                 raise ValueError("elements: required (the writer was made with elements)")
-            for ds, values in zip(self._elements, elements):
+            for ds, values in zip(self._elements, elements, strict=True):
                 ds.resize((start + k, ds.shape[1]))
                 ds[start:] = np.asarray(values, dtype=float).reshape(k, ds.shape[1])
         for name, ds in self._spherical.items():

@@ -142,7 +142,7 @@ class Journal:
         header = _MAGIC + self.key + b"\n"
         end = None
         if not fresh:
-            for end, _, _ in self._scan():
+            for end, _, _ in self._scan():  # noqa: B007 (the last record's end is what is wanted)
                 pass
             fresh = end is None
         if not fresh and end is not None and end < self.path.stat().st_size:

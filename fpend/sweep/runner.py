@@ -458,7 +458,7 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
 
 def _failures(status: np.ndarray) -> dict[int, int]:
     values, counts = np.unique(status[status > 0], return_counts=True)
-    return {int(v): int(c) for v, c in zip(values, counts)}
+    return {int(v): int(c) for v, c in zip(values, counts, strict=True)}
 
 
 def _open_output(path: Path, resume: bool, config_text: str, grid: spec.Grid, command: str, reduce: bool,

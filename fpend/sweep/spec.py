@@ -78,7 +78,7 @@ class Grid:
 
     def overrides(self, point: int) -> tuple[str, ...]:
         """``KEY=VALUE`` strings of point ``point``."""
-        return tuple(f"{d.key}={d.literals[i]}" for d, i in zip(self.dims, self.index(point)))
+        return tuple(f"{d.key}={d.literals[i]}" for d, i in zip(self.dims, self.index(point), strict=True))
 
     def describe(self, point: int) -> str:
         return ", ".join(self.overrides(point))

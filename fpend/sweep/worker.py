@@ -312,7 +312,7 @@ def check_points(task: CheckTask) -> CheckOutcome:
             index.append(rest % size)
             rest //= size
         index.reverse()
-        point_overrides = tuple(f"{k}={lit[i]}" for k, lit, i in zip(task.keys, task.literals, index))
+        point_overrides = tuple(f"{k}={lit[i]}" for k, lit, i in zip(task.keys, task.literals, index, strict=True))
         try:
             loaded = config_template(task.config_text, task.source).load(task.overrides + point_overrides)
             run = Run(loaded, build_model(loaded.config))
