@@ -277,27 +277,27 @@ def soe_kernel(alpha: float, delta: float, horizon: float, tolerance: float, com
     """
     if not 0.0 < alpha < 1.0:
         raise ValueError("alpha must lie in (0, 1)")
-    key = (float(alpha), float(delta), float(horizon), float(tolerance), bool(compress))
-    kernel = _soe_cache.pop(key, None)
-    if kernel is None:
-        compressed = compressed_soe(alpha, delta, horizon, tolerance) if compress else None
-        kernel = compressed or trapezoidal_soe(alpha, delta, horizon, tolerance)
-        kernel.rates.flags.writeable = False
-        kernel.weights.flags.writeable = False
-    _soe_cache[key] = kernel  # most recently used last
-    while len(_soe_cache) > SOE_CACHE_SIZE:
-        _soe_cache.pop(next(iter(_soe_cache)))
-    return kernel
+    return _kept_kernel(float(alpha), float(delta), float(horizon), float(tolerance), bool(compress))
 
 
 SOE_CACHE_SIZE = 32
-_soe_cache: dict[tuple[float, float, float, float, bool], SOEKernel] = {}
+
+
+@functools.lru_cache(maxsize=SOE_CACHE_SIZE)
+def _kept_kernel(alpha: float, delta: float, horizon: float, tolerance: float, compress: bool) -> SOEKernel:
+    """:func:`soe_kernel` built once per exact inputs, the last SOE_CACHE_SIZE kept; its arrays
+    read-only, since the kernel is shared."""
+    kernel = (compressed_soe(alpha, delta, horizon, tolerance) if compress else None) or trapezoidal_soe(
+        alpha, delta, horizon, tolerance)
+    kernel.rates.flags.writeable = False
+    kernel.weights.flags.writeable = False
+    return kernel
 
 
 def clear_soe_cache() -> None:
     """Forget the kept SOE kernels (:func:`soe_kernel`): a benchmark timing a run as a fresh
     process would see it, after a warm-up run that built the same kernels."""
-    _soe_cache.clear()
+    _kept_kernel.cache_clear()
 
 
 # --------------------------------------------------------------------------------------------

@@ -316,12 +316,9 @@ class Model:
         own, so a caller that changes it in place changes nothing else. The model is frozen and its
         element parameters are never changed after :func:`build_model` (``dataclasses.replace``
         makes a new model with an empty store), so a kept matrix cannot go stale."""
-        store = self.__dict__.setdefault("_assembled_store", {})
-        if key not in store:
-            store[key] = assemble()
-        return store[key].copy()
+        return self.derived(key, assemble).copy()
 
-    def derived(self, key: str, compute):
+    def derived(self, key: str | tuple, compute):
         """A value the numerics derive from this model alone (a float, a tuple: immutable), computed
         on first use and kept for the model's life, as :meth:`_assembled` keeps matrices. What it
         is stays with the caller; the model only holds it (physics knows nothing of numerics)."""

@@ -196,16 +196,22 @@ def test_thinned_plans_are_nested_and_hand_on_every_output(base: float, t_end: f
     """The controller's runs at 4D, 2D, D, D/2 (grid.ThinnedOutputGrid of stride 4): each an exact
     bisection of the one before outside the layer and nested in it (graded anew), the 2D run
     landing on every other output, the two finer ones on every output, the coarse one on a subset."""
-    from fpend.backends.grid import ThinnedOutputGrid, graded_layer, output_times, step_segments, with_skipped_outputs
+    from fpend.backends.grid import ThinnedOutputGrid, graded_layer, output_times, step_segments
     from fpend.backends.grid import expand_segments as _expand
+    from fpend.backends.plan_arrays import segment_blocks, with_skipped
 
     output_dt, grading = 0.025, 2.5
     layer = graded_layer(layer_end, base, grading) if layer_end else None
     grid = ThinnedOutputGrid(t_end, output_dt, int(np.ceil(layer_end / output_dt)) + 1 if layer_end else 0, stride=4)
     points, outputs = {}, {}
     for refine, hand_on in ((1, 4), (2, 2), (4, 1), (8, 1)):
-        segments = step_segments(t_end, base, grid, layer, refine, grading if layer_end else None)
-        steps = list(_expand(with_skipped_outputs(segments, grid, hand_on) if hand_on < 4 else segments))
+        regrading = grading if layer_end else None
+        if hand_on < 4:
+            blocks = with_skipped(segment_blocks(t_end, base, grid, layer, refine, regrading), grid, hand_on)
+            segments = (segment for block in blocks for segment in block.tuples())
+        else:
+            segments = step_segments(t_end, base, grid, layer, refine, regrading)
+        steps = list(_expand(segments))
         points[refine] = np.array([s[0] for s in steps])
         outputs[refine] = np.array([s[0] for s in steps if s[2]])
     every = output_times(t_end, output_dt)[1:]

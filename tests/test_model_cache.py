@@ -131,7 +131,7 @@ def test_banded_storage_of_dense_and_sparse_matrices_agree(name):
 
 def test_soe_kernels_are_kept_by_exact_inputs_and_read_only():
     memory.clear_soe_cache()
-    assert not memory._soe_cache
+    assert memory._kept_kernel.cache_info().currsize == 0
     first = memory.soe_kernel(0.4, 1e-4, 10.0, 1e-9, compress=False)
     assert memory.soe_kernel(0.4, 1e-4, 10.0, 1e-9, compress=False) is first
     assert memory.soe_kernel(0.4, 1e-4 * (1 + 1e-15), 10.0, 1e-9, compress=False) is not first
@@ -143,7 +143,7 @@ def test_soe_kernels_are_kept_by_exact_inputs_and_read_only():
         first.weights[0] = 1.0
     for k in range(memory.SOE_CACHE_SIZE + 3):
         memory.soe_kernel(0.4, 1e-4 * (2 + k), 10.0, 1e-9, compress=False)
-    assert len(memory._soe_cache) == memory.SOE_CACHE_SIZE
+    assert memory._kept_kernel.cache_info().currsize == memory.SOE_CACHE_SIZE
     assert memory.soe_kernel(0.4, 1e-4, 10.0, 1e-9, compress=False) is not first  # dropped, built again
 
 

@@ -17,7 +17,6 @@ from fpend.backends.grid import (
     graded_substeps,
     output_times,
     step_segments,
-    with_skipped_outputs,
 )
 
 
@@ -86,8 +85,6 @@ def test_thinned_plans_with_skipped_outputs_match(t_end, output_dt, dt, stride, 
         for hand_on in sorted({1, 2, stride, max(1, stride // refine)}):
             expected = list(reference.with_skipped_outputs(
                 reference.step_segments(t_end, 4 * dt, grid, layer, refine, grading), grid, hand_on))
-            actual = with_skipped_outputs(step_segments(t_end, 4 * dt, grid, layer, refine, grading), grid, hand_on)
-            assert_same_plan(expected, actual)
             blocks = plan_arrays.with_skipped(
                 plan_arrays.segment_blocks(t_end, 4 * dt, grid, layer, refine, grading), grid, hand_on)
             assert_same_plan(expected, itertools.chain.from_iterable(b.tuples() for b in blocks))
@@ -168,6 +165,7 @@ def test_thinned_levels_do_stop_at_skipped_outputs():
     grid = ThinnedOutputGrid(t_end, output_dt, 9, stride=4)
     index = np.arange(1, grid.total)  # every output after t = 0
     for refine, hand_on in ((2, 2), (4, 1), (8, 1)):
-        plan = as_arrays(with_skipped_outputs(step_segments(t_end, 0.04, grid, None, refine), grid, hand_on))
+        blocks = plan_arrays.with_skipped(plan_arrays.segment_blocks(t_end, 0.04, grid, None, refine), grid, hand_on)
+        plan = as_arrays(itertools.chain.from_iterable(b.tuples() for b in blocks))
         handed_on = np.count_nonzero(grid._kept(index) | (index % hand_on == 0))
         assert np.count_nonzero(plan[3]) == handed_on > len(grid)

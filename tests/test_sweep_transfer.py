@@ -63,7 +63,6 @@ def test_encode_decode_gives_back_the_same_values_dtypes_and_aligned_views():
             assert back[name] == value, name
     # the large contiguous arrays are views into the body, not copies
     assert np.shares_memory(back["float"], np.frombuffer(body, dtype=np.uint8))
-    assert transfer.crc_of(pieces) == zlib.crc32(body)
 
 
 def test_a_point_outcome_round_trips_through_a_memoryview_body():
@@ -87,9 +86,12 @@ def test_journal_reads_encoded_records_given_as_views_and_plain_pickles_of_earli
                 for p in range(3)]
     journal = Journal(tmp_path / "j", "k" * 8)
     journal.open(fresh=True)
-    pieces, _ = transfer.encode(outcomes[0])
-    journal.append(outcomes[0], memoryview(b"".join(pieces)), transfer.crc_of(pieces))  # as from a slot
-    journal.append(outcomes[1])  # encoded here
+    journal.close()
+    body = b"".join(transfer.encode(outcomes[0])[0])  # a record of the PNT2 kind (a CRC-32 of the whole body)
+    with open(journal.path, "ab") as f:
+        f.write(struct.pack("<4sQQI", b"PNT2", 0, len(body), zlib.crc32(body)) + body)
+    journal.open(fresh=False)
+    journal.append(outcomes[1], memoryview(b"".join(transfer.encode(outcomes[1])[0])))  # as from a slot
     journal.close()
     old = pickle.dumps(outcomes[2], protocol=pickle.HIGHEST_PROTOCOL)  # a record of the PNT1 kind
     with open(journal.path, "ab") as f:

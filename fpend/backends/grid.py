@@ -9,13 +9,12 @@ by the model's time scale, not by dt, so the grading refines with dt.
 
 from __future__ import annotations
 
-import itertools
 import math
 from collections.abc import Iterable, Iterator
 
 import numpy as np
 
-from .plan_arrays import Segments, segment_blocks, with_skipped
+from .plan_arrays import segment_blocks
 
 
 def output_times(t_end: float, output_dt: float) -> np.ndarray:
@@ -219,26 +218,3 @@ class ThinnedOutputGrid(OutputGrid):
             kept = chunk[self._kept(index)]
             if len(kept):
                 yield kept
-
-
-def with_skipped_outputs(
-    segments: Iterable[tuple[float, float, int, bool]], grid: ThinnedOutputGrid, hand_on: int = 1
-) -> Iterator[tuple[float, float, int, bool]]:
-    """A plan on a :class:`ThinnedOutputGrid`, refined so that its step points include them,
-    handing on the skipped output times of index a multiple of ``hand_on`` too: each is a step
-    point between two kept outputs, where the segment holding it is split
-    (:func:`.plan_arrays.with_skipped` on the segments gathered into arrays)."""
-    for block in with_skipped(_gathered(segments), grid, hand_on):
-        yield from block.tuples()
-
-
-def _gathered(segments: Iterable[tuple[float, float, int, bool]], rows: int = 65536) -> Iterator[Segments]:
-    """Segment tuples as :class:`.plan_arrays.Segments` of at most ``rows`` each."""
-    iterator = iter(segments)
-    while True:
-        part = list(itertools.islice(iterator, rows))
-        if not part:
-            return
-        end, h, count, output = zip(*part, strict=True)
-        yield Segments(np.array(end, dtype=float), np.array(h, dtype=float), np.array(count, dtype=np.int64),
-                       np.array(output, dtype=bool))

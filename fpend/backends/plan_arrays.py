@@ -1,5 +1,6 @@
-"""The step plan as arrays: :func:`.grid.step_segments`, :func:`.grid.with_skipped_outputs` and
-the batching of the compiled loop computed with numpy over whole chunks of output rows.
+"""The step plan as arrays: :func:`.grid.step_segments`, the cuts of a thinned plan at the output
+times its grid skipped (:func:`with_skipped`) and the batching of the compiled loop, computed with
+numpy over whole chunks of output rows.
 
 A plan is run-length encoded (docs/NUMERICS.md, "The step plan"): segments of ``count`` equal
 steps ``h``, the last landing exactly on ``end``, with ``output`` set where ``end`` is an output
@@ -199,8 +200,9 @@ def skipped_cuts(grid, starts: np.ndarray, ends: np.ndarray, counts: np.ndarray,
 
 
 def with_skipped(blocks: Iterable[Segments], grid, hand_on: int = 1) -> Iterator[Segments]:
-    """:func:`.grid.with_skipped_outputs` over blocks: the segment holding a skipped output time
-    that is handed on is split there (the cut taking the place of a segment end it meets)."""
+    """A plan on a :class:`.grid.ThinnedOutputGrid`, refined so that its step points include the
+    skipped output times of index a multiple of ``hand_on`` too: the segment holding each is split
+    there (the cut taking the place of a segment end it meets)."""
     pending = EMPTY
     start = 0.0  # the end of the last output segment handed on
     for block in blocks:

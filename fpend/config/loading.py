@@ -235,7 +235,7 @@ def _check_nesting(data: Any, source: str, text: str, overrides: Sequence[tuple[
             stack.extend((v, path + (k,)) for k, v in node.items())
         elif isinstance(node, list):
             stack.extend((v, path + (i,)) for i, v in enumerate(node))
-        elif isinstance(node, int) and not isinstance(node, bool) and node.bit_length() > 3.33 * MAX_INT_DIGITS:
+        elif _too_long(node):
             raise _located_error(path, f"integer with more than {MAX_INT_DIGITS} digits", source, text, overrides)
 
 
@@ -246,7 +246,12 @@ def _within_limits(value: Any, depth: int) -> bool:
     overridden data need not be walked again (a sweep point's overrides are such values)."""
     if isinstance(value, (dict, list)) or depth > MAX_NESTING:
         return False
-    return not (isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 3.33 * MAX_INT_DIGITS)
+    return not _too_long(value)
+
+
+def _too_long(value: Any) -> bool:
+    """An integer of more than MAX_INT_DIGITS digits (by its bits: no decimal conversion)."""
+    return isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 3.33 * MAX_INT_DIGITS
 
 
 def load_config(path: str | os.PathLike[str], overrides: Sequence[str] = ()) -> LoadedConfig:

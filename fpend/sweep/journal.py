@@ -153,27 +153,22 @@ class Journal:
         if fresh:
             os.write(self._fd, header)
 
-    def append(self, outcome: PointOutcome, payload: bytes | memoryview | list | None = None, crc: int | None = None,
+    def append(self, outcome: PointOutcome, payload: bytes | memoryview | list | None = None,
                in_file: tuple[tuple[str, str], ...] = ()) -> None:
         """One record; ``payload``: the outcome already encoded (by the worker, :func:`.transfer.encode`),
         written as it is, or as pieces; ``in_file``: the datasets whose buffers the payload left out
-        (:func:`.transfer.leave_out`: they are in the sweep file). ``crc``, when given, is the
-        CRC-32 of the whole body, computed elsewhere: the record is then of the earlier kind
-        ``PNT2``, checked by it."""
+        (:func:`.transfer.leave_out`: they are in the sweep file)."""
         pieces = payload if isinstance(payload, list) else [payload if payload is not None else b"".join(encode(outcome)[0])]
         pieces = [memoryview(piece).cast("B") for piece in pieces]
-        if crc is not None:
-            record = [_RECORD.pack(_CRC_MAGIC, outcome.point, sum(p.nbytes for p in pieces), crc), *pieces]
-        else:
-            magic = _RECORD_MAGIC
-            if in_file:
-                names = "\n".join(f"{g}/{v}" for g, v in in_file).encode("utf-8")
-                lead = struct.pack("<I", len(names)) + names
-                pieces = [memoryview(lead + bytes(-len(lead) % 8)), *pieces]  # the body stays aligned to 8
-                magic = _IN_FILE_MAGIC
-            check = zlib.crc32(b"".join(bytes(p[: _CHECKED_BYTES - i]) for p, i in _starts(pieces) if i < _CHECKED_BYTES))
-            head = _RECORD.pack(magic, outcome.point, sum(p.nbytes for p in pieces) + _RECORD.size, check)
-            record = [head, *pieces, head]
+        magic = _RECORD_MAGIC
+        if in_file:
+            names = "\n".join(f"{g}/{v}" for g, v in in_file).encode("utf-8")
+            lead = struct.pack("<I", len(names)) + names
+            pieces = [memoryview(lead + bytes(-len(lead) % 8)), *pieces]  # the body stays aligned to 8
+            magic = _IN_FILE_MAGIC
+        check = zlib.crc32(b"".join(bytes(p[: _CHECKED_BYTES - i]) for p, i in _starts(pieces) if i < _CHECKED_BYTES))
+        head = _RECORD.pack(magic, outcome.point, sum(p.nbytes for p in pieces) + _RECORD.size, check)
+        record = [head, *pieces, head]
         assert self._fd is not None
         # one system call (no copy of the body to join it to its head): the kernel keeps the
         # record even if this process is killed right after

@@ -284,7 +284,7 @@ class _Collector:
             if left_out is not None:
                 self.journal.append(outcome, left_out, in_file=in_file)
             elif body is not None:  # (written already or not: the whole body, replayed as it is)
-                self.journal.append(outcome, body, packed.crc)
+                self.journal.append(outcome, body)
             else:
                 self.journal.append(outcome)
         if not self.file.has_layout:

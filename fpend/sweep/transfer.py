@@ -25,7 +25,6 @@ import os
 import pickle
 import struct
 import tempfile
-import zlib
 from typing import Any
 
 _ALIGN = 8
@@ -55,15 +54,6 @@ def encode(obj: Any) -> tuple[list[Any], int]:
             pieces.append(bytes(pad))
             length += pad
     return pieces, length
-
-
-def crc_of(pieces: list[Any]) -> int:
-    """CRC-32 of the body made of ``pieces`` (a journal record of the earlier kind ``PNT2`` is
-    checked with it; :mod:`.journal`)."""
-    crc = 0
-    for piece in pieces:
-        crc = zlib.crc32(piece, crc)
-    return crc
 
 
 _LEFT_OUT = 1 << 63  # a buffer's length with this bit: the buffer is left out of the body (:func:`leave_out`)

@@ -203,9 +203,8 @@ class PackedOutcome:
     """A :class:`PointOutcome` encoded once, in the worker (:func:`.transfer.encode`: protocol 5,
     the arrays out of band): the parent journals this very body and decodes it once, its arrays
     as views, to write the file. The body is ``payload`` (inline) or lies in slot ``slot`` of the
-    local pool's shared memory (:class:`.transfer.SharedSlots`, ``length`` bytes); ``crc``, when
-    set, is the CRC-32 of the whole body (none is computed: :mod:`.journal` checks its records
-    without one); ``pack_seconds`` the worker's time to encode it.
+    local pool's shared memory (:class:`.transfer.SharedSlots`, ``length`` bytes);
+    ``pack_seconds`` the worker's time to encode it.
 
     ``process``, ``cpu_start`` and ``cpu_end`` (the worker's process id and its CPU clock when the
     point started and when its outcome was packed) let the parent count the CPU a worker spends
@@ -218,7 +217,6 @@ class PackedOutcome:
     process: int = 0
     cpu_start: float = 0.0
     cpu_end: float = 0.0
-    crc: int | None = None
     slot: int = -1
     length: int = 0
 
@@ -246,7 +244,7 @@ def run_point_packed(task: PointTask) -> PackedOutcome:
         _slots.write(slot, pieces)
         payload = None
     return PackedOutcome(outcome.point, payload, time.perf_counter() - start, os.getpid(), outcome.cpu_start,
-                         time.process_time(), None, slot, length)
+                         time.process_time(), slot, length)
 
 
 def run_points_packed(tasks: tuple[PointTask, ...]) -> list[PackedOutcome]:
