@@ -138,7 +138,8 @@ def _output_file(run: Run, path: Path) -> OutputFile:
     the output gets the same provenance and collects the same content in memory."""
     if _in_memory(path):
         text = run.loaded.text if getattr(path, "keep_config_text", True) else None
-        return path.provenance(text, resolved_text(run.config), system_table(run.config))
+        resolved = resolved_text(run.config) if getattr(path, "keep_config_resolved", True) else None
+        return path.provenance(text, resolved, system_table(run.config))
     return OutputFile(path, run.loaded.text, resolved_text(run.config), system_table(run.config),
                       _protected(run))
 

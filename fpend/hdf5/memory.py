@@ -93,14 +93,25 @@ class MemoryDimension:
 
 
 class MemoryDataset:
-    """A dataset held as a numpy array; a resizable one keeps spare rows (amortized growth)."""
+    """A dataset held as a numpy array; a resizable one keeps spare rows (amortized growth), from
+    the start as many as ``reserve`` (the rows of one HDF5 chunk: a run whose rows fit in one
+    chunk then never grows, never copies its rows).
 
-    def __init__(self, name: str, array: np.ndarray, resizable: bool) -> None:
+    The rows a resize adds read back as 0, as in h5py; a numeric dataset's new rows are made 0
+    only when they are first read or written in part: the writers resize and then write the
+    new rows whole at once (``ds[start:] = rows``), which then costs one copy and no zeros."""
+
+    def __init__(self, name: str, array: np.ndarray, resizable: bool, reserve: int = 0) -> None:
         self.name = name
         self.attrs = MemoryAttributes(track_order=False)
         self.is_scale = False
-        self._buffer = array
         self._rows = array.shape[0] if array.ndim else 0
+        if resizable and array.ndim and reserve > self._rows and array.dtype.kind != "O":
+            spare = np.empty((reserve, *array.shape[1:]), dtype=array.dtype)
+            spare[: self._rows] = array
+            array = spare
+        self._buffer = array
+        self._unset: tuple[int, int] | None = None  # rows [start, stop) added by a resize, not yet made 0
         self._resizable = resizable
         self._final = False  # the run is over: whole reads give a read-only view, not a copy
         self.dims = [MemoryDimension() for _ in range(array.ndim)]
@@ -117,7 +128,15 @@ class MemoryDataset:
     def dtype(self) -> np.dtype:
         return self._buffer.dtype
 
+    def _settle(self) -> None:
+        """Make the rows added by the last resize 0 (they read back as 0), if still pending."""
+        if self._unset is not None:
+            start, stop = self._unset
+            self._buffer[start:stop] = 0
+            self._unset = None
+
     def _view(self) -> np.ndarray:
+        self._settle()
         return self._buffer[: self._rows] if self._buffer.ndim else self._buffer
 
     def make_scale(self, name: str = "") -> None:
@@ -128,17 +147,29 @@ class MemoryDataset:
         shape = tuple(int(s) for s in shape)
         if not self._resizable or len(shape) != self._buffer.ndim or shape[1:] != self._buffer.shape[1:]:
             raise TypeError(f"{self.name}: only the first axis of a resizable dataset can change")
+        self._settle()
         rows = shape[0]
         if rows > self._buffer.shape[0]:
-            grown = np.zeros((max(rows, 2 * self._buffer.shape[0]), *shape[1:]), dtype=self._buffer.dtype)
+            grown = np.empty((max(rows, 2 * self._buffer.shape[0]), *shape[1:]), dtype=self._buffer.dtype)
             grown[: self._rows] = self._buffer[: self._rows]
             self._buffer = grown
-        elif rows > self._rows:
-            self._buffer[self._rows : rows] = 0
+        if rows > self._rows:
+            self._unset = (self._rows, rows)
+            if self._buffer.dtype.kind == "O":  # (no spare rows: no numbers to hold back)
+                self._settle()
         self._rows = rows
+
+    def _covers_unset(self, key: Any) -> bool:
+        """``key`` selects whole rows from the first row a resize added to the last one."""
+        first, rest = (key[0], key[1:]) if isinstance(key, tuple) and key else (key, ())
+        if not isinstance(first, slice) or any(r != slice(None) for r in rest):
+            return False
+        start, stop, step = first.indices(self._rows)
+        return step == 1 and start <= self._unset[0] and stop >= self._unset[1]
 
     def finish(self) -> None:
         """No more writes: a whole read (``[()]``) then gives the values as a read-only view."""
+        self._settle()
         self._final = True
 
     def __getitem__(self, key: Any) -> Any:
@@ -162,6 +193,10 @@ class MemoryDataset:
     def __setitem__(self, key: Any, value: Any) -> None:
         if self._final:
             raise RuntimeError(f"{self.name}: the run is over, nothing more is written")
+        if self._unset is not None and self._covers_unset(key):
+            self._buffer[: self._rows][key] = value  # the new rows written whole: no zeros first
+            self._unset = None
+            return
         self._view()[key] = value
 
 
@@ -213,7 +248,8 @@ class MemoryGroup:
     def create_dataset(self, name: str, shape: tuple[int, ...] | None = None, dtype: Any = None, data: Any = None,
                        maxshape: tuple[int | None, ...] | None = None, **storage: Any) -> MemoryDataset:
         """``data`` (copied), or ``shape`` and ``dtype`` (zeros); ``maxshape`` with None first: resizable.
-        Storage options (``chunks``, ``dcpl``, ...) do not change what is stored and are ignored."""
+        Storage options (``chunks``, ``dcpl``, ...) do not change what is stored; of a resizable
+        dataset's ``chunks``, the rows of one chunk are reserved (:class:`MemoryDataset`)."""
         if data is not None:
             array = _stored_data(self._path(name), data)
             if dtype is not None and np.dtype(dtype) != array.dtype and array.dtype.kind != "O":
@@ -223,7 +259,9 @@ class MemoryGroup:
                 raise TypeError(f"{self._path(name)}: give data, or shape and dtype")
             array = np.zeros(tuple(shape), dtype=dtype)
         resizable = maxshape is not None and len(maxshape) > 0 and maxshape[0] is None
-        dataset = MemoryDataset(self._path(name), array, resizable)
+        chunks = storage.get("chunks")
+        reserve = int(chunks[0]) if resizable and isinstance(chunks, (tuple, list)) and chunks else 0
+        dataset = MemoryDataset(self._path(name), array, resizable, reserve)
         self._add(name, dataset)
         return dataset
 
@@ -274,13 +312,16 @@ class MemoryOutput(GroupWriters):
 
     in_memory = True  # how fpend.api tells it from a path without importing this package
 
-    def __init__(self, keep_config_text: bool = True) -> None:
+    def __init__(self, keep_config_text: bool = True, keep_config_resolved: bool = True) -> None:
         """``keep_config_text=False``: the root attribute ``config`` (the config as run) is left
         out, and fpend.api does not write it (a sweep point: the sweep file keeps the config once,
-        in its own root, and each point's overrides as its coordinates)."""
+        in its own root, and each point's overrides as its coordinates).
+        ``keep_config_resolved=False``: the same for ``config_resolved`` (a sweep point: the
+        sweep file keeps the resolved config once, of the config before the points' overrides)."""
         self._root: MemoryGroup | None = None
         self._done = False
         self.keep_config_text = keep_config_text
+        self.keep_config_resolved = keep_config_resolved
         self.config_text: str | None = ""
         self.config_resolved: str | None = None
         self.system: SystemTable | None = None

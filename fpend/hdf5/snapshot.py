@@ -25,6 +25,9 @@ class Variable:
     values: np.ndarray
     attrs: dict[str, Any] = field(default_factory=dict)
 
+    def __reduce__(self):  # pickled as its fields (a point's outcome holds a few dozen)
+        return Variable, (self.dims, self.values, self.attrs)
+
 
 @dataclass
 class GroupSnapshot:
@@ -33,6 +36,9 @@ class GroupSnapshot:
     coords: dict[str, Variable] = field(default_factory=dict)
     variables: dict[str, Variable] = field(default_factory=dict)
     attrs: dict[str, Any] = field(default_factory=dict)
+
+    def __reduce__(self):
+        return GroupSnapshot, (self.coords, self.variables, self.attrs)
 
 
 @dataclass

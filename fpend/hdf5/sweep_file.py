@@ -52,7 +52,7 @@ _BATCH_POINTS = 256  # points whose small blocks may wait
 _MESSAGE_BYTES = 240
 _TEXT_BYTES = 64
 _LONG_TEXT_ATTRS = {"warnings": 4 * _MESSAGE_BYTES}  # root attributes kept longer per point
-_PROVENANCE = ("fpend_version", "config", "created")
+_PROVENANCE = ("fpend_version", "config", "config_resolved", "created")  # kept once, in the root
 _SWEEP_LIBVER = ("v108", "v108")  # superblock v2: no write-in-progress flag to clear after a crash
 # units of root and group attributes that become per-point datasets
 _ATTR_UNITS = {

@@ -393,7 +393,7 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
     key = fingerprint(text, *request.overrides, command, str(int(reduce)),
                       *(f"{d.key}={','.join(d.literals)}" for d in grid.dims))
     journal = Journal(journal_path(path), key)
-    sweep_file, replay, kept = _open_output(path, request.resume, base.text, grid, command, reduce, key, journal,
+    sweep_file, replay, kept = _open_output(path, request.resume, base, grid, command, reduce, key, journal,
                                             request.overrides)
     signals = _Signals()
     try:
@@ -461,16 +461,21 @@ def _failures(status: np.ndarray) -> dict[int, int]:
     return {int(v): int(c) for v, c in zip(values, counts, strict=True)}
 
 
-def _open_output(path: Path, resume: bool, config_text: str, grid: spec.Grid, command: str, reduce: bool,
+def _open_output(path: Path, resume: bool, base, grid: spec.Grid, command: str, reduce: bool,
                  key: str, journal: Journal, overrides: Sequence[str]):
     """The sweep file to write (fresh, or the one to resume), the journalled outcomes to replay,
-    and whether the file is the one those outcomes were written into (not made afresh)."""
+    and whether the file is the one those outcomes were written into (not made afresh).
+    ``base``: the config with ``--set`` applied (its text and its resolved text go into the root
+    once: the points' runs keep neither, README.md "Sweep file layout")."""
     from fpend.hdf5 import SweepFile
+    from fpend.provenance import resolved_text
+
+    config_text, resolved = base.text, resolved_text(base.config)
 
     def fresh():
         return SweepFile.create(path, config_text, [(d.key, d.coordinate(), d.units) for d in grid.dims],
-                                {"sweep_command": command, "sweep_reduce": int(reduce), "sweep_fingerprint": key,
-                                 "sweep_overrides": " ".join(overrides)})
+                                {"config_resolved": resolved, "sweep_command": command, "sweep_reduce": int(reduce),
+                                 "sweep_fingerprint": key, "sweep_overrides": " ".join(overrides)})
 
     if not resume:
         journal.path.unlink(missing_ok=True)

@@ -20,6 +20,7 @@ bytes, the same body.
 
 from __future__ import annotations
 
+import io
 import mmap
 import os
 import pickle
@@ -37,10 +38,35 @@ def _padding(length: int) -> int:
     return -length % _ALIGN
 
 
+def _array(data: Any, dtype: str, shape: tuple[int, ...]) -> Any:
+    """A numeric array of ``dtype`` and ``shape``: a view into ``data`` (its out-of-band buffer
+    in the body), no copy."""
+    import numpy as np
+
+    return np.frombuffer(data, dtype=dtype).reshape(shape)
+
+
+class _Pickler(pickle.Pickler):
+    """Pickle protocol 5 with each numeric array as (out-of-band buffer, dtype string, shape),
+    rebuilt by :func:`_array`: numpy's own reduction pickles each array's dtype as an object
+    and rebuilds it through more calls, which for the few dozen small arrays of a point cost more
+    than their bytes. Arrays it does not take (text, objects, records, not C-contiguous) are
+    numpy's, as before (in band when not contiguous)."""
+
+    def reducer_override(self, obj: Any) -> Any:
+        dtype = getattr(obj, "dtype", None)
+        if (dtype is None or type(obj).__module__ != "numpy" or type(obj).__name__ != "ndarray"
+                or dtype.kind not in "biufc" or dtype.names is not None or not obj.flags.c_contiguous):
+            return NotImplemented
+        return _array, (pickle.PickleBuffer(obj), dtype.str, obj.shape)
+
+
 def encode(obj: Any) -> tuple[list[Any], int]:
     """The record body of ``obj`` as pieces (bytes and memoryviews of its arrays) and its length."""
     buffers: list[pickle.PickleBuffer] = []
-    meta = pickle.dumps(obj, protocol=5, buffer_callback=buffers.append)
+    sink = io.BytesIO()
+    _Pickler(sink, protocol=5, buffer_callback=buffers.append).dump(obj)
+    meta = sink.getvalue()
     raws = [b.raw() for b in buffers]
     head = _HEAD.pack(len(meta), len(raws)) + struct.pack(f"<{len(raws)}Q", *(r.nbytes for r in raws))
     pieces: list[Any] = [head, meta]

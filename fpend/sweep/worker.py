@@ -177,7 +177,8 @@ def _run_point(task: PointTask, start: float, cpu: float, first: bool) -> PointO
 
         loaded = config_template(task.config_text, task.source).load(task.overrides)
         run = api.Run(loaded, build_model(loaded.config))
-        output = MemoryOutput(keep_config_text=False)  # the sweep file keeps the config once, not per point
+        # the sweep file keeps the config and its resolved text once, not per point
+        output = MemoryOutput(keep_config_text=False, keep_config_resolved=False)
         summary = getattr(api, POINT_COMMANDS[task.command].api_function)(run, output)
         snapshot = output.snapshot()
         # every point carries the attribute, so that /sweep/warnings exists whichever point lays out the file
