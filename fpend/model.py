@@ -269,7 +269,11 @@ class Model:
 
     def bandwidth(self) -> int:
         """Half bandwidth of the step matrix: the largest |i - j| among pendulum-pendulum links (1 for
-        a chain, 0 without links); with nodes, the widest column spread of an incidence row."""
+        a chain, 0 without links); with nodes, the widest column spread of an incidence row.
+        Found once per model (:meth:`derived`): a run asks for it several times."""
+        return self.derived("bandwidth", self._bandwidth)
+
+    def _bandwidth(self) -> int:
         if not self.nodes:
             return max((abs(i - j) for i, j in self.all_links() if i != WALL and j != WALL), default=0)
         width = 0

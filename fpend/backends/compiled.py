@@ -213,12 +213,20 @@ def compiled_chunks(
         counters.update(newton_iterations=float(state.factor_state[1]), jacobian_factorizations=float(state.factor_state[2]))
 
 
+_kernel_loaded = False  # the kernel has a compiled signature in this process (it never loses it)
+
+
 def warm_up(model: Model, options: StepperOptions) -> None:
     """Load (or compile) the kernel for this model's argument types without stepping, so that a
     timed solve measures the solve alone (numba loads its cache on the first call). Once the
     kernel is loaded in this process (a sweep worker's later points) there is nothing to do: the
-    argument types never change (float64, int64 and bool arrays), so nothing is built twice."""
+    argument types never change (float64, int64 and bool arrays), so nothing is built twice.
+    Whether it is loaded is remembered here: asking numba (``signatures``) costs some 0.1 ms."""
+    global _kernel_loaded
+    if _kernel_loaded:
+        return
     if kernel.run_schedule.signatures:
+        _kernel_loaded = True
         return
     _, _, min_step = plan_steps(model, options)
     state = KernelState(model, options, min_step)

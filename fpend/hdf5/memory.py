@@ -38,6 +38,8 @@ def _stored_attr(value: Any) -> Any:
     """What h5py gives back for an attribute set to ``value`` (after fpend's own conversion)."""
     if isinstance(value, str):
         return value
+    if type(value) is float:  # read back as a numpy scalar of its own value
+        return np.float64(value)
     if isinstance(value, bytes):
         return np.bytes_(value)
     arr = np.asarray(value)
@@ -225,7 +227,7 @@ class MemoryGroup:
         self._members: dict[str, MemoryGroup | MemoryDataset] = {}
 
     def _path(self, name: str) -> str:
-        return f"{self.name.rstrip('/')}/{name}"
+        return f"{self.name}/{name}" if self.name != "/" else f"/{name}"
 
     def _add(self, name: str, member: MemoryGroup | MemoryDataset) -> None:
         if not name or "/" in name:
@@ -250,18 +252,19 @@ class MemoryGroup:
         """``data`` (copied), or ``shape`` and ``dtype`` (zeros); ``maxshape`` with None first: resizable.
         Storage options (``chunks``, ``dcpl``, ...) do not change what is stored; of a resizable
         dataset's ``chunks``, the rows of one chunk are reserved (:class:`MemoryDataset`)."""
+        path = self._path(name)
         if data is not None:
-            array = _stored_data(self._path(name), data)
+            array = _stored_data(path, data)
             if dtype is not None and np.dtype(dtype) != array.dtype and array.dtype.kind != "O":
                 array = array.astype(dtype)
         else:
             if shape is None or dtype is None:
-                raise TypeError(f"{self._path(name)}: give data, or shape and dtype")
+                raise TypeError(f"{path}: give data, or shape and dtype")
             array = np.zeros(tuple(shape), dtype=dtype)
         resizable = maxshape is not None and len(maxshape) > 0 and maxshape[0] is None
         chunks = storage.get("chunks")
         reserve = int(chunks[0]) if resizable and isinstance(chunks, (tuple, list)) and chunks else 0
-        dataset = MemoryDataset(self._path(name), array, resizable, reserve)
+        dataset = MemoryDataset(path, array, resizable, reserve)
         self._add(name, dataset)
         return dataset
 

@@ -56,6 +56,8 @@ def _plain_attrs(obj: Any) -> dict[str, Any]:
 def snapshot_of(root: h5py.Group | MemoryGroup) -> Snapshot:
     """Every group and dataset below ``root`` (an open file, or the tree of a
     :class:`fpend.hdf5.MemoryOutput`) as a :class:`Snapshot`; the same rules for both."""
+    if isinstance(root, MemoryGroup):
+        return _memory_snapshot(root)
     snap = Snapshot(attrs=_plain_attrs(root))
 
     def visit(name: str, obj: Any) -> None:
@@ -69,6 +71,43 @@ def snapshot_of(root: h5py.Group | MemoryGroup) -> Snapshot:
         snap.groups[name] = group
 
     root.visititems(visit)
+    return snap
+
+
+def _memory_attrs(attrs: Any) -> dict[str, Any]:
+    """:func:`_plain_attrs` of a memory object: its stored values, in the order h5py lists them."""
+    values = attrs._values
+    keys = values if attrs._track_order else sorted(values)
+    return {k: _decode(values[k]) for k in keys if k not in _SCALE_ATTRS}
+
+
+def _memory_snapshot(root: MemoryGroup) -> Snapshot:
+    """:func:`snapshot_of` of a memory tree, walking its members directly (a sweep point's
+    output, some thirty datasets, at every point): the groups in the order of ``visititems``
+    (by name, each group before those below it), each read by the rules of the walk of a file."""
+    snap = Snapshot(attrs=_memory_attrs(root.attrs))
+
+    def walk(group: MemoryGroup, prefix: str) -> None:
+        members = group._members
+        for name in sorted(members):
+            member = members[name]
+            if not isinstance(member, MemoryGroup):
+                continue
+            out = GroupSnapshot(attrs=_memory_attrs(member.attrs))
+            datasets = member._members
+            for key in (datasets if member._track_order else sorted(datasets)):
+                ds = datasets[key]
+                if isinstance(ds, MemoryDataset):
+                    if ds.is_scale:
+                        out.coords[key] = Variable((key,), _read_array(ds), _memory_attrs(ds.attrs))
+                    else:
+                        dims = tuple(dim._scales[0].name.rsplit("/", 1)[-1] if dim._scales else (dim.label or f"dim_{i}")
+                                     for i, dim in enumerate(ds.dims))
+                        out.variables[key] = Variable(dims, _read_array(ds), _memory_attrs(ds.attrs))
+            snap.groups[prefix + name] = out
+            walk(member, f"{prefix}{name}/")
+
+    walk(root, "")
     return snap
 
 

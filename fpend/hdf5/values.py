@@ -22,6 +22,8 @@ _CHUNK_CACHE_BYTES = 1 << 18  # HDF5 chunk cache per dataset (appends fill whole
 
 def _attr_value(key: str, value: Any) -> Any:
     """An attribute value HDF5/netCDF readers agree on: bools -> 0/1, complex refused."""
+    if type(value) is str:  # the most common kind (units, long_name), first
+        return value
     if isinstance(value, (bool, np.bool_)):
         return int(value)
     if isinstance(value, Path):
@@ -82,7 +84,7 @@ def _unpack(name: str, spec: tuple, n: int) -> tuple:
     spec = tuple(spec)
     if len(spec) == n:
         return (*spec, {})
-    if len(spec) == n + 1 and isinstance(spec[-1], Mapping):
+    if len(spec) == n + 1 and (type(spec[-1]) is dict or isinstance(spec[-1], Mapping)):
         return spec
     raise ValueError(f"{name}: expected a tuple of {n} items (plus optional attrs dict)")
 
