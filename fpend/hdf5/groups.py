@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import h5py
@@ -212,68 +213,123 @@ class GroupWriters:
         """
         if name in self.h5:
             raise ValueError(f"the file already holds /{name}")
+        plan = plan_group(name, coords, data_vars)
         group = self.h5.create_group(name, track_order=True)
         scales: dict[str, h5py.Dataset] = {}
         streamed: dict[str, h5py.Dataset] = {}
         leading: dict[str, bool] = {}  # streamed variables whose streamed axis is the first
-        for cname, spec in coords.items():
-            values, units, extra = _unpack(cname, spec, 2)
-            if isinstance(values, Streamed):
-                ds = group.create_dataset(cname, shape=(values.length,), dtype="f8",
-                                          chunks=(max(1, min(values.length, STREAM_ROWS)),))
-                _set_attrs(ds, {"units": str(units), **extra})
-                ds.make_scale(cname)
-                scales[cname] = streamed[cname] = ds
-                continue
-            arr = _data_array(cname, values)
-            if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
-                raise NumericalError(f"/{name}/{cname}: coordinate values are not finite; nothing was written")
-            if arr.ndim != 1:
-                raise ValueError(f"coord {name}/{cname}: must be 1-D, got shape {arr.shape}")
-            ds = group.create_dataset(cname, data=arr)
-            _set_attrs(ds, {"units": str(units), **extra})
-            ds.make_scale(cname)
-            scales[cname] = ds
-        for vname, spec in data_vars.items():
-            if vname in scales:
-                raise ValueError(f"{name}/{vname}: name used by a coord")
-            dims, values, units, extra = _unpack(vname, spec, 3)
-            dims = (dims,) if isinstance(dims, str) else tuple(dims)
-            if values is None:  # filled later, through StreamedGroup.write
-                if not dims or any(d not in scales for d in dims) or not (
-                        dims[-1] in streamed or (len(dims) > 1 and dims[0] in streamed)):
-                    raise ValueError(f"{name}/{vname}: a streamed variable needs coords, the last or the first one streamed")
-                shape = tuple(scales[d].shape[0] for d in dims)
-                if dims[-1] in streamed:
-                    chunks = (*(1 for _ in shape[:-1]), max(1, min(shape[-1], STREAM_ROWS)))
-                else:  # streamed along its first axis, e.g. (time, pendulum): whole rows per chunk
-                    width = max(1, int(np.prod(shape[1:])))
-                    chunks = (max(1, min(shape[0], STREAM_ROWS, _CHUNK_BYTES // (8 * width))), *shape[1:])
-                    leading[vname] = True
-                ds = group.create_dataset(vname, shape=shape, dtype="f8", chunks=chunks)
-                _set_attrs(ds, {"units": str(units), **extra})
-                for axis, dim in enumerate(dims):
-                    ds.dims[axis].attach_scale(scales[dim])
-                streamed[vname] = ds
-                continue
-            arr = _data_array(vname, values)
-            if arr.ndim != len(dims):
-                raise ValueError(f"{name}/{vname}: {arr.ndim}-D values for dims {dims}")
-            for axis, dim in enumerate(dims):
-                if dim not in scales:
-                    raise ValueError(f"{name}/{vname}: dim {dim!r} has no coord")
-                if arr.shape[axis] != scales[dim].shape[0]:
-                    raise ValueError(
-                        f"{name}/{vname}: axis {axis} has {arr.shape[axis]} entries, "
-                        f"coord {dim!r} has {scales[dim].shape[0]}"
-                    )
-            if "time" in dims and arr.dtype.kind == "f":  # a time history: finite or exit 3
-                axis = dims.index("time")
-                _refuse_non_finite(f"/{name}/{vname}", scales["time"][()], [np.moveaxis(arr, axis, 0)])
-            ds = group.create_dataset(vname, data=arr)
-            _set_attrs(ds, {"units": str(units), **extra})
-            for axis, dim in enumerate(dims):
+        for entry in plan.coords:
+            if entry.array is None:
+                ds = group.create_dataset(entry.name, shape=entry.shape, dtype="f8", chunks=entry.chunks)
+                streamed[entry.name] = ds
+            else:
+                ds = group.create_dataset(entry.name, data=entry.array)
+            _set_attrs(ds, entry.attrs)
+            ds.make_scale(entry.name)
+            scales[entry.name] = ds
+        for entry in plan.variables:
+            if entry.array is None:  # filled later, through StreamedGroup.write
+                ds = group.create_dataset(entry.name, shape=entry.shape, dtype="f8", chunks=entry.chunks)
+                streamed[entry.name] = ds
+                if entry.leading:
+                    leading[entry.name] = True
+            else:
+                ds = group.create_dataset(entry.name, data=entry.array)
+            _set_attrs(ds, entry.attrs)
+            for axis, dim in enumerate(entry.dims):
                 ds.dims[axis].attach_scale(scales[dim])
         if attrs:
             _set_attrs(group, attrs)
         return StreamedGroup(name, streamed, leading)
+
+
+@dataclass
+class PlannedDataset:
+    """One dataset of a group :meth:`GroupWriters.write_group` writes, checked: its dims (a
+    coord's is itself), values as stored (:func:`.values._data_array`; None: streamed, allocated
+    as float64 of ``shape`` in ``chunks``), attributes (``units`` and the extras) and, for a
+    streamed variable, whether its streamed axis is the first."""
+
+    name: str
+    dims: tuple[str, ...]
+    array: np.ndarray | None
+    attrs: dict[str, Any]
+    shape: tuple[int, ...] = ()
+    chunks: tuple[int, ...] | None = None
+    leading: bool = False
+
+
+@dataclass
+class PlannedGroup:
+    coords: list[PlannedDataset]
+    variables: list[PlannedDataset]
+
+    @property
+    def streamed(self) -> bool:
+        """Some of its values come in pieces (through :class:`StreamedGroup`)."""
+        return any(entry.array is None for entry in (*self.coords, *self.variables))
+
+
+def plan_group(name: str, coords: Mapping[str, tuple], data_vars: Mapping[str, tuple]) -> PlannedGroup:
+    """Every check of :meth:`GroupWriters.write_group` (same errors, same order) and the values
+    as they are stored, before anything is written."""
+    planned = PlannedGroup([], [])
+    lengths: dict[str, int] = {}  # coord -> its length
+    streamed: set[str] = set()
+    coord_values: dict[str, np.ndarray | None] = {}
+    for cname, spec in coords.items():
+        values, units, extra = _unpack(cname, spec, 2)
+        attrs = {"units": str(units), **extra}
+        if isinstance(values, Streamed):
+            shape = (values.length,)
+            planned.coords.append(PlannedDataset(cname, (cname,), None, attrs, shape, (max(1, min(values.length, STREAM_ROWS)),)))
+            lengths[cname] = values.length
+            streamed.add(cname)
+            coord_values[cname] = None
+            continue
+        arr = _data_array(cname, values)
+        if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+            raise NumericalError(f"/{name}/{cname}: coordinate values are not finite; nothing was written")
+        if arr.ndim != 1:
+            raise ValueError(f"coord {name}/{cname}: must be 1-D, got shape {arr.shape}")
+        planned.coords.append(PlannedDataset(cname, (cname,), arr, attrs))
+        lengths[cname] = arr.shape[0]
+        coord_values[cname] = arr
+    for vname, spec in data_vars.items():
+        if vname in lengths:
+            raise ValueError(f"{name}/{vname}: name used by a coord")
+        dims, values, units, extra = _unpack(vname, spec, 3)
+        dims = (dims,) if isinstance(dims, str) else tuple(dims)
+        attrs = {"units": str(units), **extra}
+        if values is None:  # filled later, through StreamedGroup.write
+            if not dims or any(d not in lengths for d in dims) or not (
+                    dims[-1] in streamed or (len(dims) > 1 and dims[0] in streamed)):
+                raise ValueError(f"{name}/{vname}: a streamed variable needs coords, the last or the first one streamed")
+            shape = tuple(lengths[d] for d in dims)
+            leading = False
+            if dims[-1] in streamed:
+                chunks = (*(1 for _ in shape[:-1]), max(1, min(shape[-1], STREAM_ROWS)))
+            else:  # streamed along its first axis, e.g. (time, pendulum): whole rows per chunk
+                width = max(1, int(np.prod(shape[1:])))
+                chunks = (max(1, min(shape[0], STREAM_ROWS, _CHUNK_BYTES // (8 * width))), *shape[1:])
+                leading = True
+            planned.variables.append(PlannedDataset(vname, dims, None, attrs, shape, chunks, leading))
+            continue
+        arr = _data_array(vname, values)
+        if arr.ndim != len(dims):
+            raise ValueError(f"{name}/{vname}: {arr.ndim}-D values for dims {dims}")
+        for axis, dim in enumerate(dims):
+            if dim not in lengths:
+                raise ValueError(f"{name}/{vname}: dim {dim!r} has no coord")
+            if arr.shape[axis] != lengths[dim]:
+                raise ValueError(
+                    f"{name}/{vname}: axis {axis} has {arr.shape[axis]} entries, "
+                    f"coord {dim!r} has {lengths[dim]}"
+                )
+        if "time" in dims and arr.dtype.kind == "f":  # a time history: finite or exit 3
+            axis = dims.index("time")
+            time = coord_values["time"]
+            _refuse_non_finite(f"/{name}/{vname}", np.zeros(lengths["time"]) if time is None else time,
+                               [np.moveaxis(arr, axis, 0)])
+        planned.variables.append(PlannedDataset(vname, dims, arr, attrs))
+    return planned

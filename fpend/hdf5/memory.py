@@ -20,7 +20,7 @@ Nothing touches the disk. The layout itself stays in the writers: this module kn
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from types import TracebackType
 from typing import Any
 
@@ -29,9 +29,10 @@ import numpy as np
 
 from fpend.result import SystemTable
 
-from .groups import GroupWriters
+from .groups import GroupWriters, plan_group
 from .output_file import root_attrs
-from .values import _set_attrs
+from .streamed import StreamedGroup
+from .values import _decode, _set_attrs
 
 
 def _stored_attr(value: Any) -> Any:
@@ -217,8 +218,22 @@ def _stored_data(name: str, data: Any) -> np.ndarray:
     return np.array(arr, copy=True)
 
 
+def _read_back(stored: np.ndarray) -> np.ndarray:
+    """What :func:`.reading._read_array` gives for a memory dataset holding ``stored`` once the run
+    is over: numbers as a read-only array (a 0-d one as a fresh 0-d array), vlen strings as str."""
+    if stored.dtype.kind == "O":
+        return np.array(_decode(stored), dtype=str) if stored.size else stored.astype(str)
+    if stored.ndim == 0:
+        return np.asarray(stored[()])
+    stored.flags.writeable = False
+    return stored
+
+
 class MemoryGroup:
-    """A group: named members (groups and datasets) and attributes."""
+    """A group: named members (groups and datasets) and attributes. ``prebuilt``: the snapshot of
+    a group written whole (:meth:`MemoryOutput.write_group`), which then holds no members."""
+
+    prebuilt: Any = None
 
     def __init__(self, name: str, track_order: bool = False) -> None:
         self.name = name
@@ -368,6 +383,33 @@ class MemoryOutput(GroupWriters):
         if self._root is None or self._done:
             raise RuntimeError("MemoryOutput is not open; use it as a context manager")
         return self._root
+
+    def write_group(self, name: str, coords: Mapping[str, tuple], data_vars: Mapping[str, tuple],
+                    attrs: Mapping[str, Any] | None = None) -> StreamedGroup:
+        """:meth:`GroupWriters.write_group`; a group written whole (nothing streamed: ``/system``,
+        ``/modes``, ...) is kept as the :class:`fpend.hdf5.GroupSnapshot` its tree would read back
+        as, made at once from the checked values (the same checks, conversions and order as the
+        tree and its walk, :func:`.snapshot.snapshot_of`), with no dataset objects in between;
+        its group in the tree stays empty (``prebuilt``)."""
+        if name in self.h5:
+            raise ValueError(f"the file already holds /{name}")
+        plan = plan_group(name, coords, data_vars)
+        if plan.streamed:
+            return super().write_group(name, coords, data_vars, attrs)
+        from .snapshot import GroupSnapshot, Variable, _memory_attrs, _read_attrs
+
+        group = MemoryGroup(self.h5._path(name), track_order=True)
+        snap = GroupSnapshot()
+        for entries, out in ((plan.coords, snap.coords), (plan.variables, snap.variables)):
+            for entry in entries:
+                stored = _read_back(_stored_data(f"{group.name}/{entry.name}", entry.array))
+                out[entry.name] = Variable(entry.dims, stored, _read_attrs(entry.attrs))
+        if attrs:
+            _set_attrs(group, attrs)
+        snap.attrs = _memory_attrs(group.attrs)
+        group.prebuilt = snap
+        self.h5._add(name, group)
+        return StreamedGroup(name, {})
 
     def snapshot(self) -> Any:
         """The run's output as a :class:`fpend.hdf5.Snapshot` (after a clean ``with`` block)."""

@@ -10,9 +10,9 @@ from typing import Any
 import h5py
 import numpy as np
 
-from .memory import MemoryDataset, MemoryGroup
+from .memory import MemoryDataset, MemoryGroup, _stored_attr
 from .reading import _dims_of, _read_array
-from .values import _decode
+from .values import _attr_value, _decode
 
 _SCALE_ATTRS = ("CLASS", "NAME", "DIMENSION_LIST", "REFERENCE_LIST", "_Netcdf4Dimid", "_Netcdf4Coordinates")
 
@@ -81,6 +81,14 @@ def _memory_attrs(attrs: Any) -> dict[str, Any]:
     return {k: _decode(values[k]) for k in keys if k not in _SCALE_ATTRS}
 
 
+def _read_attrs(attrs: dict[str, Any]) -> dict[str, Any]:
+    """What a memory dataset's attributes set to ``attrs`` (by :func:`.values._set_attrs`) read
+    back as: each value stored as h5py stores it, by name (datasets do not track order)."""
+    read = {key: value if type(value) is str else _decode(_stored_attr(_attr_value(key, value)))
+            for key, value in attrs.items()}  # (a str is stored and read back as it is)
+    return {k: read[k] for k in sorted(read) if k not in _SCALE_ATTRS}
+
+
 def _memory_snapshot(root: MemoryGroup) -> Snapshot:
     """:func:`snapshot_of` of a memory tree, walking its members directly (a sweep point's
     output, some thirty datasets, at every point): the groups in the order of ``visititems``
@@ -92,6 +100,9 @@ def _memory_snapshot(root: MemoryGroup) -> Snapshot:
         for name in sorted(members):
             member = members[name]
             if not isinstance(member, MemoryGroup):
+                continue
+            if member.prebuilt is not None:  # written whole: kept as what it reads back as
+                snap.groups[prefix + name] = member.prebuilt
                 continue
             out = GroupSnapshot(attrs=_memory_attrs(member.attrs))
             datasets = member._members
