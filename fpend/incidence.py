@@ -19,7 +19,7 @@ of summation as the sparse product, so both forms give the same numbers.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -60,24 +60,43 @@ class Incidence:
         """``B^T diag(c) B`` as a dense n x n array: the moment matrix of the linear law ``P = -c x``.
 
         Entry (i, j) sums ``(B_ki c_k) B_kj`` over the instances k in ascending order, as the sparse
-        product ``B^T @ diags(c) @ B`` does, so the two agree to the last bit.
-        """
+        product ``B^T @ diags(c) @ B`` does, so the two agree to the last bit. The pairs (k, i, j)
+        and their ``B_ki``, ``B_kj`` depend on B alone (:func:`_gram_terms`, kept for the B of
+        the last models built: a sweep's points share it)."""
         n = self.shape[1]
         out = np.zeros((n, n))
         if not len(self.values):
             return out
-        b = self.dense
+        k, i, j, b_ki, b_kj = _gram_terms(np.ascontiguousarray(self.rows, dtype=np.intp).tobytes(),
+                                          np.ascontiguousarray(self.cols, dtype=np.intp).tobytes(),
+                                          np.ascontiguousarray(self.values, dtype=float).tobytes(),
+                                          (int(self.shape[0]), int(n)))
         c = np.asarray(per_instance, dtype=float)
-        # the distinct nonzero positions (k, p) of B, by row k; each row pairs all of its columns
-        position = np.sort(self.rows * n + self.cols)
-        position = position[np.concatenate(([True], position[1:] != position[:-1]))]  # np.unique would import numpy.ma
-        rows, cols = position // n, position % n
-        per_row = np.bincount(rows, minlength=self.shape[0])
-        first_of_row = np.cumsum(per_row) - per_row
-        repeat = per_row[rows]
-        entry = np.repeat(np.arange(rows.size), repeat)
-        offset = np.arange(repeat.sum()) - np.repeat(np.cumsum(repeat) - repeat, repeat)
-        partner = first_of_row[rows[entry]] + offset
-        k, i, j = rows[entry], cols[entry], cols[partner]
-        np.add.at(out, (i, j), (b[k, i] * c[k]) * b[k, j])  # in ascending k for every (i, j)
+        np.add.at(out, (i, j), (b_ki * c[k]) * b_kj)  # in ascending k for every (i, j)
         return out
+
+
+@lru_cache(maxsize=64)
+def _gram_terms(rows: bytes, cols: bytes, values: bytes, shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
+    """The terms of :meth:`Incidence.gram` of B given as its triplets' bytes: instance k, columns
+    i and j of every product ``B_ki B_kj`` (by row k, each row pairing all of its columns), and
+    the two entries; read-only arrays (the cache's values are shared)."""
+    incidence = Incidence(np.frombuffer(rows, dtype=np.intp), np.frombuffer(cols, dtype=np.intp),
+                          np.frombuffer(values, dtype=float), shape)
+    n = shape[1]
+    b = incidence.dense
+    # the distinct nonzero positions (k, p) of B, by row k; each row pairs all of its columns
+    position = np.sort(incidence.rows * n + incidence.cols)
+    position = position[np.concatenate(([True], position[1:] != position[:-1]))]  # np.unique would import numpy.ma
+    rows_, cols_ = position // n, position % n
+    per_row = np.bincount(rows_, minlength=shape[0])
+    first_of_row = np.cumsum(per_row) - per_row
+    repeat = per_row[rows_]
+    entry = np.repeat(np.arange(rows_.size), repeat)
+    offset = np.arange(repeat.sum()) - np.repeat(np.cumsum(repeat) - repeat, repeat)
+    partner = first_of_row[rows_[entry]] + offset
+    k, i, j = rows_[entry], cols_[entry], cols_[partner]
+    terms = (k, i, j, b[k, i], b[k, j])
+    for array in terms:
+        array.flags.writeable = False
+    return terms
