@@ -80,8 +80,16 @@ def _defaults(given: Iterable[str]) -> dict[str, Any]:
     it takes the validated data: Config's factories take no argument, tests/test_config_tablewise.py.)
     """
     fields = Config.model_fields
-    return {name: field.default_factory() if field.default_factory is not None else copy.deepcopy(field.default)
+    return {name: field.default_factory() if field.default_factory is not None else _copied(field.default)
             for name, field in fields.items() if name not in given}
+
+
+def _copied(default: Any) -> Any:
+    """A default as model_construct would own it: a deep copy, except of immutable plain values
+    (None, text, numbers), which are themselves."""
+    if default is None or type(default) in (str, int, float, bool):
+        return default
+    return copy.deepcopy(default)
 
 
 def _field(name: str, value: Any) -> Any:
