@@ -17,6 +17,8 @@ solve, and what each command costs to start (beside `python -c pass`).
    CPU between points (the pool's transfer), the parent's main-thread CPU (decoding, journal,
    file) and its other threads' CPU (the pool's). From outside: the marginal wall and CPU time of
    the whole process per point, minus the median solve. Goal: the inside sum below 5 % of the solve.
+   Printed beside (not the goal): the same sum with the worker's part as CPU time (its CPU in a
+   point minus the solve's CPU) over the solve's CPU time, which a loaded machine inflates less.
 3. Start-up: wall and CPU time of `fpend CMD` per command (validate, modes, simulate, plot,
    sweep --help) on configs/three_pendula.toml, beside `python -c pass` and as a multiple of it
    (the ratio is what survives a loaded machine), beside a bare import of the libraries simulate
@@ -157,6 +159,9 @@ def _totals(run: dict) -> dict[str, float]:
         # the worker: each point's wall time minus its solve (parse, model, provenance, the
         # in-memory output, encoding the outcome); its first point (with the imports) left out
         "worker": timing["worker_seconds"] - float(solve.sum() - solve[0]),  # point 0: the first (one worker, in order)
+        # (for information, not in the sum: the same as CPU time, each point's CPU minus its
+        # solve's CPU, which a loaded machine that preempts the worker does not inflate)
+        "worker CPU": timing.get("worker_overhead_cpu_seconds", float("nan")),
         # the worker's CPU between two of its points: the executor sending the result back and
         # handing over the next task
         "worker transfer": timing["worker_between_seconds"],
@@ -192,7 +197,8 @@ def overhead(folder: Path, points: int, repeats: int = 3) -> bool:
     inside = [_inside(a, b) for a, b in zip(runs[small], runs[large])]
     parts = {name: statistics.median(i[name] for i in inside) for name in inside[0]}
     solve = statistics.median(float(np.median(r["solve"][1:])) for r in runs[large])
-    total = statistics.median(sum(i.values()) for i in inside)
+    total = statistics.median(sum(v for k, v in i.items() if k != "worker CPU") for i in inside)
+    total_cpu = statistics.median(sum(v for k, v in i.items() if k != "worker") for i in inside)
     share = total / solve
     first = runs[large][0]
     print(f"\n2. per-point overhead: 20-pendulum creep chain, {first['steps']} steps a point, swept over {OVERHEAD_KEY}"
@@ -206,7 +212,14 @@ def overhead(folder: Path, points: int, repeats: int = 3) -> bool:
                - (a["summary"]["timing"].get("write_cpu_seconds", 0.0) - a["summary"]["timing"].get("layout_cpu_seconds", 0.0))) / points
               for a, b in zip(runs[small], runs[large])]
     print(f"   inside total {1e3 * total:.2f} ms a point = {100 * share:.2f} % of the solve (of the parent's main"
-          f" thread, decoding, journal and file {1e3 * statistics.median(writes):.2f} ms)")
+          f" thread, decoding, journal and file {1e3 * statistics.median(writes):.2f} ms; not in the sum: worker CPU)")
+    solve_cpu = statistics.median(
+        (b["summary"]["timing"].get("worker_solve_cpu_seconds", float("nan"))
+         - a["summary"]["timing"].get("worker_solve_cpu_seconds", float("nan"))) / points
+        for a, b in zip(runs[small], runs[large], strict=True))
+    print(f"   (as CPU time, which a loaded machine inflates less: the worker's CPU besides its solve's instead of"
+          f" its wall time, {1e3 * total_cpu:.2f} ms a point = {100 * total_cpu / solve_cpu:.2f} % of the solve's CPU"
+          f" {1e3 * solve_cpu:.1f} ms)")
     wall = [(b["wall"] - a["wall"]) / points for a, b in zip(runs[small], runs[large])]
     cpu = [(b["cpu"] - a["cpu"]) / points for a, b in zip(runs[small], runs[large])]
     marginal_wall, marginal_cpu = statistics.median(wall), statistics.median(cpu)

@@ -57,6 +57,9 @@ class Summary:
     note: str = ""
     counters: dict[str, float] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    # the solve's CPU time in this thread (simulate; not in --json): what a sweep's timing sets
+    # beside solve_seconds, which a loaded machine inflates (benchmarks/sweep.py)
+    solve_cpu_seconds: float = 0.0
 
     def as_dict(self) -> dict:
         """The `--json` object: the fields above, then the back end's counters (counts as integers)."""
@@ -251,6 +254,7 @@ def simulate(
     with _output_file(run, path) as out:
         writer = None
         io_seconds = 0.0  # the sink's I/O time is taken off, so solve_seconds is the solve alone
+        io_cpu = 0.0  # the same as CPU time of this thread
 
         n = run.model.n
         spatial = None
@@ -267,10 +271,10 @@ def simulate(
             table = element_table(run.model)
 
         def sink(t: np.ndarray, q: np.ndarray, v: np.ndarray) -> None:
-            nonlocal io_seconds, writer
+            nonlocal io_seconds, io_cpu, writer
             if clock is not None and len(t):
                 clock.check(float(t[-1]))
-            start = time.perf_counter()
+            start, cpu = time.perf_counter(), time.thread_time()
             if writer is None:
                 writer = out.trajectory_writer(n, nodes=run.model.nodes, spherical=spatial is not None, energy=with_energy,
                                                elements=table)
@@ -284,16 +288,18 @@ def simulate(
                 writer.append(t, q[:, :n], v[:, :n], q[:, n:] if run.model.nodes else None, energy=energy,
                               elements=elements)
             io_seconds += time.perf_counter() - start
+            io_cpu += time.thread_time() - cpu
 
         def restart() -> None:
             if writer is not None:
                 writer.rewind()
 
         def open_group(*args):
-            nonlocal io_seconds
-            start = time.perf_counter()
+            nonlocal io_seconds, io_cpu
+            start, cpu = time.perf_counter(), time.thread_time()
             group = out.write_group(*args)
             io_seconds += time.perf_counter() - start
+            io_cpu += time.thread_time() - cpu
             return group
 
         backend, counters, solve_seconds, note = _run_backend(run, sink, progress, restart, open_group)
@@ -310,7 +316,8 @@ def simulate(
         if warnings:
             extra["warnings"] = "\n".join(warnings)
         out.set_attrs(backend=backend.name, solve_seconds=solve_seconds, steps=int(counters.get("steps", 0)), **extra)
-    return Summary("simulate", str(path), backend.name, solve_seconds, note, counters, warnings)
+    return Summary("simulate", str(path), backend.name, solve_seconds, note, counters, warnings,
+                   getattr(backend, "solve_cpu_seconds", 0.0) - io_cpu)
 
 
 def _run_backend(run: Run, sink, progress, restart=None, open_group=None):
@@ -351,9 +358,10 @@ def _solve(backend_class, run: Run, sink, progress, restart=None, open_group=Non
     backend.restart = restart
     backend.open_group = open_group
     backend.prepare()
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.thread_time()
     try:
         counters = backend.simulate(sink, progress)
+        backend.solve_cpu_seconds = time.thread_time() - cpu
     except FpendError as err:
         from .backends.series.common import SeriesRefusal  # lazily: the series package is heavy
 

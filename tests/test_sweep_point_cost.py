@@ -30,7 +30,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope="module")
 def outcomes():
-    found = [run_point(PointTask(p, CHAIN, "chain.toml", (f"element.0.stiffness={1.0 + p}",), "simulate"))
+    # t_end = 10: a record longer than the journal's checked first 4 KiB (a point's body has no
+    # per-point config text, which made the short run's record long enough before)
+    found = [run_point(PointTask(p, CHAIN, "chain.toml", (f"element.0.stiffness={1.0 + p}", "solve.t_end=10"), "simulate"))
              for p in range(3)]
     assert all(o.status == 0 for o in found), [o.message for o in found]
     return found

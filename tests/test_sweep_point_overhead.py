@@ -205,3 +205,23 @@ def test_points_after_the_first_in_one_process_are_the_runs_of_a_fresh_process(t
                           env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"})
     assert proc.returncode == 0, proc.stderr.decode()
     assert proc.stdout == mine.snapshot.groups["trajectory"].variables["angle"].values.tobytes()
+
+
+def test_the_timing_counts_each_points_cpu_besides_its_solve(tmp_path):
+    """--json timing: worker_solve_cpu_seconds (the solves' CPU, first points apart) and
+    worker_overhead_cpu_seconds (the rest of those points' CPU), as benchmarks/sweep.py reads them."""
+    import json
+
+    (tmp_path / "chain.toml").write_text(CHAIN)
+    proc = subprocess.run([sys.executable, "-m", "fpend", "sweep", "chain.toml", "--grid", "element.0.stiffness=1:3:4",
+                           "--set", "solve.t_end=20", "--workers", "1", "--json", "-o", "s.h5"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=600, check=False,
+                          env={"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin", "MPLBACKEND": "Agg"})
+    assert proc.returncode == 0, proc.stderr
+    timing = json.loads(proc.stdout)["timing"]
+    with h5py.File(tmp_path / "s.h5", "r") as f:
+        solve_wall = float(f["sweep/solve_seconds"][1:].sum())  # point 0: the worker's first
+    assert 0 < timing["worker_solve_cpu_seconds"] <= 1.5 * solve_wall + 0.01
+    assert 0 < timing["worker_overhead_cpu_seconds"] < timing["worker_cpu_seconds"]
+    summary = api.simulate(api.load(CHAIN, ["solve.t_end=20"]), MemoryOutput())
+    assert 0 < summary.solve_cpu_seconds and "solve_cpu_seconds" not in summary.as_dict()  # not in --json

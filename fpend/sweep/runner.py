@@ -226,11 +226,14 @@ class _Collector:
         # layout, made once per sweep, is a part of write_seconds; the *_cpu_seconds: the same
         # as CPU time of this thread, which a loaded machine does not inflate)
         # worker_between_seconds: CPU of a worker between two of its points (sending the result,
-        # taking the next task), over worker_between_points such gaps
+        # taking the next task), over worker_between_points such gaps; worker_overhead_cpu_seconds:
+        # the workers' CPU in their points (first points apart) besides the solves' CPU, which is
+        # worker_solve_cpu_seconds
         self.timing = {"worker_seconds": 0.0, "worker_first_seconds": 0.0, "first_points": 0.0, "write_seconds": 0.0,
                        "layout_seconds": 0.0, "worker_cpu_seconds": 0.0, "worker_between_seconds": 0.0,
                        "worker_between_points": 0.0, "shared_points": 0.0, "write_cpu_seconds": 0.0,
-                       "layout_cpu_seconds": 0.0}
+                       "layout_cpu_seconds": 0.0, "worker_overhead_cpu_seconds": 0.0,
+                       "worker_solve_cpu_seconds": 0.0}
         self._worker_cpu: dict[int, float] = {}  # worker process -> its CPU clock when it packed its last point
         self.warnings: list[str] = []  # the first _WARNINGS_KEPT, in the order points finished
         self.warned_points = 0
@@ -247,6 +250,11 @@ class _Collector:
             packing = packed.pack_seconds if packed is not None else 0.0
             self.timing[kind] += outcome.seconds + packing
             self.timing["worker_cpu_seconds"] += getattr(outcome, "cpu_seconds", 0.0) + packing
+            if not outcome.first_in_worker:  # its CPU besides the solve's: worker_seconds' part as CPU time
+                point_cpu = (packed.cpu_end - packed.cpu_start if packed is not None and packed.process
+                             else getattr(outcome, "cpu_seconds", 0.0) + packing)
+                self.timing["worker_overhead_cpu_seconds"] += point_cpu - getattr(outcome, "solve_cpu_seconds", 0.0)
+                self.timing["worker_solve_cpu_seconds"] += getattr(outcome, "solve_cpu_seconds", 0.0)
             self.timing["first_points"] += outcome.first_in_worker
             if packed is not None and packed.process:
                 last = self._worker_cpu.get(packed.process)

@@ -48,6 +48,7 @@ class PointOutcome:
     # (group, dataset) of the snapshot's time series written into the sweep file before this outcome
     # was journalled, and left out of its record (zeros when read back: fpend/sweep/journal.py)
     in_file: tuple[tuple[str, str], ...] = ()
+    solve_cpu_seconds: float = 0.0  # of cpu_seconds, the solve's (fpend.api.Summary.solve_cpu_seconds)
 
 
 _points_run = 0
@@ -189,7 +190,7 @@ def _run_point(task: PointTask, start: float, cpu: float, first: bool) -> PointO
             snapshot = reduce_snapshot(snapshot)
         warnings = tuple(getattr(summary, "warnings", ()) or ())
         return PointOutcome(task.point, 0, "", snapshot, time.perf_counter() - start, first, warnings,
-                            time.process_time() - cpu, cpu)
+                            time.process_time() - cpu, cpu, solve_cpu_seconds=getattr(summary, "solve_cpu_seconds", 0.0))
     except FpendError as err:
         return PointOutcome(task.point, err.exit_code, str(err), None, time.perf_counter() - start, first,
                             cpu_seconds=time.process_time() - cpu, cpu_start=cpu)
