@@ -213,7 +213,10 @@ class GroupWriters:
         """
         if name in self.h5:
             raise ValueError(f"the file already holds /{name}")
-        plan = plan_group(name, coords, data_vars)
+        return self._write_planned(name, plan_group(name, coords, data_vars), attrs)
+
+    def _write_planned(self, name: str, plan: PlannedGroup, attrs: Mapping[str, Any] | None) -> StreamedGroup:
+        """Write a group checked by :func:`plan_group` (the rest of :meth:`write_group`)."""
         group = self.h5.create_group(name, track_order=True)
         scales: dict[str, h5py.Dataset] = {}
         streamed: dict[str, h5py.Dataset] = {}

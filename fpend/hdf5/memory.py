@@ -395,7 +395,7 @@ class MemoryOutput(GroupWriters):
             raise ValueError(f"the file already holds /{name}")
         plan = plan_group(name, coords, data_vars)
         if plan.streamed:
-            return super().write_group(name, coords, data_vars, attrs)
+            return self._write_planned(name, plan, attrs)
         from .snapshot import GroupSnapshot, Variable, _memory_attrs, _read_attrs
 
         group = MemoryGroup(self.h5._path(name), track_order=True)
