@@ -254,7 +254,6 @@ def simulate(
     with _output_file(run, path) as out:
         writer = None
         io_seconds = 0.0  # the sink's I/O time is taken off, so solve_seconds is the solve alone
-        io_cpu = 0.0  # the same as CPU time of this thread
 
         n = run.model.n
         spatial = None
@@ -271,10 +270,10 @@ def simulate(
             table = element_table(run.model)
 
         def sink(t: np.ndarray, q: np.ndarray, v: np.ndarray) -> None:
-            nonlocal io_seconds, io_cpu, writer
+            nonlocal io_seconds, writer
             if clock is not None and len(t):
                 clock.check(float(t[-1]))
-            start, cpu = time.perf_counter(), time.thread_time()
+            start = time.perf_counter()
             if writer is None:
                 writer = out.trajectory_writer(n, nodes=run.model.nodes, spherical=spatial is not None, energy=with_energy,
                                                elements=table)
@@ -288,18 +287,16 @@ def simulate(
                 writer.append(t, q[:, :n], v[:, :n], q[:, n:] if run.model.nodes else None, energy=energy,
                               elements=elements)
             io_seconds += time.perf_counter() - start
-            io_cpu += time.thread_time() - cpu
 
         def restart() -> None:
             if writer is not None:
                 writer.rewind()
 
         def open_group(*args):
-            nonlocal io_seconds, io_cpu
-            start, cpu = time.perf_counter(), time.thread_time()
+            nonlocal io_seconds
+            start = time.perf_counter()
             group = out.write_group(*args)
             io_seconds += time.perf_counter() - start
-            io_cpu += time.thread_time() - cpu
             return group
 
         backend, counters, solve_seconds, note = _run_backend(run, sink, progress, restart, open_group)
@@ -316,8 +313,10 @@ def simulate(
         if warnings:
             extra["warnings"] = "\n".join(warnings)
         out.set_attrs(backend=backend.name, solve_seconds=solve_seconds, steps=int(counters.get("steps", 0)), **extra)
+    # the solve's CPU: the back end's minus the sink's I/O, taken as its wall time (writes that do
+    # not wait; no CPU clock in the sink: a system call inside the timed solve)
     return Summary("simulate", str(path), backend.name, solve_seconds, note, counters, warnings,
-                   getattr(backend, "solve_cpu_seconds", 0.0) - io_cpu)
+                   getattr(backend, "solve_cpu_seconds", 0.0) - io_seconds)
 
 
 def _run_backend(run: Run, sink, progress, restart=None, open_group=None):
@@ -358,17 +357,19 @@ def _solve(backend_class, run: Run, sink, progress, restart=None, open_group=Non
     backend.restart = restart
     backend.open_group = open_group
     backend.prepare()
-    start, cpu = time.perf_counter(), time.thread_time()
+    cpu = time.thread_time()  # (the CPU clock, a system call, outside the timed span)
+    start = time.perf_counter()
     try:
         counters = backend.simulate(sink, progress)
-        backend.solve_cpu_seconds = time.thread_time() - cpu
     except FpendError as err:
         from .backends.series.common import SeriesRefusal  # lazily: the series package is heavy
 
         if isinstance(err, SeriesRefusal):  # a refusal of the config (too costly here): at the key
             raise run.loaded.error("solve.backend", err.message) from None
         raise
-    return backend, counters, time.perf_counter() - start
+    seconds = time.perf_counter() - start
+    backend.solve_cpu_seconds = time.thread_time() - cpu
+    return backend, counters, seconds
 
 
 def solve_trajectory(run: Run, progress: Callable[[float], None] | None = None) -> Trajectory:
