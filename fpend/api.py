@@ -57,6 +57,9 @@ class Summary:
     note: str = ""
     counters: dict[str, float] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    # the solve's CPU time in this thread (simulate; not in --json): what a sweep's timing sets
+    # beside solve_seconds, which a loaded machine inflates (benchmarks/sweep.py)
+    solve_cpu_seconds: float = 0.0
 
     def as_dict(self) -> dict:
         """The `--json` object: the fields above, then the back end's counters (counts as integers)."""
@@ -138,7 +141,8 @@ def _output_file(run: Run, path: Path) -> OutputFile:
     the output gets the same provenance and collects the same content in memory."""
     if _in_memory(path):
         text = run.loaded.text if getattr(path, "keep_config_text", True) else None
-        return path.provenance(text, resolved_text(run.config), system_table(run.config))
+        resolved = resolved_text(run.config) if getattr(path, "keep_config_resolved", True) else None
+        return path.provenance(text, resolved, system_table(run.config))
     return OutputFile(path, run.loaded.text, resolved_text(run.config), system_table(run.config),
                       _protected(run))
 
@@ -309,7 +313,10 @@ def simulate(
         if warnings:
             extra["warnings"] = "\n".join(warnings)
         out.set_attrs(backend=backend.name, solve_seconds=solve_seconds, steps=int(counters.get("steps", 0)), **extra)
-    return Summary("simulate", str(path), backend.name, solve_seconds, note, counters, warnings)
+    # the solve's CPU: the back end's minus the sink's I/O, taken as its wall time (writes that do
+    # not wait; no CPU clock in the sink: a system call inside the timed solve)
+    return Summary("simulate", str(path), backend.name, solve_seconds, note, counters, warnings,
+                   getattr(backend, "solve_cpu_seconds", 0.0) - io_seconds)
 
 
 def _run_backend(run: Run, sink, progress, restart=None, open_group=None):
@@ -350,6 +357,7 @@ def _solve(backend_class, run: Run, sink, progress, restart=None, open_group=Non
     backend.restart = restart
     backend.open_group = open_group
     backend.prepare()
+    cpu = time.thread_time()  # (the CPU clock, a system call, outside the timed span)
     start = time.perf_counter()
     try:
         counters = backend.simulate(sink, progress)
@@ -359,7 +367,9 @@ def _solve(backend_class, run: Run, sink, progress, restart=None, open_group=Non
         if isinstance(err, SeriesRefusal):  # a refusal of the config (too costly here): at the key
             raise run.loaded.error("solve.backend", err.message) from None
         raise
-    return backend, counters, time.perf_counter() - start
+    seconds = time.perf_counter() - start
+    backend.solve_cpu_seconds = time.thread_time() - cpu
+    return backend, counters, seconds
 
 
 def solve_trajectory(run: Run, progress: Callable[[float], None] | None = None) -> Trajectory:

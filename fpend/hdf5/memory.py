@@ -20,7 +20,7 @@ Nothing touches the disk. The layout itself stays in the writers: this module kn
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from types import TracebackType
 from typing import Any
 
@@ -29,15 +29,18 @@ import numpy as np
 
 from fpend.result import SystemTable
 
-from .groups import GroupWriters
+from .groups import GroupWriters, plan_group
 from .output_file import root_attrs
-from .values import _set_attrs
+from .streamed import StreamedGroup
+from .values import _decode, _set_attrs
 
 
 def _stored_attr(value: Any) -> Any:
     """What h5py gives back for an attribute set to ``value`` (after fpend's own conversion)."""
     if isinstance(value, str):
         return value
+    if type(value) is float:  # read back as a numpy scalar of its own value
+        return np.float64(value)
     if isinstance(value, bytes):
         return np.bytes_(value)
     arr = np.asarray(value)
@@ -93,14 +96,25 @@ class MemoryDimension:
 
 
 class MemoryDataset:
-    """A dataset held as a numpy array; a resizable one keeps spare rows (amortized growth)."""
+    """A dataset held as a numpy array; a resizable one keeps spare rows (amortized growth), from
+    the start as many as ``reserve`` (the rows of one HDF5 chunk: a run whose rows fit in one
+    chunk then never grows, never copies its rows).
 
-    def __init__(self, name: str, array: np.ndarray, resizable: bool) -> None:
+    The rows a resize adds read back as 0, as in h5py; a numeric dataset's new rows are made 0
+    only when they are first read or written in part: the writers resize and then write the
+    new rows whole at once (``ds[start:] = rows``), which then costs one copy and no zeros."""
+
+    def __init__(self, name: str, array: np.ndarray, resizable: bool, reserve: int = 0) -> None:
         self.name = name
         self.attrs = MemoryAttributes(track_order=False)
         self.is_scale = False
-        self._buffer = array
         self._rows = array.shape[0] if array.ndim else 0
+        if resizable and array.ndim and reserve > self._rows and array.dtype.kind != "O":
+            spare = np.empty((reserve, *array.shape[1:]), dtype=array.dtype)
+            spare[: self._rows] = array
+            array = spare
+        self._buffer = array
+        self._unset: tuple[int, int] | None = None  # rows [start, stop) added by a resize, not yet made 0
         self._resizable = resizable
         self._final = False  # the run is over: whole reads give a read-only view, not a copy
         self.dims = [MemoryDimension() for _ in range(array.ndim)]
@@ -117,7 +131,15 @@ class MemoryDataset:
     def dtype(self) -> np.dtype:
         return self._buffer.dtype
 
+    def _settle(self) -> None:
+        """Make the rows added by the last resize 0 (they read back as 0), if still pending."""
+        if self._unset is not None:
+            start, stop = self._unset
+            self._buffer[start:stop] = 0
+            self._unset = None
+
     def _view(self) -> np.ndarray:
+        self._settle()
         return self._buffer[: self._rows] if self._buffer.ndim else self._buffer
 
     def make_scale(self, name: str = "") -> None:
@@ -128,17 +150,29 @@ class MemoryDataset:
         shape = tuple(int(s) for s in shape)
         if not self._resizable or len(shape) != self._buffer.ndim or shape[1:] != self._buffer.shape[1:]:
             raise TypeError(f"{self.name}: only the first axis of a resizable dataset can change")
+        self._settle()
         rows = shape[0]
         if rows > self._buffer.shape[0]:
-            grown = np.zeros((max(rows, 2 * self._buffer.shape[0]), *shape[1:]), dtype=self._buffer.dtype)
+            grown = np.empty((max(rows, 2 * self._buffer.shape[0]), *shape[1:]), dtype=self._buffer.dtype)
             grown[: self._rows] = self._buffer[: self._rows]
             self._buffer = grown
-        elif rows > self._rows:
-            self._buffer[self._rows : rows] = 0
+        if rows > self._rows:
+            self._unset = (self._rows, rows)
+            if self._buffer.dtype.kind == "O":  # (no spare rows: no numbers to hold back)
+                self._settle()
         self._rows = rows
+
+    def _covers_unset(self, key: Any) -> bool:
+        """``key`` selects whole rows from the first row a resize added to the last one."""
+        first, rest = (key[0], key[1:]) if isinstance(key, tuple) and key else (key, ())
+        if not isinstance(first, slice) or any(r != slice(None) for r in rest):
+            return False
+        start, stop, step = first.indices(self._rows)
+        return step == 1 and start <= self._unset[0] and stop >= self._unset[1]
 
     def finish(self) -> None:
         """No more writes: a whole read (``[()]``) then gives the values as a read-only view."""
+        self._settle()
         self._final = True
 
     def __getitem__(self, key: Any) -> Any:
@@ -162,6 +196,10 @@ class MemoryDataset:
     def __setitem__(self, key: Any, value: Any) -> None:
         if self._final:
             raise RuntimeError(f"{self.name}: the run is over, nothing more is written")
+        if self._unset is not None and self._covers_unset(key):
+            self._buffer[: self._rows][key] = value  # the new rows written whole: no zeros first
+            self._unset = None
+            return
         self._view()[key] = value
 
 
@@ -180,8 +218,22 @@ def _stored_data(name: str, data: Any) -> np.ndarray:
     return np.array(arr, copy=True)
 
 
+def _read_back(stored: np.ndarray) -> np.ndarray:
+    """What :func:`.reading._read_array` gives for a memory dataset holding ``stored`` once the run
+    is over: numbers as a read-only array (a 0-d one as a fresh 0-d array), vlen strings as str."""
+    if stored.dtype.kind == "O":
+        return np.array(_decode(stored), dtype=str) if stored.size else stored.astype(str)
+    if stored.ndim == 0:
+        return np.asarray(stored[()])
+    stored.flags.writeable = False
+    return stored
+
+
 class MemoryGroup:
-    """A group: named members (groups and datasets) and attributes."""
+    """A group: named members (groups and datasets) and attributes. ``prebuilt``: the snapshot of
+    a group written whole (:meth:`MemoryOutput.write_group`), which then holds no members."""
+
+    prebuilt: Any = None
 
     def __init__(self, name: str, track_order: bool = False) -> None:
         self.name = name
@@ -190,7 +242,7 @@ class MemoryGroup:
         self._members: dict[str, MemoryGroup | MemoryDataset] = {}
 
     def _path(self, name: str) -> str:
-        return f"{self.name.rstrip('/')}/{name}"
+        return f"{self.name}/{name}" if self.name != "/" else f"/{name}"
 
     def _add(self, name: str, member: MemoryGroup | MemoryDataset) -> None:
         if not name or "/" in name:
@@ -213,17 +265,21 @@ class MemoryGroup:
     def create_dataset(self, name: str, shape: tuple[int, ...] | None = None, dtype: Any = None, data: Any = None,
                        maxshape: tuple[int | None, ...] | None = None, **storage: Any) -> MemoryDataset:
         """``data`` (copied), or ``shape`` and ``dtype`` (zeros); ``maxshape`` with None first: resizable.
-        Storage options (``chunks``, ``dcpl``, ...) do not change what is stored and are ignored."""
+        Storage options (``chunks``, ``dcpl``, ...) do not change what is stored; of a resizable
+        dataset's ``chunks``, the rows of one chunk are reserved (:class:`MemoryDataset`)."""
+        path = self._path(name)
         if data is not None:
-            array = _stored_data(self._path(name), data)
+            array = _stored_data(path, data)
             if dtype is not None and np.dtype(dtype) != array.dtype and array.dtype.kind != "O":
                 array = array.astype(dtype)
         else:
             if shape is None or dtype is None:
-                raise TypeError(f"{self._path(name)}: give data, or shape and dtype")
+                raise TypeError(f"{path}: give data, or shape and dtype")
             array = np.zeros(tuple(shape), dtype=dtype)
         resizable = maxshape is not None and len(maxshape) > 0 and maxshape[0] is None
-        dataset = MemoryDataset(self._path(name), array, resizable)
+        chunks = storage.get("chunks")
+        reserve = int(chunks[0]) if resizable and isinstance(chunks, (tuple, list)) and chunks else 0
+        dataset = MemoryDataset(path, array, resizable, reserve)
         self._add(name, dataset)
         return dataset
 
@@ -274,13 +330,16 @@ class MemoryOutput(GroupWriters):
 
     in_memory = True  # how fpend.api tells it from a path without importing this package
 
-    def __init__(self, keep_config_text: bool = True) -> None:
+    def __init__(self, keep_config_text: bool = True, keep_config_resolved: bool = True) -> None:
         """``keep_config_text=False``: the root attribute ``config`` (the config as run) is left
         out, and fpend.api does not write it (a sweep point: the sweep file keeps the config once,
-        in its own root, and each point's overrides as its coordinates)."""
+        in its own root, and each point's overrides as its coordinates).
+        ``keep_config_resolved=False``: the same for ``config_resolved`` (a sweep point: the
+        sweep file keeps the resolved config once, of the config before the points' overrides)."""
         self._root: MemoryGroup | None = None
         self._done = False
         self.keep_config_text = keep_config_text
+        self.keep_config_resolved = keep_config_resolved
         self.config_text: str | None = ""
         self.config_resolved: str | None = None
         self.system: SystemTable | None = None
@@ -324,6 +383,33 @@ class MemoryOutput(GroupWriters):
         if self._root is None or self._done:
             raise RuntimeError("MemoryOutput is not open; use it as a context manager")
         return self._root
+
+    def write_group(self, name: str, coords: Mapping[str, tuple], data_vars: Mapping[str, tuple],
+                    attrs: Mapping[str, Any] | None = None) -> StreamedGroup:
+        """:meth:`GroupWriters.write_group`; a group written whole (nothing streamed: ``/system``,
+        ``/modes``, ...) is kept as the :class:`fpend.hdf5.GroupSnapshot` its tree would read back
+        as, made at once from the checked values (the same checks, conversions and order as the
+        tree and its walk, :func:`.snapshot.snapshot_of`), with no dataset objects in between;
+        its group in the tree stays empty (``prebuilt``)."""
+        if name in self.h5:
+            raise ValueError(f"the file already holds /{name}")
+        plan = plan_group(name, coords, data_vars)
+        if plan.streamed:
+            return self._write_planned(name, plan, attrs)
+        from .snapshot import GroupSnapshot, Variable, _memory_attrs, _read_attrs
+
+        group = MemoryGroup(self.h5._path(name), track_order=True)
+        snap = GroupSnapshot()
+        for entries, out in ((plan.coords, snap.coords), (plan.variables, snap.variables)):
+            for entry in entries:
+                stored = _read_back(_stored_data(f"{group.name}/{entry.name}", entry.array))
+                out[entry.name] = Variable(entry.dims, stored, _read_attrs(entry.attrs))
+        if attrs:
+            _set_attrs(group, attrs)
+        snap.attrs = _memory_attrs(group.attrs)
+        group.prebuilt = snap
+        self.h5._add(name, group)
+        return StreamedGroup(name, {})
 
     def snapshot(self) -> Any:
         """The run's output as a :class:`fpend.hdf5.Snapshot` (after a clean ``with`` block)."""

@@ -226,11 +226,14 @@ class _Collector:
         # layout, made once per sweep, is a part of write_seconds; the *_cpu_seconds: the same
         # as CPU time of this thread, which a loaded machine does not inflate)
         # worker_between_seconds: CPU of a worker between two of its points (sending the result,
-        # taking the next task), over worker_between_points such gaps
+        # taking the next task), over worker_between_points such gaps; worker_overhead_cpu_seconds:
+        # the workers' CPU in their points (first points apart) besides the solves' CPU, which is
+        # worker_solve_cpu_seconds
         self.timing = {"worker_seconds": 0.0, "worker_first_seconds": 0.0, "first_points": 0.0, "write_seconds": 0.0,
                        "layout_seconds": 0.0, "worker_cpu_seconds": 0.0, "worker_between_seconds": 0.0,
                        "worker_between_points": 0.0, "shared_points": 0.0, "write_cpu_seconds": 0.0,
-                       "layout_cpu_seconds": 0.0}
+                       "layout_cpu_seconds": 0.0, "worker_overhead_cpu_seconds": 0.0,
+                       "worker_solve_cpu_seconds": 0.0}
         self._worker_cpu: dict[int, float] = {}  # worker process -> its CPU clock when it packed its last point
         self.warnings: list[str] = []  # the first _WARNINGS_KEPT, in the order points finished
         self.warned_points = 0
@@ -247,6 +250,11 @@ class _Collector:
             packing = packed.pack_seconds if packed is not None else 0.0
             self.timing[kind] += outcome.seconds + packing
             self.timing["worker_cpu_seconds"] += getattr(outcome, "cpu_seconds", 0.0) + packing
+            if not outcome.first_in_worker:  # its CPU besides the solve's: worker_seconds' part as CPU time
+                point_cpu = (packed.cpu_end - packed.cpu_start if packed is not None and packed.process
+                             else getattr(outcome, "cpu_seconds", 0.0) + packing)
+                self.timing["worker_overhead_cpu_seconds"] += point_cpu - getattr(outcome, "solve_cpu_seconds", 0.0)
+                self.timing["worker_solve_cpu_seconds"] += getattr(outcome, "solve_cpu_seconds", 0.0)
             self.timing["first_points"] += outcome.first_in_worker
             if packed is not None and packed.process:
                 last = self._worker_cpu.get(packed.process)
@@ -393,7 +401,7 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
     key = fingerprint(text, *request.overrides, command, str(int(reduce)),
                       *(f"{d.key}={','.join(d.literals)}" for d in grid.dims))
     journal = Journal(journal_path(path), key)
-    sweep_file, replay, kept = _open_output(path, request.resume, base.text, grid, command, reduce, key, journal,
+    sweep_file, replay, kept = _open_output(path, request.resume, base, grid, command, reduce, key, journal,
                                             request.overrides)
     signals = _Signals()
     try:
@@ -461,16 +469,21 @@ def _failures(status: np.ndarray) -> dict[int, int]:
     return {int(v): int(c) for v, c in zip(values, counts, strict=True)}
 
 
-def _open_output(path: Path, resume: bool, config_text: str, grid: spec.Grid, command: str, reduce: bool,
+def _open_output(path: Path, resume: bool, base, grid: spec.Grid, command: str, reduce: bool,
                  key: str, journal: Journal, overrides: Sequence[str]):
     """The sweep file to write (fresh, or the one to resume), the journalled outcomes to replay,
-    and whether the file is the one those outcomes were written into (not made afresh)."""
+    and whether the file is the one those outcomes were written into (not made afresh).
+    ``base``: the config with ``--set`` applied (its text and its resolved text go into the root
+    once: the points' runs keep neither, README.md "Sweep file layout")."""
     from fpend.hdf5 import SweepFile
+    from fpend.provenance import resolved_text
+
+    config_text, resolved = base.text, resolved_text(base.config)
 
     def fresh():
         return SweepFile.create(path, config_text, [(d.key, d.coordinate(), d.units) for d in grid.dims],
-                                {"sweep_command": command, "sweep_reduce": int(reduce), "sweep_fingerprint": key,
-                                 "sweep_overrides": " ".join(overrides)})
+                                {"config_resolved": resolved, "sweep_command": command, "sweep_reduce": int(reduce),
+                                 "sweep_fingerprint": key, "sweep_overrides": " ".join(overrides)})
 
     if not resume:
         journal.path.unlink(missing_ok=True)

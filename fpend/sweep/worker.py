@@ -48,6 +48,7 @@ class PointOutcome:
     # (group, dataset) of the snapshot's time series written into the sweep file before this outcome
     # was journalled, and left out of its record (zeros when read back: fpend/sweep/journal.py)
     in_file: tuple[tuple[str, str], ...] = ()
+    solve_cpu_seconds: float = 0.0  # of cpu_seconds, the solve's (fpend.api.Summary.solve_cpu_seconds)
 
 
 _points_run = 0
@@ -177,7 +178,8 @@ def _run_point(task: PointTask, start: float, cpu: float, first: bool) -> PointO
 
         loaded = config_template(task.config_text, task.source).load(task.overrides)
         run = api.Run(loaded, build_model(loaded.config))
-        output = MemoryOutput(keep_config_text=False)  # the sweep file keeps the config once, not per point
+        # the sweep file keeps the config and its resolved text once, not per point
+        output = MemoryOutput(keep_config_text=False, keep_config_resolved=False)
         summary = getattr(api, POINT_COMMANDS[task.command].api_function)(run, output)
         snapshot = output.snapshot()
         # every point carries the attribute, so that /sweep/warnings exists whichever point lays out the file
@@ -188,7 +190,7 @@ def _run_point(task: PointTask, start: float, cpu: float, first: bool) -> PointO
             snapshot = reduce_snapshot(snapshot)
         warnings = tuple(getattr(summary, "warnings", ()) or ())
         return PointOutcome(task.point, 0, "", snapshot, time.perf_counter() - start, first, warnings,
-                            time.process_time() - cpu, cpu)
+                            time.process_time() - cpu, cpu, solve_cpu_seconds=getattr(summary, "solve_cpu_seconds", 0.0))
     except FpendError as err:
         return PointOutcome(task.point, err.exit_code, str(err), None, time.perf_counter() - start, first,
                             cpu_seconds=time.process_time() - cpu, cpu_start=cpu)
