@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import json
 import os
@@ -14,6 +15,7 @@ import sys
 import time
 import tomllib
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
@@ -150,26 +152,70 @@ OTHER_COMMANDS = [
 RUNS = [("simulate", case) for case in BAD] + OTHER_COMMANDS
 
 
+# The cases run as a user runs them (`python -m fpend` in a subprocess): one per route an error
+# takes to the exit status (TOML syntax, schema, value check, missing file, --set parsing) and
+# per command. Every case, these included, also runs in-process through the same typer app
+# (CliRunner): the message, the exit status fpend raises and the untouched folder depend on the
+# case; what the process adds (the status as the OS sees it, nothing more on stderr at interpreter
+# exit, stdout on a pipe) does not, and the subprocess runs check it on every route.
+IN_A_SUBPROCESS = {
+    ("simulate", "unknown-key"), ("simulate", "nan-in-list"), ("simulate", "not-toml"),
+    ("simulate", "missing-file"), ("simulate", "set-no-equals"), ("simulate", "set-past-list-end"),
+    ("validate", "negative-mass"), ("validate", "missing-file"), ("modes", "set-unknown-key"),
+}
+
+
+@dataclass(frozen=True)
+class Outcome:
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+def fpend_in_process(*args: str, cwd: Path) -> Outcome:
+    """``fpend ARGS`` through the typer app in this process, in folder ``cwd`` (as fpend_cmd)."""
+    from typer.testing import CliRunner
+
+    from fpend.cli import app
+
+    debug = os.environ.pop("FPEND_DEBUG", None)
+    try:
+        with contextlib.chdir(cwd):
+            result = CliRunner().invoke(app, list(args), prog_name="fpend")
+    finally:
+        if debug is not None:
+            os.environ["FPEND_DEBUG"] = debug
+    return Outcome(result.exit_code, result.stdout, result.stderr)
+
+
 @pytest.fixture(scope="module")
 def bad_runs(tmp_path_factory):
-    """Run every bad case once, several at a time (they are independent)."""
+    """Every bad case once in-process; those of IN_A_SUBPROCESS also as a process (several at a time)."""
 
-    def one(item):
-        command, case = item
-        text, extra, _, _ = BAD[case]
-        folder = tmp_path_factory.mktemp(f"{command}-{case}")
+    def scratch(command, case, how):
+        text = BAD[case][0]
+        folder = tmp_path_factory.mktemp(f"{command}-{case}-{how}")
         if text is not None:
             (folder / "cfg.toml").write_text(text)
-        return item, (folder, fpend_cmd(command, "cfg.toml", *extra, cwd=folder))
+        return folder
 
+    def in_a_process(item):
+        command, case = item
+        folder = scratch(command, case, "process")
+        return (command, case, "process"), (folder, fpend_cmd(command, "cfg.toml", *BAD[case][1], cwd=folder))
+
+    runs = {}
     with ThreadPoolExecutor(max_workers=4) as pool:
-        return dict(pool.map(one, RUNS))
+        processes = pool.map(in_a_process, sorted(IN_A_SUBPROCESS))
+        for command, case in RUNS:  # meanwhile, in this thread (the processes' folders are absolute)
+            folder = scratch(command, case, "in-process")
+            runs[(command, case, "in-process")] = (folder, fpend_in_process(command, "cfg.toml", *BAD[case][1], cwd=folder))
+        runs.update(processes)
+    return runs
 
 
-@pytest.mark.parametrize("command, case", RUNS, ids=[f"{c}-{k}" for c, k in RUNS])
-def test_bad_input(bad_runs, command, case):
+def _check_bad_run(command: str, case: str, folder: Path, proc) -> None:
     text, _, key, fragment = BAD[case]
-    folder, proc = bad_runs[(command, case)]
     assert proc.returncode == 2, (proc.returncode, proc.stderr)
     message = one_line(proc.stderr)
     assert proc.stdout == ""
@@ -180,6 +226,20 @@ def test_bad_input(bad_runs, command, case):
         assert f"cfg.toml:{line_of(text, fragment)}:" in message, message
     # no output file, no temporary file: the folder holds what it held
     assert files_in(folder) == ({"cfg.toml"} if text is not None else set())
+
+
+def test_subprocess_cases_are_bad_cases():
+    assert IN_A_SUBPROCESS <= set(RUNS)
+    assert {command for command, _ in IN_A_SUBPROCESS} == {command for command, _ in RUNS}
+
+
+BAD_RUNS = [(c, k, "in-process") for c, k in RUNS] + [(c, k, "process") for c, k in RUNS if (c, k) in IN_A_SUBPROCESS]
+
+
+@pytest.mark.parametrize("command, case, how", BAD_RUNS, ids=[f"{c}-{k}-{h}" for c, k, h in BAD_RUNS])
+def test_bad_input(bad_runs, command, case, how):
+    folder, proc = bad_runs[(command, case, how)]
+    _check_bad_run(command, case, folder, proc)
 
 
 def test_bad_input_json(tmp_path):
