@@ -89,15 +89,23 @@ def test_exact_back_ends_refuse_nonlinear_models_with_the_key(backend, tmp_path)
 
 def test_auto_falls_back_to_timestep_when_the_exact_route_fails(tmp_path):
     """Caputo alpha = 0.01: the cut integrand does not decay within the modal back end's range,
-    so `modal` exits 3 and `auto` hands over to the stepper, saying so."""
+    so `modal` exits 3 and `auto` hands over to the stepper, saying so. The quadrature fails at
+    the first output times already (the same error at t_end = 1 as at the config's 20, as in
+    tests/test_api.py), so the run stops at t = 1; `auto` runs in-process (the fallback is
+    fpend's, not the process's; the exit status 3 of a process is checked on `modal`)."""
+    from typer.testing import CliRunner
+
+    from fpend.cli import app
+
     config = Path(__file__).resolve().parents[1] / "configs" / "surface_ratio_1.toml"
-    sets = ["--set", "element.0.alpha=0.01", "--set", "element.0.derivative=caputo"]
+    sets = ["--set", "element.0.alpha=0.01", "--set", "element.0.derivative=caputo", "--set", "solve.t_end=1"]
     exact = subprocess.run([sys.executable, "-m", "fpend", "simulate", str(config), "-o", str(tmp_path / "m.h5"),
                             "--set", "solve.backend=modal", *sets], capture_output=True, text=True)
     assert exact.returncode == 3 and not (tmp_path / "m.h5").exists()
-    auto = subprocess.run([sys.executable, "-m", "fpend", "simulate", str(config), "-o", str(tmp_path / "a.h5"),
-                           "--set", "solve.backend=auto", *sets], capture_output=True, text=True)
-    assert auto.returncode == 0, auto.stderr
+    assert "branch-cut quadrature did not reach the tolerance" in exact.stderr, exact.stderr
+    auto = CliRunner().invoke(app, ["simulate", str(config), "-o", str(tmp_path / "a.h5"),
+                                    "--set", "solve.backend=auto", *sets])
+    assert auto.exit_code == 0, auto.stderr
     assert "fell back to timestep" in auto.stderr
     import h5py
 
