@@ -126,7 +126,7 @@ def test_reference_modal_data(name):
 # ---------------------------------------------------------------------------- [H1]'s series, summed here
 
 
-def _mp_series(alpha, a, b, t, shift, caputo=False):
+def _mp_series_term_by_term(alpha, a, b, t, shift, caputo=False):
     """sum_k (-1)^k sum_j C(k,j) a^j b^(k-j) t^(2k + shift - alpha j) / Gamma(2k + shift + 1 - alpha j),
     summed term by term in mpmath with digits for the cancellation (docs/MODEL.md §4). ``caputo`` adds
     the phi0 term a t^(2k+2-alpha(j+1)) / Gamma(2k+3-alpha(j+1)) (shift must be 0)."""
@@ -150,6 +150,49 @@ def _mp_series(alpha, a, b, t, shift, caputo=False):
             quiet = quiet + 1 if (k > 2 * r * t + 5 and abs(block) < mpmath.mpf(10) ** -30) else 0
             k += 1
         return float(total)
+
+
+def _mp_series(alpha, a, b, t, shift, caputo=False):
+    """The double series of :func:`_mp_series_term_by_term`, the same terms, the same digits and the
+    same stopping rule, with each term of a fixed j got from the one of k - 1 by the ratio
+    C(k,j)/C(k-1,j) b t^2 / ((e+1)(e+2)), e the exponent at k - 1 (Gamma(e+3) = (e+2)(e+1)Gamma(e+1)):
+    one power and one Gamma function per k instead of per term. Summed in mpmath as well (no
+    shared code with the back end); test_recurrence_sum_is_the_term_by_term_sum compares the two."""
+    mpmath = pytest.importorskip("mpmath")
+    r = series.growth_rate(alpha, a, b)
+    with mpmath.workdps(30 + int(r * t / math.log(10)) + 10):
+        mt, ma, mb, al = mpmath.mpf(t), mpmath.mpf(a), mpmath.mpf(b), mpmath.mpf(alpha)
+        t2 = mt * mt
+        terms: list[list] = []  # per j: [exponent, term] (+ [exponent, term] of the Caputo phi0 part)
+        total = mpmath.mpf(0)
+        k, quiet = 0, 0
+        while quiet < 4:
+            for j, term in enumerate(terms):  # from k - 1 to k, for j < k
+                ratio = mpmath.mpf(k) / (k - j) * mb * t2
+                for at in range(0, len(term), 2):
+                    e = term[at]
+                    term[at], term[at + 1] = e + 2, term[at + 1] * ratio / ((e + 1) * (e + 2))
+            e = 2 * k + shift - al * k  # the new j = k
+            fresh = [e, ma**k * mt**e * mpmath.rgamma(e + 1)]
+            if caputo:
+                e2 = 2 * k + 2 - al * (k + 1)
+                fresh += [e2, ma ** (k + 1) * mt**e2 * mpmath.rgamma(e2 + 1)]
+            terms.append(fresh)
+            block = mpmath.fsum(term[at] for term in terms for at in range(1, len(term), 2))
+            total += (-1) ** k * block
+            quiet = quiet + 1 if (k > 2 * r * t + 5 and abs(block) < mpmath.mpf(10) ** -30) else 0
+            k += 1
+        return float(total)
+
+
+@pytest.mark.parametrize("caputo", [False, True])
+def test_recurrence_sum_is_the_term_by_term_sum(caputo):
+    """The reference of the next test, summed by recurrence, is the term-by-term sum (to 1e-20)."""
+    for alpha, a, b in [(0.3, 2.0, 0.5), (0.45, 1.5, 0.0), (0.999999, 0.7, 1.2)]:
+        for t in (0.0, 0.2, 1.3, 6.0):
+            for shift in (0,) if caputo else (0, 1):
+                direct = _mp_series_term_by_term(alpha, a, b, t, shift, caputo)
+                assert abs(_mp_series(alpha, a, b, t, shift, caputo) - direct) <= 1e-20 * max(1.0, abs(direct))
 
 
 @pytest.mark.parametrize(
