@@ -94,6 +94,18 @@ def _corpus() -> list[tuple[str, dict[str, Any]]]:
 CORPUS = _corpus()
 
 
+def _copied(value: Any) -> Any:
+    """A fresh copy of TOML-like data (nested dicts and lists of immutable leaves): what
+    copy.deepcopy gives such data, without its memo bookkeeping (most of this file's run time)."""
+    if isinstance(value, dict):
+        return {key: _copied(item) for key, item in value.items()}
+    if isinstance(value, list):
+        return [_copied(item) for item in value]
+    if isinstance(value, (str, int, float, type(None))) or type(value).__module__ == "datetime":
+        return value  # immutable
+    return copy.deepcopy(value)
+
+
 def _fields_sets(value: Any, path: str = "") -> dict[str, set[str]]:
     """model_fields_set of every model inside ``value``, by path."""
     if isinstance(value, BaseModel):
@@ -111,10 +123,10 @@ def _fields_sets(value: Any, path: str = "") -> dict[str, set[str]]:
 def _same_as_whole_schema(data: dict[str, Any]) -> bool:
     """Check the fast path against the whole schema on ``data``; True when the fast path answered."""
     try:
-        whole = Config.model_validate(copy.deepcopy(data))
+        whole = Config.model_validate(_copied(data))
     except ValidationError:
         whole = None
-    fast = validate_by_table(copy.deepcopy(data))
+    fast = validate_by_table(_copied(data))
     if fast is None:
         return False
     assert whole is not None, "the fast path accepted a config the whole schema refuses"
@@ -136,7 +148,7 @@ def test_the_corpus_is_large_and_varied():
 
 def _valid_under_whole_schema(data: dict[str, Any]) -> bool:
     try:
-        Config.model_validate(copy.deepcopy(data))
+        Config.model_validate(_copied(data))
     except ValidationError:
         return False
     return True
@@ -177,7 +189,7 @@ def _leaves(data: Any, path: tuple = ()) -> list[tuple]:
 
 
 def _edited(data: dict[str, Any], path: tuple, value: Any, remove: bool) -> dict[str, Any]:
-    out = copy.deepcopy(data)
+    out = _copied(data)
     node = out
     for part in path[:-1]:
         node = node[part]
