@@ -66,9 +66,16 @@ def test_planar_start_matches_the_planar_exact_geometry_model():
     assert space.energy[-1, 3] == pytest.approx(planar.energy[-1, 3], rel=1e-8)  # absorbed work
 
 
-def test_order_two_and_energy_balance_out_of_plane():
+@pytest.fixture(scope="module")
+def out_of_plane_runs():
+    """The out-of-plane start at dt = 4e-3, 2e-3, 1e-3 (the config's own) and 5e-4; read only."""
     text = _BASE.format(motion=SPHERICAL, azimuth=OUT_OF_PLANE)
-    runs = [_solve(text, [f"solve.dt={dt}"]) for dt in (4e-3, 2e-3, 1e-3, 5e-4)]
+    return {dt: _solve(text, [f"solve.dt={dt}"]) for dt in (4e-3, 2e-3, 1e-3, 5e-4)}
+
+
+def test_order_two_and_energy_balance_out_of_plane(out_of_plane_runs):
+    text = _BASE.format(motion=SPHERICAL, azimuth=OUT_OF_PLANE)
+    runs = list(out_of_plane_runs.values())
     differences = [np.max(np.abs(a.spherical["direction"] - b.spherical["direction"])) for a, b in zip(runs[:-1], runs[1:])]
     orders = np.log2(np.array(differences[:-1]) / np.array(differences[1:]))
     assert np.all(orders > 1.8) and np.all(orders < 2.2), orders
@@ -79,9 +86,9 @@ def test_order_two_and_energy_balance_out_of_plane():
     assert np.max(np.abs(extrapolated.energy[:, 4] - extrapolated.energy[0, 4])) < 1e-6 * extrapolated.energy[0, 4]
 
 
-def test_damper_force_is_b_times_the_elongation_rate():
+def test_damper_force_is_b_times_the_elongation_rate(out_of_plane_runs):
     """x' from the output directions and rates: n . h (u_j' - u_i') (wall anchor fixed)."""
-    traj = _solve(_BASE.format(motion=SPHERICAL, azimuth=OUT_OF_PLANE))
+    traj = out_of_plane_runs[1e-3]  # the config as written (dt = 1e-3)
     assert traj.element_kind == ("spring", "damper", "damper")
     u = traj.spherical["direction"]
     theta, psi = traj.angle, traj.spherical["azimuth"]
