@@ -9,6 +9,7 @@ only; on 2 and 3 only error lines on stderr (one per error) and no file; no NaN 
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import tempfile
@@ -18,6 +19,8 @@ from typing import Any
 import h5py
 import numpy as np
 import tomli_w
+import typer.main
+import typer.testing
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
@@ -127,6 +130,12 @@ def to_toml(data: dict[str, Any]) -> str | None:
         return None
 
 
+# typer's CliRunner turns the app into its click command on every invoke (every command's
+# parameters rebuilt from the signatures: more than half of an example's time); the command is
+# built once here, as a process builds it once (click commands keep no state between runs)
+_click_command = functools.cache(typer.main.get_command)
+
+
 def check_run(text: str, command: str) -> int:
     """Run ``fpend COMMAND cfg.toml -o out.h5`` in a scratch folder and assert the contract."""
     runner = CliRunner()
@@ -138,7 +147,12 @@ def check_run(text: str, command: str) -> int:
             argv += ["-o", str(folder / "out.h5")]
         old = os.environ.pop("FPEND_DEBUG", None)
         try:
-            result = runner.invoke(app, argv, catch_exceptions=True)
+            build = typer.testing._get_command
+            typer.testing._get_command = _click_command
+            try:
+                result = runner.invoke(app, argv, catch_exceptions=True)
+            finally:
+                typer.testing._get_command = build
         finally:
             if old is not None:
                 os.environ["FPEND_DEBUG"] = old
