@@ -1,5 +1,11 @@
-"""The command line (README.md, "Commands", "Output layout"), driven as a user would:
-`python -m fpend ...` in a subprocess, in a scratch folder, with configs written there.
+"""The command line (README.md, "Commands", "Output layout"), driven as a user would: `fpend ...`
+in a scratch folder, with configs written there.
+
+What is about the process itself runs `python -m fpend` in a subprocess: exit statuses as the
+OS sees them on each error route, stdout on a pipe (--json), --help/--version/completion, Ctrl-C,
+a divergent run, a good run end to end. What only depends on fpend's own handling (messages,
+summary lines, which files are written, kept or removed, relative paths) runs the same typer
+app in-process (fpend_in_process, in the same folder), which skips ~0.5 s of start-up a call.
 """
 
 from __future__ import annotations
@@ -330,7 +336,7 @@ def test_output_file_key_relative_to_config(tmp_path):
     sub = tmp_path / "sub"
     sub.mkdir()
     (sub / "run.toml").write_text(BASE + '\n[output]\nfile = "result.h5"\n')
-    proc = fpend_cmd("simulate", "sub/run.toml", "--quiet", cwd=tmp_path)
+    proc = fpend_in_process("simulate", "sub/run.toml", "--quiet", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert files_in(sub) == {"run.toml", "result.h5"}
     assert files_in(tmp_path) == {"sub"}
@@ -338,14 +344,14 @@ def test_output_file_key_relative_to_config(tmp_path):
 
 def test_missing_output_folder_is_created(tmp_path):
     (tmp_path / "cfg.toml").write_text(BASE)
-    proc = fpend_cmd("simulate", "cfg.toml", "-q", "-o", "new/deeper/out.h5", cwd=tmp_path)
+    proc = fpend_in_process("simulate", "cfg.toml", "-q", "-o", "new/deeper/out.h5", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert files_in(tmp_path / "new" / "deeper") == {"out.h5"}
 
 
 def test_output_folder_that_is_a_file_is_refused_by_name(tmp_path):
     (tmp_path / "cfg.toml").write_text(BASE)
-    proc = fpend_cmd("simulate", "cfg.toml", "-o", "cfg.toml/sub/out.h5", cwd=tmp_path)
+    proc = fpend_in_process("simulate", "cfg.toml", "-o", "cfg.toml/sub/out.h5", cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr
     assert "cannot create folder cfg.toml/sub: cfg.toml is a file, not a folder" in one_line(proc.stderr)
     assert files_in(tmp_path) == {"cfg.toml"}
@@ -353,7 +359,7 @@ def test_output_folder_that_is_a_file_is_refused_by_name(tmp_path):
 
 def test_failed_run_removes_the_folders_it_created(tmp_path):
     (tmp_path / "divergent.toml").write_text(DIVERGENT)
-    proc = fpend_cmd("simulate", "divergent.toml", "-o", "new/deeper/out.h5", cwd=tmp_path)
+    proc = fpend_in_process("simulate", "divergent.toml", "-o", "new/deeper/out.h5", cwd=tmp_path)
     assert proc.returncode == 3, proc.stderr
     assert files_in(tmp_path) == {"divergent.toml"}
 
@@ -362,7 +368,7 @@ def test_output_next_to_config(tmp_path):
     sub = tmp_path / "sub"
     sub.mkdir()
     (sub / "run.toml").write_text(BASE)
-    proc = fpend_cmd("simulate", "sub/run.toml", "--quiet", cwd=tmp_path)
+    proc = fpend_in_process("simulate", "sub/run.toml", "--quiet", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""  # --quiet
     assert files_in(sub) == {"run.toml", "run.h5"}
@@ -419,24 +425,24 @@ def test_summary_plain_words(tmp_path):
     one = edit("pendula = 2", "pendula = 1").replace("angle = [0.1, 0.0]", "angle = [0.1]")
     one = one.replace('ends = "free"', 'ends = "fixed-free"').replace('backend = "timestep"', 'backend = "auto"')
     (tmp_path / "one.toml").write_text(one)
-    proc = fpend_cmd("simulate", "one.toml", cwd=tmp_path)
+    proc = fpend_in_process("simulate", "one.toml", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     line = one_line(proc.stderr)
     assert line.startswith("simulate: 1 pendulum to t = 0.2 s with modal, ")
     assert line.endswith("; auto chose modal because the model is linear and time-invariant")
-    proc = fpend_cmd("simulate", "one.toml", "--set", "system.gravity_model=exact", cwd=tmp_path)
+    proc = fpend_in_process("simulate", "one.toml", "--set", "system.gravity_model=exact", cwd=tmp_path)
     line = one_line(proc.stderr)
     assert line.endswith("; auto chose timestep because gravity acts through sin(phi)"), line
     for text in (line,):  # at most one level of parentheses
         assert not re.search(r"\([^)]*\(", text), text
-    proc = fpend_cmd("modes", "one.toml", cwd=tmp_path)
+    proc = fpend_in_process("modes", "one.toml", cwd=tmp_path)
     assert one_line(proc.stderr).startswith("modes: 1 mode, ")
 
 
 def test_all_config_errors_at_once(tmp_path):
     text = edit("mass = 1.0", "mass = -1.0").replace('kind = "spring"', 'kind = "sprng"').replace("dt = 0.01", "dt = 0")
     (tmp_path / "cfg.toml").write_text(text)
-    proc = fpend_cmd("simulate", "cfg.toml", cwd=tmp_path)
+    proc = fpend_in_process("simulate", "cfg.toml", cwd=tmp_path)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     lines = proc.stderr.splitlines()
     expected = [(line_of(text, "mass = -1.0"), "system.mass"), (line_of(text, 'kind = "sprng"'), "element.0.kind"),
@@ -446,14 +452,14 @@ def test_all_config_errors_at_once(tmp_path):
         assert line.startswith(f"fpend: error: cfg.toml:{number}: {key}: "), line
     assert "did you mean 'spring'?" in lines[1]
     assert files_in(tmp_path) == {"cfg.toml"}
-    proc = fpend_cmd("validate", "cfg.toml", "--json", cwd=tmp_path)
+    proc = fpend_in_process("validate", "cfg.toml", "--json", cwd=tmp_path)
     summary = json.loads(proc.stdout)
     assert summary["exit_status"] == 2 and len(summary["errors"]) == 3 and summary["error"] == summary["errors"][0]
 
 
 def test_surface_of_a_nonlinear_model_names_the_key(tmp_path):
     config = Path(__file__).resolve().parents[1] / "configs" / "surface_ratio_1.toml"
-    proc = fpend_cmd("surface", str(config), "-o", "s.h5", "--set", "system.gravity_model=exact", cwd=tmp_path)
+    proc = fpend_in_process("surface", str(config), "-o", "s.h5", "--set", "system.gravity_model=exact", cwd=tmp_path)
     assert proc.returncode == 2
     line = one_line(proc.stderr)
     assert "--set system.gravity_model:" in line and 'gravity_model = "linear"' in line
@@ -464,11 +470,11 @@ def test_surface_of_a_nonlinear_model_names_the_key(tmp_path):
 def test_full_history_warns_with_its_cost(tmp_path):
     text = BASE + '\n[[element]]\nkind = "creep"\narm = 1.0\nc_alpha = 1.0\nalpha = 0.5\n'
     (tmp_path / "cfg.toml").write_text(text.replace("t_end = 0.2", "t_end = 100.0"))
-    proc = fpend_cmd("validate", "cfg.toml", "--set", "solve.history=full", cwd=tmp_path)
+    proc = fpend_in_process("validate", "cfg.toml", "--set", "solve.history=full", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     [note] = [line for line in proc.stdout.splitlines() if "history" in line and "note:" in line]
     assert "10000 steps" in note and "5e+07 history terms" in note and "estimated" in note
-    quiet = fpend_cmd("validate", "cfg.toml", "--set", "solve.history=soe", cwd=tmp_path)
+    quiet = fpend_in_process("validate", "cfg.toml", "--set", "solve.history=soe", cwd=tmp_path)
     assert "history =" not in quiet.stdout
 
 
@@ -479,7 +485,7 @@ def test_existing_output_untouched_by_failures(tmp_path):
     (tmp_path / "cfg.toml").write_text(BASE)
     (tmp_path / "bad.toml").write_text(edit("mass = 1.0", "mass = -1.0"))
     (tmp_path / "divergent.toml").write_text(DIVERGENT)
-    proc = fpend_cmd("simulate", "cfg.toml", "-o", "out.h5", "--quiet", cwd=tmp_path)
+    proc = fpend_in_process("simulate", "cfg.toml", "-o", "out.h5", "--quiet", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     before = (tmp_path / "out.h5").read_bytes()
     for args, status in [
@@ -488,7 +494,7 @@ def test_existing_output_untouched_by_failures(tmp_path):
         (["modes", "bad.toml", "-o", "out.h5"], 2),
         (["simulate", "divergent.toml", "-o", "out.h5"], 3),  # fails after the file was opened
     ]:
-        proc = fpend_cmd(*args, cwd=tmp_path)
+        proc = fpend_in_process(*args, cwd=tmp_path)
         assert proc.returncode == status, (args, proc.stderr)
         one_line(proc.stderr)
         assert (tmp_path / "out.h5").read_bytes() == before, args
@@ -575,14 +581,14 @@ def test_ctrl_c(tmp_path):
 
 def test_modes_then_plot(tmp_path):
     (tmp_path / "cfg.toml").write_text(BASE)
-    proc = fpend_cmd("modes", "cfg.toml", "-o", "modes.h5", "--quiet", cwd=tmp_path)
+    proc = fpend_in_process("modes", "cfg.toml", "-o", "modes.h5", "--quiet", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""  # --quiet
     with h5py.File(tmp_path / "modes.h5", "r") as f:
         # 2 pendula, free: w0t^2 = 9.81, w0t^2 + 2 w0cT^2 with w0cT^2 = 4
         np.testing.assert_allclose(f["modes/frequency"][()], np.sqrt([9.81, 9.81 + 8.0]), rtol=1e-12)
     check_layout(tmp_path / "modes.h5")
-    proc = fpend_cmd("plot", "modes.h5", "-o", "modes.png", "--quiet", cwd=tmp_path)
+    proc = fpend_in_process("plot", "modes.h5", "-o", "modes.png", "--quiet", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""
     data = (tmp_path / "modes.png").read_bytes()
@@ -591,7 +597,7 @@ def test_modes_then_plot(tmp_path):
 
 
 def test_plot_missing_file(tmp_path):
-    proc = fpend_cmd("plot", "missing.h5", cwd=tmp_path)
+    proc = fpend_in_process("plot", "missing.h5", cwd=tmp_path)
     assert proc.returncode == 2
     message = one_line(proc.stderr)
     assert "missing.h5" in message
@@ -601,12 +607,12 @@ def test_plot_missing_file(tmp_path):
 
 def test_plot_trajectory_png_and_bad_suffix(tmp_path):
     (tmp_path / "cfg.toml").write_text(BASE)
-    assert fpend_cmd("simulate", "cfg.toml", "--quiet", cwd=tmp_path).returncode == 0
-    proc = fpend_cmd("plot", "cfg.h5", "-o", "fig.jpg", cwd=tmp_path)
+    assert fpend_in_process("simulate", "cfg.toml", "--quiet", cwd=tmp_path).returncode == 0
+    proc = fpend_in_process("plot", "cfg.h5", "-o", "fig.jpg", cwd=tmp_path)
     assert proc.returncode == 2
     assert "fig.jpg" in one_line(proc.stderr)
     assert files_in(tmp_path) == {"cfg.toml", "cfg.h5"}
-    proc = fpend_cmd("plot", "cfg.h5", "--quiet", cwd=tmp_path)  # default: FILE.png
+    proc = fpend_in_process("plot", "cfg.h5", "--quiet", cwd=tmp_path)  # default: FILE.png
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "cfg.png").read_bytes().startswith(b"\x89PNG")
     assert files_in(tmp_path) == {"cfg.toml", "cfg.h5", "cfg.png"}
@@ -614,7 +620,7 @@ def test_plot_trajectory_png_and_bad_suffix(tmp_path):
 
 def test_plot_not_an_fpend_file(tmp_path):
     (tmp_path / "junk.h5").write_text("not hdf5 at all\n")
-    proc = fpend_cmd("plot", "junk.h5", "-o", "junk.png", cwd=tmp_path)
+    proc = fpend_in_process("plot", "junk.h5", "-o", "junk.png", cwd=tmp_path)
     assert proc.returncode == 2
     message = one_line(proc.stderr)
     assert "junk.h5" in message
