@@ -1,6 +1,10 @@
 """The output policy (fpend/outputs.py, README.md "Output files"): a wrong path, a signal, a full
 disk or a damaged file never costs the user data or shows a traceback. Each case is a reproducer
-of issue 14, driven as a user would (`python -m fpend ...` in a scratch folder)."""
+of issue 14, driven as a user would (`fpend ...` in a scratch folder): as a subprocess where the
+process matters (signals, a full disk's exit status with HDF5 closing at exit, a full stdout,
+stale temporary files of dead processes, damaged files (the HDF5 library writes to the stderr
+file descriptor, which only a process run sees)), in-process through the same typer app otherwise
+(refused names, read-only outputs, and runs that only make an input file)."""
 
 from __future__ import annotations
 
@@ -14,7 +18,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from test_cli import BASE, LONG, files_in, fpend_cmd, one_line
+from test_cli import BASE, LONG, files_in, fpend_cmd, fpend_in_process, one_line
 
 from fpend.errors import UsageError
 from fpend.outputs import (
@@ -95,7 +99,7 @@ def folder(tmp_path):
     ["simulate", "cfg.toml", "--set", 'output.file="cfg.toml"'],
 ])
 def test_wrong_output_refused_and_nothing_destroyed(folder, argv):
-    proc = fpend_cmd(*argv, cwd=folder)
+    proc = fpend_in_process(*argv, cwd=folder)
     assert proc.returncode == 2, proc.stderr
     one_line(proc.stderr)
     assert (folder / "cfg.toml").read_text() == BASE
@@ -104,16 +108,16 @@ def test_wrong_output_refused_and_nothing_destroyed(folder, argv):
 
 
 def test_read_only_output_kept_and_plot_never_replaces_its_input(folder):
-    assert fpend_cmd("simulate", "cfg.toml", "-o", "run.png", cwd=folder).returncode == 0
+    assert fpend_in_process("simulate", "cfg.toml", "-o", "run.png", cwd=folder).returncode == 0
     data = (folder / "run.png").read_bytes()
-    proc = fpend_cmd("plot", "run.png", cwd=folder)  # default figure name is the input itself
+    proc = fpend_in_process("plot", "run.png", cwd=folder)  # default figure name is the input itself
     assert proc.returncode == 2 and "overwrite the input" in one_line(proc.stderr)
     (folder / "ro.h5").write_text("keep")
     (folder / "ro.h5").chmod(0o444)
-    proc = fpend_cmd("simulate", "cfg.toml", "-o", "ro.h5", cwd=folder)
+    proc = fpend_in_process("simulate", "cfg.toml", "-o", "ro.h5", cwd=folder)
     assert proc.returncode == 2 and "chmod" in one_line(proc.stderr)
     (folder / "d").mkdir()
-    proc = fpend_cmd("plot", "run.png", "-o", "d", cwd=folder)
+    proc = fpend_in_process("plot", "run.png", "-o", "d", cwd=folder)
     assert proc.returncode == 2 and "folder" in one_line(proc.stderr)
     assert (folder / "run.png").read_bytes() == data and (folder / "ro.h5").read_text() == "keep"
     assert files_in(folder) == {"cfg.toml", "run.png", "ro.h5", "d"}
@@ -228,7 +232,7 @@ def test_full_disk_exit_3_old_file_intact_no_temp(tiny_disk, tmp_path):
     (tiny_disk / "fill").write_bytes(b"\0" * 1_040_000)
     small = tmp_path / "small.toml"
     small.write_text(BASE)
-    assert fpend_cmd("simulate", "small.toml", cwd=tmp_path).returncode == 0
+    assert fpend_in_process("simulate", "small.toml", cwd=tmp_path).returncode == 0
     proc = fpend_cmd("plot", "small.h5", "-o", str(tiny_disk / "fig.png"), cwd=tmp_path)
     assert proc.returncode == 3 and "no space left" in one_line(proc.stderr)
     assert files_in(tiny_disk) == {"out.h5", "fill"}
@@ -239,7 +243,7 @@ def test_netcdf_export_onto_a_full_disk_exit_3_old_file_intact_no_temp(tiny_disk
     import xarray  # noqa: F401
     (tmp_path / "cfg.toml").write_text(BASE.replace("t_end = 0.2", "t_end = 200.0").replace(
         "output_dt = 0.02", "output_dt = 0.01"))  # 20001 rows: 0.8 MB of NetCDF, more than the disk has left
-    assert fpend_cmd("simulate", "cfg.toml", "-o", "run.h5", cwd=tmp_path).returncode == 0
+    assert fpend_in_process("simulate", "cfg.toml", "-o", "run.h5", cwd=tmp_path).returncode == 0
     old = tiny_disk / "run.nc"
     old.write_text("the old export")
     (tiny_disk / "fill").write_bytes(b"\0" * 400_000)
@@ -256,7 +260,7 @@ def test_netcdf_export_onto_a_full_disk_exit_3_old_file_intact_no_temp(tiny_disk
 
 def _good_file(folder: Path) -> Path:
     (folder / "cfg.toml").write_text(BASE)
-    assert fpend_cmd("simulate", "cfg.toml", cwd=folder).returncode == 0
+    assert fpend_in_process("simulate", "cfg.toml", cwd=folder).returncode == 0
     return folder / "cfg.h5"
 
 
@@ -280,7 +284,7 @@ def test_plot_damaged_or_inconsistent_files_exit_2(tmp_path):
         del f["trajectory/time"]
         f["trajectory/time"] = np.array([b"a"] * f["trajectory/angle"].shape[0])
     for path, fragment in ((flipped, "damaged"), (shapes, "inconsistent shapes"), (strings, "not numbers")):
-        proc = fpend_cmd("plot", path.name, "-o", "fig.png", cwd=tmp_path)
+        proc = fpend_in_process("plot", path.name, "-o", "fig.png", cwd=tmp_path)
         assert proc.returncode == 2, (path, proc.stderr)
         assert fragment in one_line(proc.stderr), proc.stderr
     assert "fig.png" not in files_in(tmp_path)
