@@ -284,7 +284,7 @@ def test_plot_damaged_or_inconsistent_files_exit_2(tmp_path):
         del f["trajectory/time"]
         f["trajectory/time"] = np.array([b"a"] * f["trajectory/angle"].shape[0])
     for path, fragment in ((flipped, "damaged"), (shapes, "inconsistent shapes"), (strings, "not numbers")):
-        proc = fpend_in_process("plot", path.name, "-o", "fig.png", cwd=tmp_path)
+        proc = fpend_cmd("plot", path.name, "-o", "fig.png", cwd=tmp_path)
         assert proc.returncode == 2, (path, proc.stderr)
         assert fragment in one_line(proc.stderr), proc.stderr
     assert "fig.png" not in files_in(tmp_path)
