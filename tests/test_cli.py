@@ -3,7 +3,8 @@ in a scratch folder, with configs written there.
 
 What is about the process itself runs `python -m fpend` in a subprocess: exit statuses as the
 OS sees them on each error route, stdout on a pipe (--json), --help/--version/completion, Ctrl-C,
-a divergent run, a good run end to end. What only depends on fpend's own handling (messages,
+a divergent run, a good run end to end, a plot of a file that is not HDF5 (the HDF5 library would
+write on the stderr descriptor). What only depends on fpend's own handling (messages,
 summary lines, which files are written, kept or removed, relative paths) runs the same typer
 app in-process (fpend_in_process, in the same folder), which skips ~0.5 s of start-up a call.
 """
@@ -620,7 +621,7 @@ def test_plot_trajectory_png_and_bad_suffix(tmp_path):
 
 def test_plot_not_an_fpend_file(tmp_path):
     (tmp_path / "junk.h5").write_text("not hdf5 at all\n")
-    proc = fpend_in_process("plot", "junk.h5", "-o", "junk.png", cwd=tmp_path)
+    proc = fpend_cmd("plot", "junk.h5", "-o", "junk.png", cwd=tmp_path)
     assert proc.returncode == 2
     message = one_line(proc.stderr)
     assert "junk.h5" in message
