@@ -10,6 +10,7 @@ from pathlib import Path
 
 import h5py
 
+from test_cli import fpend_in_process
 from test_sweep import CHAIN, DIVERGENT
 
 
@@ -29,7 +30,8 @@ def test_several_configs_in_one_process(tmp_path):
     lines = [json.loads(line) for line in proc.stdout.splitlines()]
     assert [d.get("output") for d in lines] == ["a.h5", None, "b.h5"] and lines[1]["exit_status"] == 3
     assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
-    assert fpend_cmd("simulate", "b.toml", "-o", "single.h5", "-q", cwd=tmp_path).returncode == 0
+    # the single run to compare with: in-process (the batch above is the process under test)
+    assert fpend_in_process("simulate", "b.toml", "-o", "single.h5", "-q", cwd=tmp_path).returncode == 0
     with h5py.File(tmp_path / "b.h5", "r") as batch, h5py.File(tmp_path / "single.h5", "r") as single:
         assert batch["trajectory/angle"][()].tobytes() == single["trajectory/angle"][()].tobytes()
     assert not (tmp_path / "div.h5").exists()
@@ -38,8 +40,8 @@ def test_several_configs_in_one_process(tmp_path):
 def test_one_output_name_for_several_configs_is_refused(tmp_path):
     (tmp_path / "a.toml").write_text(CHAIN)
     (tmp_path / "b.toml").write_text(CHAIN)
-    proc = fpend_cmd("modes", "a.toml", "b.toml", "-o", "x.h5", cwd=tmp_path)
+    proc = fpend_in_process("modes", "a.toml", "b.toml", "-o", "x.h5", cwd=tmp_path)
     assert proc.returncode == 2 and "-o names one output file" in proc.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.toml", "b.toml"]
-    proc = fpend_cmd("validate", "a.toml", "b.toml", cwd=tmp_path)
+    proc = fpend_in_process("validate", "a.toml", "b.toml", cwd=tmp_path)
     assert proc.returncode == 0 and proc.stdout.count(": valid") == 2
