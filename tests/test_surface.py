@@ -4,8 +4,6 @@ through the CLI, against tests/data/reference."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import h5py
@@ -14,11 +12,15 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 from reference import REFERENCE_DIR as REFERENCE
+from test_cli import fpend_in_process
+
 CONFIGS = REPO / "configs"
 
 
-def fpend(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "fpend", *args], capture_output=True, text=True, cwd=cwd)
+def fpend(*args: str, cwd: Path):
+    """``fpend ARGS`` in-process (the typer app, in folder ``cwd``): these tests are about the
+    surfaces, the series back end and their files; the process is tests/test_cli.py's subject."""
+    return fpend_in_process(*args, cwd=cwd)
 
 
 @pytest.mark.parametrize("ratio", ["1", "1by16", "1by9", "9"])
