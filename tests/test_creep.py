@@ -171,29 +171,38 @@ CHAIN_ELEMENTS = [
 ]
 
 
-@pytest.mark.parametrize("tolerance", [1e-8, 1e-10])
-def test_soe_matches_full_history(tolerance):
+def _soe_chain_text(history: str, tolerance: float) -> str:
     """A chain of 3 (walls at both ends, unequal bodies, two creep orders, RL and Caputo), ~2000 steps."""
+    return config_text(
+        pendula=3,
+        ends="fixed",
+        gravity=9.81,
+        mass=[1.0, 2.0, 0.5],
+        length=[1.0, 0.7, 1.2],
+        elements=CHAIN_ELEMENTS,
+        angle=[0.1, 0.0, -0.05],
+        velocity=[0.0, 0.2, 0.0],
+        t_end=2.0,
+        dt=1e-3,
+        output_dt=0.01,
+        tolerance=tolerance,
+        history=history,
+    )
 
-    def text(history):
-        return config_text(
-            pendula=3,
-            ends="fixed",
-            gravity=9.81,
-            mass=[1.0, 2.0, 0.5],
-            length=[1.0, 0.7, 1.2],
-            elements=CHAIN_ELEMENTS,
-            angle=[0.1, 0.0, -0.05],
-            velocity=[0.0, 0.2, 0.0],
-            t_end=2.0,
-            dt=1e-3,
-            output_dt=0.01,
-            tolerance=tolerance,
-            history=history,
-        )
 
-    soe = run_config(text("soe"))
-    full = run_config(text("full"))
+@pytest.fixture(scope="module")
+def full_history():
+    """The reference: the full-history run. solve.tolerance sets the SOE's accuracy only; the full
+    history sums every term, so its run is the same at either tolerance (bit for bit, checked
+    when this fixture was introduced); it is computed once, at the stricter one."""
+    return run_config(_soe_chain_text("full", 1e-10))
+
+
+@pytest.mark.parametrize("tolerance", [1e-8, 1e-10])
+def test_soe_matches_full_history(tolerance, full_history):
+    """A chain of 3 (walls at both ends, unequal bodies, two creep orders, RL and Caputo), ~2000 steps."""
+    soe = run_config(_soe_chain_text("soe", tolerance))
+    full = full_history
     assert soe.counters["steps"] >= 2000
     assert np.array_equal(soe.t, full.t)
     dq = float(np.max(np.abs(soe.q - full.q)))
