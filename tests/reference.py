@@ -274,7 +274,7 @@ def max_error_on_grid(solution: Solution, t_ref: np.ndarray, q_ref: np.ndarray) 
 # ---- [H1]'s series (docs/MODEL.md §4) -----------------------------------------------------------
 
 
-def creep_series(times, *, alpha: float, a: float, b: float, phi0: float, v0: float, derivative: str) -> np.ndarray:
+def creep_series_term_by_term(times, *, alpha: float, a: float, b: float, phi0: float, v0: float, derivative: str) -> np.ndarray:
     """phi(t) of ``phi'' + b phi + a D^alpha phi = 0`` by the series of docs/MODEL.md §4, with mpmath.
 
     Riemann-Liouville: ``L{phi} = (p phi0 + v0)/(p^2 + a p^alpha + b)``, the series of docs/MODEL.md §4.
@@ -312,6 +312,63 @@ def creep_series(times, *, alpha: float, a: float, b: float, phi0: float, v0: fl
                         e2 = 2 * k + 2 - al * (j + 1)
                         term += ma * phi0 * mt**e2 * mpmath.rgamma(e2 + 1)
                     term *= coef
+                    block += term
+                    block_abs += abs(term)
+                total += (-1) ** k * block
+                # stop once the blocks have become negligible for several k in a row (past the hump)
+                if k > 2 * r * t + 10 and block_abs < tiny * (1 + abs(total)):
+                    small_run += 1
+                    if small_run >= 3:
+                        break
+                else:
+                    small_run = 0
+                k += 1
+            values.append(float(total))
+    return np.array(values)
+
+
+def creep_series(times, *, alpha: float, a: float, b: float, phi0: float, v0: float, derivative: str) -> np.ndarray:
+    """:func:`creep_series_term_by_term`'s sum (the same terms, digits and stopping rule), each
+    power-over-Gamma factor t^e / Gamma(e+1) of a fixed j got from the one at k - 1 by
+    t^2 / ((e+1)(e+2)) and the coefficient by C(k,j)/C(k-1,j) b: one power and one Gamma
+    function per k and part instead of per term. tests/test_creep.py compares the two."""
+    mpmath = pytest.importorskip("mpmath", reason="mpmath is needed to evaluate the creep series")
+    caputo = derivative == "caputo"
+    r = math.sqrt(b + a) + 1.0  # r^2 = a r^alpha + b by fixed-point iteration from above
+    for _ in range(200):
+        r = math.sqrt(a * r**alpha + b)
+    values = []
+    for t in np.asarray(times, dtype=float):
+        if t == 0.0:
+            values.append(phi0)
+            continue
+        digits = 25 + int(r * t / math.log(10)) + 5
+        with mpmath.workdps(digits):
+            mt, ma, mb, al = mpmath.mpf(t), mpmath.mpf(a), mpmath.mpf(b), mpmath.mpf(alpha)
+            t2 = mt * mt
+            # the parts of a term: (weight, exponent e, C(k,j) a^j b^(k-j) t^e / Gamma(e+1))
+            weights = [mpmath.mpf(phi0), mpmath.mpf(v0)] + ([ma * phi0] if caputo else [])
+            parts: list[list] = []  # per j: [exponent, value] per part
+            total = mpmath.mpf(0)
+            tiny = mpmath.mpf(10) ** -25
+            k = 0
+            small_run = 0
+            while True:
+                for j, part in enumerate(parts):  # from k - 1 to k, for j < k
+                    ratio = mpmath.mpf(k) / (k - j) * mb * t2
+                    for at in range(0, len(part), 2):
+                        e = part[at]
+                        part[at], part[at + 1] = e + 2, part[at + 1] * ratio / ((e + 1) * (e + 2))
+                e = 2 * k - al * k  # the new j = k: C(k,k) a^k t^e / Gamma(e+1), and e + 1, e2
+                exponents = [e, e + 1] + ([2 * k + 2 - al * (k + 1)] if caputo else [])
+                fresh = []
+                for exponent in exponents:
+                    fresh += [exponent, ma**k * mt**exponent * mpmath.rgamma(exponent + 1)]
+                parts.append(fresh)
+                block = mpmath.mpf(0)
+                block_abs = mpmath.mpf(0)
+                for part in parts:
+                    term = mpmath.fsum(w * part[2 * i + 1] for i, w in enumerate(weights))
                     block += term
                     block_abs += abs(term)
                 total += (-1) ** k * block

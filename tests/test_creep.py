@@ -27,6 +27,7 @@ from reference import (
     case_params,
     config_text,
     creep_series,
+    creep_series_term_by_term,
     load_case,
     max_error_on_grid,
     run_config,
@@ -138,6 +139,17 @@ def test_observed_order_two(spec):
     fitted = float(np.polyfit(np.log(ORDER_DTS), np.log(errors), 1)[0])
     print(f"\n{label}: errors {errors}, pairwise slopes {slopes}, fitted slope {fitted:.3f}")
     assert fitted >= ORDER_MIN_SLOPE, f"{label}: observed order {fitted:.3f} (pairwise {slopes})"
+
+
+@pytest.mark.parametrize("derivative", ["riemann-liouville", "caputo"])
+def test_creep_series_by_recurrence_is_the_term_by_term_sum(derivative):
+    """tests/reference.py's creep series (the reference of the order and reference-case tests),
+    summed by recurrence, is its term-by-term sum (to 1e-20) for two orders up to t = 1.5."""
+    times = np.array([0.0, 0.05, 0.7, 1.5])
+    for alpha in (0.1, 0.9):
+        fast = creep_series(times, alpha=alpha, derivative=derivative, **SERIES_CASE)
+        direct = creep_series_term_by_term(times, alpha=alpha, derivative=derivative, **SERIES_CASE)
+        assert np.max(np.abs(fast - direct)) <= 1e-20
 
 
 def test_series_reproduces_reference_cases():
