@@ -330,11 +330,20 @@ def _counted(system, times, monkeypatch):
     return points[0], result
 
 
-def test_hundred_pendulum_chain(hundred):
+@pytest.fixture(scope="module")
+def hundred_to_50(hundred):
+    """The chain of 100 solved at 2000 times up to t = 50 (tolerance 1e-10), with its count of
+    Laplace points: (points, q, v). Read by the two tests below (counting does not change the
+    solve: the counter calls the original; the back end keeps no cache between solves)."""
+    with pytest.MonkeyPatch.context() as patch:
+        points, (q, v) = _counted(hundred, np.linspace(0.0, 50.0, 2000), patch)
+    return points, q, v
+
+
+def test_hundred_pendulum_chain(hundred, hundred_to_50):
     """100 inhomogeneous pendula with two creep sets, 2000 output times; checked against a Talbot
     inversion at small times."""
-    times = np.linspace(0.0, 50.0, 2000)
-    q, v = laplace.solve(hundred, times, tolerance=1e-10)
+    _, q, v = hundred_to_50
     assert q.shape == (2000, 100) and np.all(np.isfinite(q)) and np.all(np.isfinite(v))
     scale = float(np.max(np.abs(q)))
     checks = np.array([0.25, 0.5, 1.0])
@@ -360,9 +369,9 @@ def test_hundred_pendulum_chain_with_hereditary_links():
         assert float(np.max(np.abs(v[k] - v_ref))) <= 1e-9 * scale
 
 
-def test_cost_does_not_grow_with_t_end(hundred, monkeypatch):
+def test_cost_does_not_grow_with_t_end(hundred, hundred_to_50, monkeypatch):
     """One node set serves all times: 100x the horizon costs at most 2x the Laplace evaluations."""
-    short, _ = _counted(hundred, np.linspace(0.0, 50.0, 2000), monkeypatch)
+    short = hundred_to_50[0]
     long, (q, _) = _counted(hundred, np.linspace(0.0, 5000.0, 2000), monkeypatch)
     assert long <= 2.0 * short, f"Laplace points: t_end 50: {short}, t_end 5000: {long}"
     assert np.all(np.isfinite(q))
