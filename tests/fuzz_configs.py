@@ -9,7 +9,6 @@ only; on 2 and 3 only error lines on stderr (one per error) and no file; no NaN 
 
 from __future__ import annotations
 
-import functools
 import math
 import os
 import tempfile
@@ -19,12 +18,8 @@ from typing import Any
 import h5py
 import numpy as np
 import tomli_w
-import typer.main
-import typer.testing
+from cli_in_process import invoke
 from hypothesis import strategies as st
-from typer.testing import CliRunner
-
-from fpend.cli import app
 
 FLOATS = [0.0, -0.0, -1.0, 1e-308, 5e-324, 1e308, -1e308, 1e-12, 1e12, 1e-3, 0.5, 0.999, 0.9999999999999999,
           1.0, 2.0, 1e6, -1e6, 1e-9, 1e9, 1e300, 1e-300, math.nan, math.inf, -math.inf]
@@ -130,15 +125,8 @@ def to_toml(data: dict[str, Any]) -> str | None:
         return None
 
 
-# typer's CliRunner turns the app into its click command on every invoke (every command's
-# parameters rebuilt from the signatures: more than half of an example's time); the command is
-# built once here, as a process builds it once (click commands keep no state between runs)
-_click_command = functools.cache(typer.main.get_command)
-
-
 def check_run(text: str, command: str) -> int:
     """Run ``fpend COMMAND cfg.toml -o out.h5`` in a scratch folder and assert the contract."""
-    runner = CliRunner()
     with tempfile.TemporaryDirectory() as scratch:
         folder = Path(scratch)
         (folder / "cfg.toml").write_text(text)
@@ -147,12 +135,7 @@ def check_run(text: str, command: str) -> int:
             argv += ["-o", str(folder / "out.h5")]
         old = os.environ.pop("FPEND_DEBUG", None)
         try:
-            build = typer.testing._get_command
-            typer.testing._get_command = _click_command
-            try:
-                result = runner.invoke(app, argv, catch_exceptions=True)
-            finally:
-                typer.testing._get_command = build
+            result = invoke(argv, catch_exceptions=True)  # the click command built once (cli_in_process)
         finally:
             if old is not None:
                 os.environ["FPEND_DEBUG"] = old

@@ -181,14 +181,12 @@ class Outcome:
 
 def fpend_in_process(*args: str, cwd: Path) -> Outcome:
     """``fpend ARGS`` through the typer app in this process, in folder ``cwd`` (as fpend_cmd)."""
-    from typer.testing import CliRunner
-
-    from fpend.cli import app
+    from cli_in_process import invoke
 
     debug = os.environ.pop("FPEND_DEBUG", None)
     try:
         with contextlib.chdir(cwd):
-            result = CliRunner().invoke(app, list(args), prog_name="fpend")
+            result = invoke(args, prog_name="fpend")
     finally:
         if debug is not None:
             os.environ["FPEND_DEBUG"] = debug
