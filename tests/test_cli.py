@@ -1,9 +1,17 @@
-"""The command line (README.md, "Commands", "Output layout"), driven as a user would:
-`python -m fpend ...` in a subprocess, in a scratch folder, with configs written there.
+"""The command line (README.md, "Commands", "Output layout"), driven as a user would: `fpend ...`
+in a scratch folder, with configs written there.
+
+What is about the process itself runs `python -m fpend` in a subprocess: exit statuses as the
+OS sees them on each error route, stdout on a pipe (--json), --help/--version/completion, Ctrl-C,
+a divergent run, a good run end to end, a plot of a file that is not HDF5 (the HDF5 library would
+write on the stderr descriptor). What only depends on fpend's own handling (messages,
+summary lines, which files are written, kept or removed, relative paths) runs the same typer
+app in-process (fpend_in_process, in the same folder), which skips ~0.5 s of start-up a call.
 """
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import json
 import os
@@ -14,6 +22,7 @@ import sys
 import time
 import tomllib
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
@@ -150,26 +159,68 @@ OTHER_COMMANDS = [
 RUNS = [("simulate", case) for case in BAD] + OTHER_COMMANDS
 
 
+# The cases run as a user runs them (`python -m fpend` in a subprocess): one per route an error
+# takes to the exit status (TOML syntax, schema, value check, missing file, --set parsing) and
+# per command. Every case, these included, also runs in-process through the same typer app
+# (CliRunner): the message, the exit status fpend raises and the untouched folder depend on the
+# case; what the process adds (the status as the OS sees it, nothing more on stderr at interpreter
+# exit, stdout on a pipe) does not, and the subprocess runs check it on every route.
+IN_A_SUBPROCESS = {
+    ("simulate", "unknown-key"), ("simulate", "nan-in-list"), ("simulate", "not-toml"),
+    ("simulate", "missing-file"), ("simulate", "set-no-equals"), ("simulate", "set-past-list-end"),
+    ("validate", "negative-mass"), ("validate", "missing-file"), ("modes", "set-unknown-key"),
+}
+
+
+@dataclass(frozen=True)
+class Outcome:
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+def fpend_in_process(*args: str, cwd: Path) -> Outcome:
+    """``fpend ARGS`` through the typer app in this process, in folder ``cwd`` (as fpend_cmd)."""
+    from cli_in_process import invoke
+
+    debug = os.environ.pop("FPEND_DEBUG", None)
+    try:
+        with contextlib.chdir(cwd):
+            result = invoke(args, prog_name="fpend")
+    finally:
+        if debug is not None:
+            os.environ["FPEND_DEBUG"] = debug
+    return Outcome(result.exit_code, result.stdout, result.stderr)
+
+
 @pytest.fixture(scope="module")
 def bad_runs(tmp_path_factory):
-    """Run every bad case once, several at a time (they are independent)."""
+    """Every bad case once in-process; those of IN_A_SUBPROCESS also as a process (several at a time)."""
 
-    def one(item):
-        command, case = item
-        text, extra, _, _ = BAD[case]
-        folder = tmp_path_factory.mktemp(f"{command}-{case}")
+    def scratch(command, case, how):
+        text = BAD[case][0]
+        folder = tmp_path_factory.mktemp(f"{command}-{case}-{how}")
         if text is not None:
             (folder / "cfg.toml").write_text(text)
-        return item, (folder, fpend_cmd(command, "cfg.toml", *extra, cwd=folder))
+        return folder
 
+    def in_a_process(item):
+        command, case = item
+        folder = scratch(command, case, "process")
+        return (command, case, "process"), (folder, fpend_cmd(command, "cfg.toml", *BAD[case][1], cwd=folder))
+
+    runs = {}
     with ThreadPoolExecutor(max_workers=4) as pool:
-        return dict(pool.map(one, RUNS))
+        processes = pool.map(in_a_process, sorted(IN_A_SUBPROCESS))
+        for command, case in RUNS:  # meanwhile, in this thread (the processes' folders are absolute)
+            folder = scratch(command, case, "in-process")
+            runs[(command, case, "in-process")] = (folder, fpend_in_process(command, "cfg.toml", *BAD[case][1], cwd=folder))
+        runs.update(processes)
+    return runs
 
 
-@pytest.mark.parametrize("command, case", RUNS, ids=[f"{c}-{k}" for c, k in RUNS])
-def test_bad_input(bad_runs, command, case):
+def _check_bad_run(command: str, case: str, folder: Path, proc) -> None:
     text, _, key, fragment = BAD[case]
-    folder, proc = bad_runs[(command, case)]
     assert proc.returncode == 2, (proc.returncode, proc.stderr)
     message = one_line(proc.stderr)
     assert proc.stdout == ""
@@ -180,6 +231,20 @@ def test_bad_input(bad_runs, command, case):
         assert f"cfg.toml:{line_of(text, fragment)}:" in message, message
     # no output file, no temporary file: the folder holds what it held
     assert files_in(folder) == ({"cfg.toml"} if text is not None else set())
+
+
+def test_subprocess_cases_are_bad_cases():
+    assert IN_A_SUBPROCESS <= set(RUNS)
+    assert {command for command, _ in IN_A_SUBPROCESS} == {command for command, _ in RUNS}
+
+
+BAD_RUNS = [(c, k, "in-process") for c, k in RUNS] + [(c, k, "process") for c, k in RUNS if (c, k) in IN_A_SUBPROCESS]
+
+
+@pytest.mark.parametrize("command, case, how", BAD_RUNS, ids=[f"{c}-{k}-{h}" for c, k, h in BAD_RUNS])
+def test_bad_input(bad_runs, command, case, how):
+    folder, proc = bad_runs[(command, case, how)]
+    _check_bad_run(command, case, folder, proc)
 
 
 def test_bad_input_json(tmp_path):
@@ -270,7 +335,7 @@ def test_output_file_key_relative_to_config(tmp_path):
     sub = tmp_path / "sub"
     sub.mkdir()
     (sub / "run.toml").write_text(BASE + '\n[output]\nfile = "result.h5"\n')
-    proc = fpend_cmd("simulate", "sub/run.toml", "--quiet", cwd=tmp_path)
+    proc = fpend_in_process("simulate", "sub/run.toml", "--quiet", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert files_in(sub) == {"run.toml", "result.h5"}
     assert files_in(tmp_path) == {"sub"}
@@ -278,14 +343,14 @@ def test_output_file_key_relative_to_config(tmp_path):
 
 def test_missing_output_folder_is_created(tmp_path):
     (tmp_path / "cfg.toml").write_text(BASE)
-    proc = fpend_cmd("simulate", "cfg.toml", "-q", "-o", "new/deeper/out.h5", cwd=tmp_path)
+    proc = fpend_in_process("simulate", "cfg.toml", "-q", "-o", "new/deeper/out.h5", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert files_in(tmp_path / "new" / "deeper") == {"out.h5"}
 
 
 def test_output_folder_that_is_a_file_is_refused_by_name(tmp_path):
     (tmp_path / "cfg.toml").write_text(BASE)
-    proc = fpend_cmd("simulate", "cfg.toml", "-o", "cfg.toml/sub/out.h5", cwd=tmp_path)
+    proc = fpend_in_process("simulate", "cfg.toml", "-o", "cfg.toml/sub/out.h5", cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr
     assert "cannot create folder cfg.toml/sub: cfg.toml is a file, not a folder" in one_line(proc.stderr)
     assert files_in(tmp_path) == {"cfg.toml"}
@@ -293,7 +358,7 @@ def test_output_folder_that_is_a_file_is_refused_by_name(tmp_path):
 
 def test_failed_run_removes_the_folders_it_created(tmp_path):
     (tmp_path / "divergent.toml").write_text(DIVERGENT)
-    proc = fpend_cmd("simulate", "divergent.toml", "-o", "new/deeper/out.h5", cwd=tmp_path)
+    proc = fpend_in_process("simulate", "divergent.toml", "-o", "new/deeper/out.h5", cwd=tmp_path)
     assert proc.returncode == 3, proc.stderr
     assert files_in(tmp_path) == {"divergent.toml"}
 
@@ -302,7 +367,7 @@ def test_output_next_to_config(tmp_path):
     sub = tmp_path / "sub"
     sub.mkdir()
     (sub / "run.toml").write_text(BASE)
-    proc = fpend_cmd("simulate", "sub/run.toml", "--quiet", cwd=tmp_path)
+    proc = fpend_in_process("simulate", "sub/run.toml", "--quiet", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""  # --quiet
     assert files_in(sub) == {"run.toml", "run.h5"}
@@ -359,24 +424,24 @@ def test_summary_plain_words(tmp_path):
     one = edit("pendula = 2", "pendula = 1").replace("angle = [0.1, 0.0]", "angle = [0.1]")
     one = one.replace('ends = "free"', 'ends = "fixed-free"').replace('backend = "timestep"', 'backend = "auto"')
     (tmp_path / "one.toml").write_text(one)
-    proc = fpend_cmd("simulate", "one.toml", cwd=tmp_path)
+    proc = fpend_in_process("simulate", "one.toml", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     line = one_line(proc.stderr)
     assert line.startswith("simulate: 1 pendulum to t = 0.2 s with modal, ")
     assert line.endswith("; auto chose modal because the model is linear and time-invariant")
-    proc = fpend_cmd("simulate", "one.toml", "--set", "system.gravity_model=exact", cwd=tmp_path)
+    proc = fpend_in_process("simulate", "one.toml", "--set", "system.gravity_model=exact", cwd=tmp_path)
     line = one_line(proc.stderr)
     assert line.endswith("; auto chose timestep because gravity acts through sin(phi)"), line
     for text in (line,):  # at most one level of parentheses
         assert not re.search(r"\([^)]*\(", text), text
-    proc = fpend_cmd("modes", "one.toml", cwd=tmp_path)
+    proc = fpend_in_process("modes", "one.toml", cwd=tmp_path)
     assert one_line(proc.stderr).startswith("modes: 1 mode, ")
 
 
 def test_all_config_errors_at_once(tmp_path):
     text = edit("mass = 1.0", "mass = -1.0").replace('kind = "spring"', 'kind = "sprng"').replace("dt = 0.01", "dt = 0")
     (tmp_path / "cfg.toml").write_text(text)
-    proc = fpend_cmd("simulate", "cfg.toml", cwd=tmp_path)
+    proc = fpend_in_process("simulate", "cfg.toml", cwd=tmp_path)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     lines = proc.stderr.splitlines()
     expected = [(line_of(text, "mass = -1.0"), "system.mass"), (line_of(text, 'kind = "sprng"'), "element.0.kind"),
@@ -386,14 +451,14 @@ def test_all_config_errors_at_once(tmp_path):
         assert line.startswith(f"fpend: error: cfg.toml:{number}: {key}: "), line
     assert "did you mean 'spring'?" in lines[1]
     assert files_in(tmp_path) == {"cfg.toml"}
-    proc = fpend_cmd("validate", "cfg.toml", "--json", cwd=tmp_path)
+    proc = fpend_in_process("validate", "cfg.toml", "--json", cwd=tmp_path)
     summary = json.loads(proc.stdout)
     assert summary["exit_status"] == 2 and len(summary["errors"]) == 3 and summary["error"] == summary["errors"][0]
 
 
 def test_surface_of_a_nonlinear_model_names_the_key(tmp_path):
     config = Path(__file__).resolve().parents[1] / "configs" / "surface_ratio_1.toml"
-    proc = fpend_cmd("surface", str(config), "-o", "s.h5", "--set", "system.gravity_model=exact", cwd=tmp_path)
+    proc = fpend_in_process("surface", str(config), "-o", "s.h5", "--set", "system.gravity_model=exact", cwd=tmp_path)
     assert proc.returncode == 2
     line = one_line(proc.stderr)
     assert "--set system.gravity_model:" in line and 'gravity_model = "linear"' in line
@@ -404,11 +469,11 @@ def test_surface_of_a_nonlinear_model_names_the_key(tmp_path):
 def test_full_history_warns_with_its_cost(tmp_path):
     text = BASE + '\n[[element]]\nkind = "creep"\narm = 1.0\nc_alpha = 1.0\nalpha = 0.5\n'
     (tmp_path / "cfg.toml").write_text(text.replace("t_end = 0.2", "t_end = 100.0"))
-    proc = fpend_cmd("validate", "cfg.toml", "--set", "solve.history=full", cwd=tmp_path)
+    proc = fpend_in_process("validate", "cfg.toml", "--set", "solve.history=full", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     [note] = [line for line in proc.stdout.splitlines() if "history" in line and "note:" in line]
     assert "10000 steps" in note and "5e+07 history terms" in note and "estimated" in note
-    quiet = fpend_cmd("validate", "cfg.toml", "--set", "solve.history=soe", cwd=tmp_path)
+    quiet = fpend_in_process("validate", "cfg.toml", "--set", "solve.history=soe", cwd=tmp_path)
     assert "history =" not in quiet.stdout
 
 
@@ -419,7 +484,7 @@ def test_existing_output_untouched_by_failures(tmp_path):
     (tmp_path / "cfg.toml").write_text(BASE)
     (tmp_path / "bad.toml").write_text(edit("mass = 1.0", "mass = -1.0"))
     (tmp_path / "divergent.toml").write_text(DIVERGENT)
-    proc = fpend_cmd("simulate", "cfg.toml", "-o", "out.h5", "--quiet", cwd=tmp_path)
+    proc = fpend_in_process("simulate", "cfg.toml", "-o", "out.h5", "--quiet", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     before = (tmp_path / "out.h5").read_bytes()
     for args, status in [
@@ -428,7 +493,7 @@ def test_existing_output_untouched_by_failures(tmp_path):
         (["modes", "bad.toml", "-o", "out.h5"], 2),
         (["simulate", "divergent.toml", "-o", "out.h5"], 3),  # fails after the file was opened
     ]:
-        proc = fpend_cmd(*args, cwd=tmp_path)
+        proc = fpend_in_process(*args, cwd=tmp_path)
         assert proc.returncode == status, (args, proc.stderr)
         one_line(proc.stderr)
         assert (tmp_path / "out.h5").read_bytes() == before, args
@@ -515,14 +580,14 @@ def test_ctrl_c(tmp_path):
 
 def test_modes_then_plot(tmp_path):
     (tmp_path / "cfg.toml").write_text(BASE)
-    proc = fpend_cmd("modes", "cfg.toml", "-o", "modes.h5", "--quiet", cwd=tmp_path)
+    proc = fpend_in_process("modes", "cfg.toml", "-o", "modes.h5", "--quiet", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""  # --quiet
     with h5py.File(tmp_path / "modes.h5", "r") as f:
         # 2 pendula, free: w0t^2 = 9.81, w0t^2 + 2 w0cT^2 with w0cT^2 = 4
         np.testing.assert_allclose(f["modes/frequency"][()], np.sqrt([9.81, 9.81 + 8.0]), rtol=1e-12)
     check_layout(tmp_path / "modes.h5")
-    proc = fpend_cmd("plot", "modes.h5", "-o", "modes.png", "--quiet", cwd=tmp_path)
+    proc = fpend_in_process("plot", "modes.h5", "-o", "modes.png", "--quiet", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""
     data = (tmp_path / "modes.png").read_bytes()
@@ -531,7 +596,7 @@ def test_modes_then_plot(tmp_path):
 
 
 def test_plot_missing_file(tmp_path):
-    proc = fpend_cmd("plot", "missing.h5", cwd=tmp_path)
+    proc = fpend_in_process("plot", "missing.h5", cwd=tmp_path)
     assert proc.returncode == 2
     message = one_line(proc.stderr)
     assert "missing.h5" in message
@@ -541,12 +606,12 @@ def test_plot_missing_file(tmp_path):
 
 def test_plot_trajectory_png_and_bad_suffix(tmp_path):
     (tmp_path / "cfg.toml").write_text(BASE)
-    assert fpend_cmd("simulate", "cfg.toml", "--quiet", cwd=tmp_path).returncode == 0
-    proc = fpend_cmd("plot", "cfg.h5", "-o", "fig.jpg", cwd=tmp_path)
+    assert fpend_in_process("simulate", "cfg.toml", "--quiet", cwd=tmp_path).returncode == 0
+    proc = fpend_in_process("plot", "cfg.h5", "-o", "fig.jpg", cwd=tmp_path)
     assert proc.returncode == 2
     assert "fig.jpg" in one_line(proc.stderr)
     assert files_in(tmp_path) == {"cfg.toml", "cfg.h5"}
-    proc = fpend_cmd("plot", "cfg.h5", "--quiet", cwd=tmp_path)  # default: FILE.png
+    proc = fpend_in_process("plot", "cfg.h5", "--quiet", cwd=tmp_path)  # default: FILE.png
     assert proc.returncode == 0, proc.stderr
     assert (tmp_path / "cfg.png").read_bytes().startswith(b"\x89PNG")
     assert files_in(tmp_path) == {"cfg.toml", "cfg.h5", "cfg.png"}

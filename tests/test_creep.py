@@ -27,6 +27,7 @@ from reference import (
     case_params,
     config_text,
     creep_series,
+    creep_series_term_by_term,
     load_case,
     max_error_on_grid,
     run_config,
@@ -140,6 +141,17 @@ def test_observed_order_two(spec):
     assert fitted >= ORDER_MIN_SLOPE, f"{label}: observed order {fitted:.3f} (pairwise {slopes})"
 
 
+@pytest.mark.parametrize("derivative", ["riemann-liouville", "caputo"])
+def test_creep_series_by_recurrence_is_the_term_by_term_sum(derivative):
+    """tests/reference.py's creep series (the reference of the order and reference-case tests),
+    summed by recurrence, is its term-by-term sum (to 1e-20) for two orders up to t = 1.5."""
+    times = np.array([0.0, 0.05, 0.7, 1.5])
+    for alpha in (0.1, 0.9):
+        fast = creep_series(times, alpha=alpha, derivative=derivative, **SERIES_CASE)
+        direct = creep_series_term_by_term(times, alpha=alpha, derivative=derivative, **SERIES_CASE)
+        assert np.max(np.abs(fast - direct)) <= 1e-20
+
+
 def test_series_reproduces_reference_cases():
     """The series stand-in of the order test agrees with the shipped reference where both exist."""
     names = [n for n in case_names(("A", "AC")) if n in ("A_r1_al0.50", "AC_r1_al0.50")]
@@ -171,29 +183,38 @@ CHAIN_ELEMENTS = [
 ]
 
 
-@pytest.mark.parametrize("tolerance", [1e-8, 1e-10])
-def test_soe_matches_full_history(tolerance):
+def _soe_chain_text(history: str, tolerance: float) -> str:
     """A chain of 3 (walls at both ends, unequal bodies, two creep orders, RL and Caputo), ~2000 steps."""
+    return config_text(
+        pendula=3,
+        ends="fixed",
+        gravity=9.81,
+        mass=[1.0, 2.0, 0.5],
+        length=[1.0, 0.7, 1.2],
+        elements=CHAIN_ELEMENTS,
+        angle=[0.1, 0.0, -0.05],
+        velocity=[0.0, 0.2, 0.0],
+        t_end=2.0,
+        dt=1e-3,
+        output_dt=0.01,
+        tolerance=tolerance,
+        history=history,
+    )
 
-    def text(history):
-        return config_text(
-            pendula=3,
-            ends="fixed",
-            gravity=9.81,
-            mass=[1.0, 2.0, 0.5],
-            length=[1.0, 0.7, 1.2],
-            elements=CHAIN_ELEMENTS,
-            angle=[0.1, 0.0, -0.05],
-            velocity=[0.0, 0.2, 0.0],
-            t_end=2.0,
-            dt=1e-3,
-            output_dt=0.01,
-            tolerance=tolerance,
-            history=history,
-        )
 
-    soe = run_config(text("soe"))
-    full = run_config(text("full"))
+@pytest.fixture(scope="module")
+def full_history():
+    """The reference: the full-history run. solve.tolerance sets the SOE's accuracy only; the full
+    history sums every term, so its run is the same at either tolerance (bit for bit, checked
+    when this fixture was introduced); it is computed once, at the stricter one."""
+    return run_config(_soe_chain_text("full", 1e-10))
+
+
+@pytest.mark.parametrize("tolerance", [1e-8, 1e-10])
+def test_soe_matches_full_history(tolerance, full_history):
+    """A chain of 3 (walls at both ends, unequal bodies, two creep orders, RL and Caputo), ~2000 steps."""
+    soe = run_config(_soe_chain_text("soe", tolerance))
+    full = full_history
     assert soe.counters["steps"] >= 2000
     assert np.array_equal(soe.t, full.t)
     dq = float(np.max(np.abs(soe.q - full.q)))
