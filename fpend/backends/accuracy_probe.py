@@ -40,6 +40,7 @@ class ProbeModel:
         self.bin_first = np.zeros((len(SCALES), BINS))
         self.profile_t: list[np.ndarray] = []  # rows of the 2B level and their |u_1|: the growth in time
         self.profile_u: list[np.ndarray] = []
+        self._powers: tuple[np.ndarray, np.ndarray] | None = None
 
     def add(self, t_half: np.ndarray, first: np.ndarray, terms: tuple[np.ndarray, np.ndarray] | None,
             t_terms: np.ndarray | None = None) -> None:
@@ -56,9 +57,13 @@ class ProbeModel:
         b = np.concatenate([self.terms_b, np.ravel(terms[1])])
         keep: set[int] = set()
         if len(a) * len(SCALES) <= 1 << 22:
-            scales = SCALES[:, None]
-            keep.update(np.argmax(self._fitted(a, b, scales), axis=1).tolist())
-            keep.update(np.argmax(self._first(a, b, scales), axis=1).tolist())
+            p1, p2 = self.orders
+            s1, s2 = SCALES**p1, SCALES**p2  # (as _fitted and _first form them for all scales at once)
+            for term_a, term_b in ((a, b), (a * (2.0**p1 - 1.0), b * (2.0**p2 - 1.0))):
+                values = np.multiply.outer(s1, term_a)
+                values += np.multiply.outer(s2, term_b)
+                np.abs(values, out=values)
+                keep.update(np.argmax(values, axis=1).tolist())
         else:
             for s in SCALES:  # large chunks: one scale at a time
                 keep.add(int(np.argmax(self._fitted(a, b, s))))
@@ -67,11 +72,39 @@ class ProbeModel:
         self.terms_a, self.terms_b = a[index], b[index]
 
     def _add_bins(self, a: np.ndarray, b: np.ndarray, t: np.ndarray) -> None:
-        """The largest fitted error and |u_1| over coordinates and the rows of each time bin."""
+        """The largest fitted error and |u_1| over coordinates and the rows of each time bin, at
+        every scale at once: the rows are in time order, so each bin's rows are one run of them
+        (a maximum, exact in any order; the same numbers as one scale at a time)."""
         where = np.minimum((t / self.t_end * BINS).astype(int), BINS - 1)
-        for k, s in enumerate(SCALES):
-            np.maximum.at(self.bin_fitted[k], where, np.max(self._fitted(a, b, s), axis=1))
-            np.maximum.at(self.bin_first[k], where, np.max(self._first(a, b, s), axis=1))
+        starts = np.flatnonzero(np.concatenate(([True], where[1:] != where[:-1])))
+        if np.any(np.diff(where) < 0):  # rows out of time order: bin by bin
+            for k, s in enumerate(SCALES):
+                np.maximum.at(self.bin_fitted[k], where, np.max(self._fitted(a, b, s), axis=1))
+                np.maximum.at(self.bin_first[k], where, np.max(self._first(a, b, s), axis=1))
+            return
+        bins = where[starts]
+        p1, p2 = self.orders
+        s1, s2 = self._scalar_powers()
+        # |u_1| is formed as (A (2^p1 - 1)) s^p1 + (B (2^p2 - 1)) s^p2, as _first forms it
+        terms = ((a, b, self.bin_fitted), (a * (2.0**p1 - 1.0), b * (2.0**p2 - 1.0), self.bin_first))
+        for term_a, term_b, table in terms:
+            # (scales, rows) per coordinate, the largest over the coordinates kept in place
+            largest = None
+            for column_a, column_b in zip(term_a.T, term_b.T, strict=True):
+                values = np.multiply.outer(s1, column_a)
+                values += np.multiply.outer(s2, column_b)
+                np.abs(values, out=values)
+                largest = values if largest is None else np.maximum(largest, values, out=largest)
+            binned = np.maximum.reduceat(largest, starts, axis=1)
+            table[:, bins] = np.maximum(table[:, bins], binned)
+
+    def _scalar_powers(self) -> tuple[np.ndarray, np.ndarray]:
+        """``s^p1`` and ``s^p2`` at each of SCALES, formed as :meth:`_first` and :meth:`_fitted`
+        form them for one scale (once per model)."""
+        if self._powers is None:
+            p1, p2 = self.orders
+            self._powers = np.array([s**p1 for s in SCALES]), np.array([s**p2 for s in SCALES])
+        return self._powers
 
     def predicted_growth(self, scale: float) -> Callable[[float], float] | None:
         """How much the estimate this model predicts for a run at ``scale`` times its step grows
