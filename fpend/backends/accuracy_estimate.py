@@ -64,10 +64,12 @@ def two_term_error(first: np.ndarray, second: np.ndarray, orders: tuple[float, f
     return (first * g2 - second) * c2 / det, (second - first * g1) * c1 / det
 
 
-def fitted_rows(first: np.ndarray, second: np.ndarray, orders: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+def fitted_rows(first: np.ndarray, second: np.ndarray, orders: tuple[float, float],
+                terms: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Per row (largest over the coordinates): the fitted error |A + B| and the share
-    |A| / (|A| + |B|) of the first term in it."""
-    a, b = two_term_error(first, second, orders)
+    |A| / (|A| + |B|) of the first term in it; ``terms`` (A, B) when already formed by
+    :func:`two_term_error` from the same differences."""
+    a, b = two_term_error(first, second, orders) if terms is None else terms
     error = np.abs(a + b)
     where = np.argmax(error, axis=1)
     rows = np.arange(len(error))

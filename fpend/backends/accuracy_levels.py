@@ -187,8 +187,8 @@ def pair_chunks(model: Model, options: StepperOptions, counters: dict, progress:
                 if orders is None:
                     fitted, share = first_quarter / (2.0**4 - 1.0), np.ones(len(first_quarter))
                 else:
-                    fitted, share = fitted_rows(signed_first, signed_second, orders)
                     terms = two_term_error(signed_first, signed_second, orders)
+                    fitted, share = fitted_rows(signed_first, signed_second, orders, terms)
                     t_terms = t_quarter
         counters["steps"] = sum(c.get("steps", 0.0) for c in level_counters)
         yield (t4, pair, (4.0 * v4 - v2) / 3.0), t_half, first, first_quarter, fitted, share, terms, t_terms
