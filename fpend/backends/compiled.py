@@ -27,7 +27,7 @@ from .step_plan import (
     Progress,
     StepperOptions,
     creep_terms,
-    plan_blocks,
+    plan_run,
     plan_steps,
 )
 
@@ -172,7 +172,7 @@ def compiled_chunks(
 ) -> Iterator[Chunk]:
     """Output rows of the compiled loop, in chunks; at most ``steps_per_call`` steps per kernel
     call so that progress and Ctrl-C are seen within a fraction of a second."""
-    outputs, layer, min_step = plan_steps(model, options)
+    _, _, min_step, blocks = plan_run(model, options)  # the plan read once: its smallest step, then its blocks
     state = KernelState(model, options, min_step)
     out_q = np.empty((chunk_rows, model.n))
     out_v = np.empty((chunk_rows, model.n))
@@ -202,7 +202,7 @@ def compiled_chunks(
         return seg_t[seg_output], out_q[:rows].copy(), out_v[:rows].copy()
 
     # batches of at most about steps_per_call steps and chunk_rows outputs (plan_arrays.batches)
-    for batch in batches(plan_blocks(options, outputs, layer, model), steps_per_call, chunk_rows):
+    for batch in batches(blocks, steps_per_call, chunk_rows):
         chunk = run(batch)
         if len(chunk[0]):
             yield chunk

@@ -4,6 +4,7 @@ memory must resolve, the memory terms built for it, and which loop serves a mode
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -147,6 +148,40 @@ def extra_columns(model: Model, options: StepperOptions) -> int:
 
 def plan_steps(model: Model, options: StepperOptions):
     """The output times, the graded layer (creep models only) and the smallest step."""
+    outputs, layer, regrading, bound = _grid(model, options)
+    layer_last = None if layer is None else float(layer[-1])
+    taken = min(bound, first_steps_min(
+        segment_blocks(options.t_end, options.dt, _head(outputs, layer_last), layer, options.refine, regrading),
+        layer_last))
+    return outputs, layer, min(taken, _tail_step(outputs, options))
+
+
+def plan_run(model: Model, options: StepperOptions) -> tuple[OutputGrid, np.ndarray | None, float, Iterator[Segments]]:
+    """:func:`plan_steps` and :func:`plan_blocks` at once: (outputs, layer, smallest step, blocks).
+    The short steps of the start are read off the leading blocks of the run's own plan instead
+    of a plan of the head made for them alone: the head's segments are those of the whole plan
+    (:func:`_head`), and a thinned plan cuts no segment there (its cuts lie past ``keep_until``,
+    after the layer), so the smallest step is the same number."""
+    outputs, layer, _, bound = _grid(model, options)
+    layer_last = None if layer is None else float(layer[-1])
+    blocks = iter(plan_blocks(options, outputs, layer, model))
+    leading: list[Segments] = []
+    for block in blocks:
+        leading.append(block)
+        if _reaches_past(block, layer_last):
+            break
+    taken = min(bound, first_steps_min(leading, layer_last))
+    return outputs, layer, min(taken, _tail_step(outputs, options)), itertools.chain(leading, blocks)
+
+
+def _reaches_past(block: Segments, layer_end: float | None) -> bool:
+    """Whether :func:`.plan_arrays.first_steps_min` stops in this block."""
+    return layer_end is None or bool(np.any(block.end > layer_end))
+
+
+def _grid(model: Model, options: StepperOptions):
+    """(outputs, layer, the layer's regrading exponent or None, the smallest step of the layer's
+    first span and of dt / refine) of a run (:func:`plan_steps`)."""
     layer_end = options.layer_end if options.layer_end is not None else default_layer_end(model, options.t_end)
     if options.thinned:
         layer_outputs = math.ceil(layer_end / options.output_dt) + 1 if model.creep and layer_end > 0 else 0
@@ -169,17 +204,18 @@ def plan_steps(model: Model, options: StepperOptions):
         min_step = min(min_step, float(layer[1] - layer[0]) / options.refine)
     # the SOE must resolve every lag the run takes: short steps can only arise in the graded layer
     # and in a last output interval shorter than dt (walking those, not every segment of the run)
-    layer_last = None if layer is None else float(layer[-1])
-    taken = min(min_step, first_steps_min(
-        segment_blocks(options.t_end, options.dt, _head(outputs, layer_last), layer, options.refine, regrading),
-        layer_last))
+    return outputs, layer, regrading, min_step
+
+
+def _tail_step(outputs: OutputGrid, options: StepperOptions) -> float:
+    """The smaller of the steps of the last output interval (inf with a single output)."""
     tail = np.zeros(0)
     for chunk in outputs.chunks():
         tail = np.concatenate([tail, chunk])[-2:]
     if len(tail) == 2:
         _, h, last = _split(float(tail[1] - tail[0]), options.dt, options.refine)
-        taken = min(taken, h, last)
-    return outputs, layer, taken
+        return min(h, last)
+    return math.inf
 
 
 def _head(outputs: OutputGrid, bound: float | None) -> OutputGrid | np.ndarray:
