@@ -185,7 +185,9 @@ def run_levels(model: Model, options: StepperOptions, step: int, probe_m: int, p
             model, base, counters, progress, compiled, chunk_rows=chunk_rows, first_refine=first,
             replay=replay or None, record=record, coarsest=bool(model.creep)):
         coordinates = q[:, : q.shape[1] - extra]
-        amplitude = max(amplitude, float(np.max(np.abs(coordinates))))
+        # the largest |angle| of the chunk (NaN when any is, as np.max propagates it)
+        chunk_amplitude = float(np.max(np.abs(coordinates))) if coordinates.size else 0.0
+        amplitude = max(amplitude, chunk_amplitude)
         estimate = attempt.estimate
         estimate.add(difference, first_quarter, fitted, share)
         factor = estimate.factor()
@@ -193,11 +195,14 @@ def run_levels(model: Model, options: StepperOptions, step: int, probe_m: int, p
         # added as tolerance (its relative accuracy) times the amplitude so far
         attempt.kernel = kernel_share * amplitude
         attempt.worst = factor * estimate.largest + attempt.kernel + attempt.floor
-        blown = not (np.all(np.isfinite(coordinates)) and np.all(np.isfinite(difference)))
+        largest_difference = float(np.max(difference)) if len(difference) else 0.0  # (NaN when any is)
+        blown = not (math.isfinite(chunk_amplitude) and math.isfinite(largest_difference))
         if blown or not math.isfinite(attempt.worst):
             attempt.worst = math.inf
-        row_estimate = factor * difference + attempt.kernel + attempt.floor
-        if attempt.first_bad is None and len(tc) and (blown or np.any(row_estimate > accuracy)):
+        # a row's estimate grows with its difference (factor >= 0): the largest row's passes first
+        if attempt.first_bad is None and len(tc) and (
+                blown or factor * largest_difference + attempt.kernel + attempt.floor > accuracy):
+            row_estimate = factor * difference + attempt.kernel + attempt.floor
             bad = ~(row_estimate <= accuracy)
             attempt.first_bad = float(tc[int(np.argmax(bad))]) if np.any(bad) else float(t[0])
         if attempt.probe is not None:

@@ -177,11 +177,12 @@ def pair_chunks(model: Model, options: StepperOptions, counters: dict, progress:
         if len(t_half):
             where = rows_of(t4, t_half)
             pair_half = (4.0 * q2[where, :width] - q_half[:, :width]) / 3.0
-            first = np.max(np.abs(pair_half - pair[where, :width]), axis=1)
+            signed_half = pair_half - pair[where, :width]
+            first = np.max(np.abs(signed_half), axis=1)
             if len(t_quarter):
                 inner = rows_of(t_half, t_quarter)
                 pair_quarter = (4.0 * q_half[inner, :width] - q_quarter[:, :width]) / 3.0
-                signed_first = pair_half[inner] - pair[where[inner], :width]
+                signed_first = signed_half[inner]
                 signed_second = pair_quarter - pair_half[inner]
                 first_quarter = first[inner]
                 if orders is None:

@@ -77,6 +77,7 @@ class KernelState:
         self._excitation(model)
         # time functions over every step (None: none)
         self.excitation = Excitation(model, options.seed) if model.has_excitation else None
+        self._arguments: tuple[tuple, tuple] | None = None  # run()'s arguments, gathered at its first call
 
     def _excitation(self, model: Model) -> None:
         thermo = model.thermo
@@ -91,8 +92,9 @@ class KernelState:
         self.varying = bool(model.is_time_varying or model.is_random)
         self.n_functions = max(len(model.functions), 1)
 
-    def values(self, seg_t_start: np.ndarray, seg_h: np.ndarray, seg_count: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(left, right) values of the time functions for every step of a batch of segments."""
+    def values(self, seg_t_start: np.ndarray | None, seg_h: np.ndarray, seg_count: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(left, right) values of the time functions for every step of a batch of segments
+        (zeros without time functions, when ``seg_t_start``, the segments' start times, may be None)."""
         steps = int(seg_count.sum())
         if self.excitation is None:
             empty = np.zeros((max(steps, 1), self.n_functions))
@@ -148,18 +150,20 @@ class KernelState:
     def run(self, seg_h, seg_count, seg_output, out_q, out_v, fn_left=None, fn_right=None) -> tuple[int, int, int]:
         if fn_left is None:
             fn_left = fn_right = np.zeros((1, self.n_functions))
-        return kernel.run_schedule(
-            seg_h, seg_count, seg_output, self.q, self.v, self.inertia, self.g_moment, self.exact_gravity,
-            self.s_i, self.s_j, self.s_arm, self.s_c, self.s_eps, self.c_band, self.w,
-            NEWTON_TOLERANCE, NEWTON_MAX_ITERATIONS,
-            self.c_i, self.c_j, self.c_arm, self.c_group, self.c_c0, self.c_ca, self.c_off,
-            self.g_alpha, self.g_inv_gamma3, self.g_rates, self.g_weights, self.c_state, self.c_block, self.c_tail,
-            self.c_value, self.c_pend_old, self.c_pend_new, self.g_pwold, self.g_pwnew,
-            self.h_i, self.h_j, self.h_arm, self.h_long, self.h_term_c, self.h_term_rate, self.h_state,
-            fn_left, fn_right, self.varying, self.th_i, self.th_j, self.th_arm, self.th_c, self.th_a, self.th_l0,
-            self.th_f, self.ld_p, self.ld_f,
-            out_q, out_v, self.factor_state,
-        )
+        if self._arguments is None:  # the arrays the kernel reads or advances in place: gathered once
+            self._arguments = (
+                (self.q, self.v, self.inertia, self.g_moment, self.exact_gravity,
+                 self.s_i, self.s_j, self.s_arm, self.s_c, self.s_eps, self.c_band, self.w,
+                 NEWTON_TOLERANCE, NEWTON_MAX_ITERATIONS,
+                 self.c_i, self.c_j, self.c_arm, self.c_group, self.c_c0, self.c_ca, self.c_off,
+                 self.g_alpha, self.g_inv_gamma3, self.g_rates, self.g_weights, self.c_state, self.c_block,
+                 self.c_tail, self.c_value, self.c_pend_old, self.c_pend_new, self.g_pwold, self.g_pwnew,
+                 self.h_i, self.h_j, self.h_arm, self.h_long, self.h_term_c, self.h_term_rate, self.h_state),
+                (self.varying, self.th_i, self.th_j, self.th_arm, self.th_c, self.th_a, self.th_l0,
+                 self.th_f, self.ld_p, self.ld_f))
+        state, excitation = self._arguments
+        return kernel.run_schedule(seg_h, seg_count, seg_output, *state, fn_left, fn_right, *excitation,
+                                   out_q, out_v, self.factor_state)
 
 
 def compiled_chunks(
@@ -183,8 +187,9 @@ def compiled_chunks(
     def run(batch: Segments) -> Chunk:
         nonlocal steps, t_done
         seg_t, seg_h, seg_count, seg_output = batch
-        # segment k runs from the end of segment k-1 (the first from where the last call ended)
-        seg_start = np.concatenate([[t_done], seg_t[:-1]])
+        # segment k runs from the end of segment k-1 (the first from where the last call ended);
+        # without time functions their values are zeros, wherever the segments start
+        seg_start = None if state.excitation is None else np.concatenate([[t_done], seg_t[:-1]])
         fn_left, fn_right = state.values(seg_start, seg_h, seg_count)
         t_done = float(seg_t[-1])
         code, where, rows = state.run(seg_h, seg_count, seg_output, out_q, out_v, fn_left, fn_right)

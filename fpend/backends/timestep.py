@@ -455,6 +455,8 @@ def _take(buffer: list[Chunk], count: int) -> Chunk:
             parts.append((t[:need], q[:need], v[:need]))
             buffer[0] = (t[need:], q[need:], v[need:])
             need = 0
+    if len(parts) == 1:  # rows of one chunk: its arrays (or views of them), read by the callers only
+        return parts[0]
     return tuple(np.concatenate([p[i] for p in parts]) for i in range(3))  # type: ignore[return-value]
 
 def integrate(
