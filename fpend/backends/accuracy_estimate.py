@@ -57,11 +57,16 @@ def error_orders(model: Model, grading: float | None = None) -> tuple[float, flo
 def two_term_error(first: np.ndarray, second: np.ndarray, orders: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
     """The two terms (A, B) per entry from ``u_1 = first`` and ``u_2 = second`` (module
     docstring): the pair's error is ``A + B``, and at a step ``s D`` it is ``A s^p1 + B s^p2``."""
+    g1, g2, c1, c2, det = two_term_constants(orders)
+    return (first * g2 - second) * c2 / det, (second - first * g1) * c1 / det
+
+
+def two_term_constants(orders: tuple[float, float]) -> tuple[float, float, float, float, float]:
+    """``(2^p1, 2^p2, 2^p1 - 1, 2^p2 - 1, det)`` of :func:`two_term_error`."""
     p1, p2 = orders
     g1, g2 = 2.0**p1, 2.0**p2
     c1, c2 = g1 - 1.0, g2 - 1.0
-    det = c1 * c2 * (g2 - g1)
-    return (first * g2 - second) * c2 / det, (second - first * g1) * c1 / det
+    return g1, g2, c1, c2, c1 * c2 * (g2 - g1)
 
 
 def fitted_rows(first: np.ndarray, second: np.ndarray, orders: tuple[float, float],

@@ -22,7 +22,8 @@ from dataclasses import replace
 import numpy as np
 
 from ..model import Model
-from .accuracy_estimate import error_orders, fitted_rows, two_term_error
+from .accuracy_estimate import error_orders, two_term_constants
+from .accuracy_rows import chunk_pairs
 from .grid import ThinnedOutputGrid
 from .timestep import Chunk, Progress, StepperOptions, _take, extra_columns, run_chunks
 
@@ -94,6 +95,7 @@ def pair_chunks(model: Model, options: StepperOptions, counters: dict, progress:
     # the estimate is of the coordinates, not the energy or element columns after them
     extra = extra_columns(model, options)
     orders = error_orders(model, options.grading)
+    fit_constants = two_term_constants(orders) if orders is not None else (1.0, 1.0, 1.0, 1.0, 1.0)
     level_counters: list[dict] = [{} for _ in range(LEVELS)]
     grid = thinned_grid(model, options)
     refines = [first_refine << k for k in range(LEVELS)]
@@ -165,34 +167,28 @@ def pair_chunks(model: Model, options: StepperOptions, counters: dict, progress:
         (t2, q2, v2), (t4, q4, v4) = (_take(buffers[k], count) for k in (LEVELS - 2, LEVELS - 1))
         if np.any(np.abs(t2 - t4) > tolerance):
             raise RuntimeError("the runs of the accuracy controller are not on common output times")
-        pair = (4.0 * q4 - q2) / 3.0
         width = q2.shape[1] - extra
         t_half, q_half = take_until(1, float(t4[-1]))  # the 2D run
         t_quarter, q_quarter = take_until(0, float(t4[-1]))  # the 4D run
-        first = np.zeros(0)
-        first_quarter = np.zeros(0)
-        fitted = share = np.zeros(0)
+        where = rows_of(t4, t_half) if len(t_half) else np.zeros(0, dtype=np.int64)
+        inner = rows_of(t_half, t_quarter) if len(t_half) and len(t_quarter) else np.zeros(0, dtype=np.int64)
+        if not len(t_half):
+            q_half = np.zeros((0, q2.shape[1]))
+        if not len(inner):
+            t_quarter, q_quarter = np.zeros(0), np.zeros((0, q2.shape[1]))
+        # the pairs, differences and fitted terms, row by row (the numbers numpy forms: accuracy_rows)
+        pair, rate, first, terms_a, terms_b, first_quarter, fitted, share = chunk_pairs(
+            q2, q4, v2, v4, q_half, where, q_quarter, inner, width, orders is not None, *fit_constants)
         terms = None
         t_terms = np.zeros(0)
-        if len(t_half):
-            where = rows_of(t4, t_half)
-            pair_half = (4.0 * q2[where, :width] - q_half[:, :width]) / 3.0
-            signed_half = pair_half - pair[where, :width]
-            first = np.max(np.abs(signed_half), axis=1)
-            if len(t_quarter):
-                inner = rows_of(t_half, t_quarter)
-                pair_quarter = (4.0 * q_half[inner, :width] - q_quarter[:, :width]) / 3.0
-                signed_first = signed_half[inner]
-                signed_second = pair_quarter - pair_half[inner]
-                first_quarter = first[inner]
-                if orders is None:
-                    fitted, share = first_quarter / (2.0**4 - 1.0), np.ones(len(first_quarter))
-                else:
-                    terms = two_term_error(signed_first, signed_second, orders)
-                    fitted, share = fitted_rows(signed_first, signed_second, orders, terms)
-                    t_terms = t_quarter
+        if len(inner):
+            if orders is None:
+                fitted, share = first_quarter / (2.0**4 - 1.0), np.ones(len(first_quarter))
+            else:
+                terms = (terms_a, terms_b)
+                t_terms = t_quarter
         counters["steps"] = sum(c.get("steps", 0.0) for c in level_counters)
-        yield (t4, pair, (4.0 * v4 - v2) / 3.0), t_half, first, first_quarter, fitted, share, terms, t_terms
+        yield (t4, pair, rate), t_half, first, first_quarter, fitted, share, terms, t_terms
     counters.update(steps=sum(c.get("steps", 0.0) for c in level_counters),
                     min_step=level_counters[-1].get("min_step", 0.0))
 
