@@ -25,6 +25,7 @@ from ..model import Model
 from .accuracy_estimate import error_orders, two_term_constants
 from .accuracy_rows import chunk_pairs
 from .grid import ThinnedOutputGrid
+from .step_plan import plan_steps
 from .timestep import Chunk, Progress, StepperOptions, _take, extra_columns, run_chunks
 
 LEVELS = 4  # runs at 4D, 2D, D, D/2
@@ -32,17 +33,42 @@ STRIDE = 1 << (LEVELS - 2)  # the base plan lands on every fourth output after t
 KEEP_FIRST_ROWS = 8  # with massless nodes every level keeps the first outputs (their start transient)
 
 
-def level_options(model: Model, options: StepperOptions, refine: int) -> StepperOptions:
-    """The level of refinement ``refine`` of the plan of base step ``options.dt`` (module docstring)."""
+KERNEL_GROUP = 8  # the levels of refinement 1 .. KERNEL_GROUP of a plan share one memory kernel
+
+
+def kernel_refinement(refine: int) -> int:
+    """The refinement whose smallest step the memory kernels of level ``refine`` are built for:
+    KERNEL_GROUP for the levels up to it, so that the four levels of the probe, and of a run on
+    its own plan, share one kernel; a finer level (the one a rung adds) its own, as a rung that
+    is not followed by another would pay for a finer kernel's nodes in vain (docs/NUMERICS.md,
+    "Fractional memory")."""
+    return max(KERNEL_GROUP, refine)
+
+
+def level_options(model: Model, options: StepperOptions, refine: int,
+                  deltas: dict[int, float] | None = None) -> StepperOptions:
+    """The level of refinement ``refine`` of the plan of base step ``options.dt`` (module docstring),
+    its memory kernels those of the finest level of its group (:func:`kernel_refinement`: lags
+    down to that level's smallest step, compressed or not as that level would be); ``deltas``
+    keeps the smallest steps found, per refinement, for the other levels of the same plan."""
     keep = KEEP_FIRST_ROWS if model.nodes else 0
-    return replace(options, refine=refine, thinned=STRIDE, hand_on=max(1, STRIDE // refine), keep_first=keep)
+    level = replace(options, refine=refine, thinned=STRIDE, hand_on=max(1, STRIDE // refine), keep_first=keep)
+    if not model.creep:
+        return level
+    finest = kernel_refinement(refine)
+    deltas = {} if deltas is None else deltas
+    if finest not in deltas:
+        top = replace(level, refine=finest, hand_on=max(1, STRIDE // finest))
+        deltas[finest] = float(plan_steps(model, top)[2])
+    return replace(level, memory_delta=deltas[finest], memory_refine=finest)
 
 
 def coarse_runs(model: Model, options: StepperOptions, first_refine: int = 1) -> tuple[StepperOptions, ...]:
     """The options of the runs at 4D, 2D, D and D/2: refinements ``first_refine`` (1, 2, 4, 8) of the
     plan of base step ``options.dt``. With 4D = 4 output_dt / m every D = output_dt / m is
     reachable, D = output_dt included."""
-    return tuple(level_options(model, options, first_refine << k) for k in range(LEVELS))
+    deltas: dict[int, float] = {}
+    return tuple(level_options(model, options, first_refine << k, deltas) for k in range(LEVELS))
 
 
 def needed_levels(model: Model, first_refine: int) -> list[int]:

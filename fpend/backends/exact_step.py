@@ -24,6 +24,7 @@ from ..errors import NumericalError
 from ..geometry import add_to_band, add_transposed
 from ..model import Model
 from .memory_terms import CreepTerm, HereditaryTerm
+from .step_plan import kernel_delta
 
 NEWTON_MAX_ITERATIONS = 40
 NEWTON_TOLERANCE = 1e-13
@@ -50,7 +51,7 @@ class ExactGeometryStepper:
                 group,
                 group.elements.geometry.elongation(self.q),
                 history=options.history,
-                delta=min_step,
+                delta=kernel_delta(options, min_step),
                 horizon=options.t_end,
                 tolerance=options.tolerance,
             )

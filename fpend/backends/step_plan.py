@@ -51,6 +51,9 @@ class StepperOptions:
     keep_first: int = 0  # internal, with thinned: the first outputs kept on every level
     accuracy: float | None = None  # rad: choose the step for this bound (backends/accuracy.py); dt is the first guess
     memory_horizon: float | None = None  # span the SOE kernel is built for (None: t_end); pilots use the run's
+    memory_delta: float | None = None  # internal: smallest lag the SOE kernel is built for (None: the run's
+    # smallest step; never more than that); the accuracy controller's levels share one per group of refinements
+    memory_refine: int = 0  # internal, with memory_delta: the refinement whose steps decide compress_memory
     dt_given: bool = True  # with accuracy: whether dt was given (then it is the first guess)
     energy: bool = False  # also hand on the absorbed work W as a last column of q (fpend.energy)
     elements: bool = False  # also hand on per-element elongations and tensions (fpend.element_output)
@@ -64,19 +67,26 @@ def compress_memory(elements: int, options: StepperOptions) -> bool:
     """Whether a creep group takes the compressed SOE (docs/NUMERICS.md, "Fractional memory"):
     its fit costs 10-50 ms and saves about 35 exponentials per element and step, about 35 ns,
     so it pays from about 1e6 element-steps. Decided from the config alone (same bits every run)."""
-    steps = (options.memory_horizon or options.t_end) / options.dt * options.refine
+    steps = (options.memory_horizon or options.t_end) / options.dt * max(options.refine, options.memory_refine)
     return elements * steps >= COMPRESS_MIN_WORK
+
+
+def kernel_delta(options: StepperOptions, min_step: float) -> float:
+    """The smallest lag the run's SOE kernels are built for: its smallest step, or the smaller
+    ``memory_delta`` its options share with other runs (docs/NUMERICS.md, "Accuracy on request")."""
+    return min_step if options.memory_delta is None else min(min_step, options.memory_delta)
 
 
 def creep_terms(model: Model, options: StepperOptions, q: np.ndarray, min_step: float) -> list[CreepTerm]:
     """One memory term per creep group, starting from the coordinates ``q``; the SOE kernels are
-    built for lags down to ``min_step`` over the memory horizon (docs/NUMERICS.md, "Fractional memory")."""
+    built for lags down to ``min_step`` (or the options' shared ``memory_delta``, :func:`kernel_delta`)
+    over the memory horizon (docs/NUMERICS.md, "Fractional memory")."""
     return [
         CreepTerm(
             group,
             group.elements.elongation(q),
             history=options.history,
-            delta=min_step,
+            delta=kernel_delta(options, min_step),
             horizon=options.memory_horizon or options.t_end,
             tolerance=options.tolerance,
             compress=compress_memory(group.elements.count, options),
