@@ -59,7 +59,10 @@ def level_options(model: Model, options: StepperOptions, refine: int,
     deltas = {} if deltas is None else deltas
     if finest not in deltas:
         top = replace(level, refine=finest, hand_on=max(1, STRIDE // finest))
-        deltas[finest] = float(plan_steps(model, top)[2])
+        # kept with the model: the probe and the rungs after it share the plan, hence this step
+        key = ("controller_kernel_delta", top.t_end, top.dt, top.output_dt, top.refine, top.thinned,
+               top.keep_first, top.layer_end, top.grading)
+        deltas[finest] = model.derived(key, lambda: float(plan_steps(model, top)[2]))
     return replace(level, memory_delta=deltas[finest], memory_refine=finest)
 
 
