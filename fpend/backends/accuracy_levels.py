@@ -22,8 +22,10 @@ from dataclasses import replace
 import numpy as np
 
 from ..model import Model
-from .accuracy_estimate import error_orders, fitted_rows, two_term_error
+from .accuracy_estimate import error_orders, two_term_constants
+from .accuracy_rows import chunk_pairs
 from .grid import ThinnedOutputGrid
+from .step_plan import plan_steps
 from .timestep import Chunk, Progress, StepperOptions, _take, extra_columns, run_chunks
 
 LEVELS = 4  # runs at 4D, 2D, D, D/2
@@ -31,17 +33,45 @@ STRIDE = 1 << (LEVELS - 2)  # the base plan lands on every fourth output after t
 KEEP_FIRST_ROWS = 8  # with massless nodes every level keeps the first outputs (their start transient)
 
 
-def level_options(model: Model, options: StepperOptions, refine: int) -> StepperOptions:
-    """The level of refinement ``refine`` of the plan of base step ``options.dt`` (module docstring)."""
+KERNEL_GROUP = 8  # the levels of refinement 1 .. KERNEL_GROUP of a plan share one memory kernel
+
+
+def kernel_refinement(refine: int) -> int:
+    """The refinement whose smallest step the memory kernels of level ``refine`` are built for:
+    KERNEL_GROUP for the levels up to it, so that the four levels of the probe, and of a run on
+    its own plan, share one kernel; a finer level (the one a rung adds) its own, as a rung that
+    is not followed by another would pay for a finer kernel's nodes in vain (docs/NUMERICS.md,
+    "Fractional memory")."""
+    return max(KERNEL_GROUP, refine)
+
+
+def level_options(model: Model, options: StepperOptions, refine: int,
+                  deltas: dict[int, float] | None = None) -> StepperOptions:
+    """The level of refinement ``refine`` of the plan of base step ``options.dt`` (module docstring),
+    its memory kernels those of the finest level of its group (:func:`kernel_refinement`: lags
+    down to that level's smallest step, compressed or not as that level would be); ``deltas``
+    keeps the smallest steps found, per refinement, for the other levels of the same plan."""
     keep = KEEP_FIRST_ROWS if model.nodes else 0
-    return replace(options, refine=refine, thinned=STRIDE, hand_on=max(1, STRIDE // refine), keep_first=keep)
+    level = replace(options, refine=refine, thinned=STRIDE, hand_on=max(1, STRIDE // refine), keep_first=keep)
+    if not model.creep:
+        return level
+    finest = kernel_refinement(refine)
+    deltas = {} if deltas is None else deltas
+    if finest not in deltas:
+        top = replace(level, refine=finest, hand_on=max(1, STRIDE // finest))
+        # kept with the model: the probe and the rungs after it share the plan, hence this step
+        key = ("controller_kernel_delta", top.t_end, top.dt, top.output_dt, top.refine, top.thinned,
+               top.keep_first, top.layer_end, top.grading)
+        deltas[finest] = model.derived(key, lambda: float(plan_steps(model, top)[2]))
+    return replace(level, memory_delta=deltas[finest], memory_refine=finest)
 
 
 def coarse_runs(model: Model, options: StepperOptions, first_refine: int = 1) -> tuple[StepperOptions, ...]:
     """The options of the runs at 4D, 2D, D and D/2: refinements ``first_refine`` (1, 2, 4, 8) of the
     plan of base step ``options.dt``. With 4D = 4 output_dt / m every D = output_dt / m is
     reachable, D = output_dt included."""
-    return tuple(level_options(model, options, first_refine << k) for k in range(LEVELS))
+    deltas: dict[int, float] = {}
+    return tuple(level_options(model, options, first_refine << k, deltas) for k in range(LEVELS))
 
 
 def needed_levels(model: Model, first_refine: int) -> list[int]:
@@ -94,6 +124,7 @@ def pair_chunks(model: Model, options: StepperOptions, counters: dict, progress:
     # the estimate is of the coordinates, not the energy or element columns after them
     extra = extra_columns(model, options)
     orders = error_orders(model, options.grading)
+    fit_constants = two_term_constants(orders) if orders is not None else (1.0, 1.0, 1.0, 1.0, 1.0)
     level_counters: list[dict] = [{} for _ in range(LEVELS)]
     grid = thinned_grid(model, options)
     refines = [first_refine << k for k in range(LEVELS)]
@@ -165,33 +196,28 @@ def pair_chunks(model: Model, options: StepperOptions, counters: dict, progress:
         (t2, q2, v2), (t4, q4, v4) = (_take(buffers[k], count) for k in (LEVELS - 2, LEVELS - 1))
         if np.any(np.abs(t2 - t4) > tolerance):
             raise RuntimeError("the runs of the accuracy controller are not on common output times")
-        pair = (4.0 * q4 - q2) / 3.0
         width = q2.shape[1] - extra
         t_half, q_half = take_until(1, float(t4[-1]))  # the 2D run
         t_quarter, q_quarter = take_until(0, float(t4[-1]))  # the 4D run
-        first = np.zeros(0)
-        first_quarter = np.zeros(0)
-        fitted = share = np.zeros(0)
+        where = rows_of(t4, t_half) if len(t_half) else np.zeros(0, dtype=np.int64)
+        inner = rows_of(t_half, t_quarter) if len(t_half) and len(t_quarter) else np.zeros(0, dtype=np.int64)
+        if not len(t_half):
+            q_half = np.zeros((0, q2.shape[1]))
+        if not len(inner):
+            t_quarter, q_quarter = np.zeros(0), np.zeros((0, q2.shape[1]))
+        # the pairs, differences and fitted terms, row by row (the numbers numpy forms: accuracy_rows)
+        pair, rate, first, terms_a, terms_b, first_quarter, fitted, share = chunk_pairs(
+            q2, q4, v2, v4, q_half, where, q_quarter, inner, width, orders is not None, *fit_constants)
         terms = None
         t_terms = np.zeros(0)
-        if len(t_half):
-            where = rows_of(t4, t_half)
-            pair_half = (4.0 * q2[where, :width] - q_half[:, :width]) / 3.0
-            first = np.max(np.abs(pair_half - pair[where, :width]), axis=1)
-            if len(t_quarter):
-                inner = rows_of(t_half, t_quarter)
-                pair_quarter = (4.0 * q_half[inner, :width] - q_quarter[:, :width]) / 3.0
-                signed_first = pair_half[inner] - pair[where[inner], :width]
-                signed_second = pair_quarter - pair_half[inner]
-                first_quarter = first[inner]
-                if orders is None:
-                    fitted, share = first_quarter / (2.0**4 - 1.0), np.ones(len(first_quarter))
-                else:
-                    fitted, share = fitted_rows(signed_first, signed_second, orders)
-                    terms = two_term_error(signed_first, signed_second, orders)
-                    t_terms = t_quarter
+        if len(inner):
+            if orders is None:
+                fitted, share = first_quarter / (2.0**4 - 1.0), np.ones(len(first_quarter))
+            else:
+                terms = (terms_a, terms_b)
+                t_terms = t_quarter
         counters["steps"] = sum(c.get("steps", 0.0) for c in level_counters)
-        yield (t4, pair, (4.0 * v4 - v2) / 3.0), t_half, first, first_quarter, fitted, share, terms, t_terms
+        yield (t4, pair, rate), t_half, first, first_quarter, fitted, share, terms, t_terms
     counters.update(steps=sum(c.get("steps", 0.0) for c in level_counters),
                     min_step=level_counters[-1].get("min_step", 0.0))
 

@@ -4,6 +4,7 @@ memory must resolve, the memory terms built for it, and which loop serves a mode
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -50,6 +51,9 @@ class StepperOptions:
     keep_first: int = 0  # internal, with thinned: the first outputs kept on every level
     accuracy: float | None = None  # rad: choose the step for this bound (backends/accuracy.py); dt is the first guess
     memory_horizon: float | None = None  # span the SOE kernel is built for (None: t_end); pilots use the run's
+    memory_delta: float | None = None  # internal: smallest lag the SOE kernel is built for (None: the run's
+    # smallest step; never more than that); the accuracy controller's levels share one per group of refinements
+    memory_refine: int = 0  # internal, with memory_delta: the refinement whose steps decide compress_memory
     dt_given: bool = True  # with accuracy: whether dt was given (then it is the first guess)
     energy: bool = False  # also hand on the absorbed work W as a last column of q (fpend.energy)
     elements: bool = False  # also hand on per-element elongations and tensions (fpend.element_output)
@@ -63,19 +67,26 @@ def compress_memory(elements: int, options: StepperOptions) -> bool:
     """Whether a creep group takes the compressed SOE (docs/NUMERICS.md, "Fractional memory"):
     its fit costs 10-50 ms and saves about 35 exponentials per element and step, about 35 ns,
     so it pays from about 1e6 element-steps. Decided from the config alone (same bits every run)."""
-    steps = (options.memory_horizon or options.t_end) / options.dt * options.refine
+    steps = (options.memory_horizon or options.t_end) / options.dt * max(options.refine, options.memory_refine)
     return elements * steps >= COMPRESS_MIN_WORK
+
+
+def kernel_delta(options: StepperOptions, min_step: float) -> float:
+    """The smallest lag the run's SOE kernels are built for: its smallest step, or the smaller
+    ``memory_delta`` its options share with other runs (docs/NUMERICS.md, "Accuracy on request")."""
+    return min_step if options.memory_delta is None else min(min_step, options.memory_delta)
 
 
 def creep_terms(model: Model, options: StepperOptions, q: np.ndarray, min_step: float) -> list[CreepTerm]:
     """One memory term per creep group, starting from the coordinates ``q``; the SOE kernels are
-    built for lags down to ``min_step`` over the memory horizon (docs/NUMERICS.md, "Fractional memory")."""
+    built for lags down to ``min_step`` (or the options' shared ``memory_delta``, :func:`kernel_delta`)
+    over the memory horizon (docs/NUMERICS.md, "Fractional memory")."""
     return [
         CreepTerm(
             group,
             group.elements.elongation(q),
             history=options.history,
-            delta=min_step,
+            delta=kernel_delta(options, min_step),
             horizon=options.memory_horizon or options.t_end,
             tolerance=options.tolerance,
             compress=compress_memory(group.elements.count, options),
@@ -147,6 +158,40 @@ def extra_columns(model: Model, options: StepperOptions) -> int:
 
 def plan_steps(model: Model, options: StepperOptions):
     """The output times, the graded layer (creep models only) and the smallest step."""
+    outputs, layer, regrading, bound = _grid(model, options)
+    layer_last = None if layer is None else float(layer[-1])
+    taken = min(bound, first_steps_min(
+        segment_blocks(options.t_end, options.dt, _head(outputs, layer_last), layer, options.refine, regrading),
+        layer_last))
+    return outputs, layer, min(taken, _tail_step(outputs, options))
+
+
+def plan_run(model: Model, options: StepperOptions) -> tuple[OutputGrid, np.ndarray | None, float, Iterator[Segments]]:
+    """:func:`plan_steps` and :func:`plan_blocks` at once: (outputs, layer, smallest step, blocks).
+    The short steps of the start are read off the leading blocks of the run's own plan instead
+    of a plan of the head made for them alone: the head's segments are those of the whole plan
+    (:func:`_head`), and a thinned plan cuts no segment there (its cuts lie past ``keep_until``,
+    after the layer), so the smallest step is the same number."""
+    outputs, layer, _, bound = _grid(model, options)
+    layer_last = None if layer is None else float(layer[-1])
+    blocks = iter(plan_blocks(options, outputs, layer, model))
+    leading: list[Segments] = []
+    for block in blocks:
+        leading.append(block)
+        if _reaches_past(block, layer_last):
+            break
+    taken = min(bound, first_steps_min(leading, layer_last))
+    return outputs, layer, min(taken, _tail_step(outputs, options)), itertools.chain(leading, blocks)
+
+
+def _reaches_past(block: Segments, layer_end: float | None) -> bool:
+    """Whether :func:`.plan_arrays.first_steps_min` stops in this block."""
+    return layer_end is None or bool(np.any(block.end > layer_end))
+
+
+def _grid(model: Model, options: StepperOptions):
+    """(outputs, layer, the layer's regrading exponent or None, the smallest step of the layer's
+    first span and of dt / refine) of a run (:func:`plan_steps`)."""
     layer_end = options.layer_end if options.layer_end is not None else default_layer_end(model, options.t_end)
     if options.thinned:
         layer_outputs = math.ceil(layer_end / options.output_dt) + 1 if model.creep and layer_end > 0 else 0
@@ -169,17 +214,18 @@ def plan_steps(model: Model, options: StepperOptions):
         min_step = min(min_step, float(layer[1] - layer[0]) / options.refine)
     # the SOE must resolve every lag the run takes: short steps can only arise in the graded layer
     # and in a last output interval shorter than dt (walking those, not every segment of the run)
-    layer_last = None if layer is None else float(layer[-1])
-    taken = min(min_step, first_steps_min(
-        segment_blocks(options.t_end, options.dt, _head(outputs, layer_last), layer, options.refine, regrading),
-        layer_last))
+    return outputs, layer, regrading, min_step
+
+
+def _tail_step(outputs: OutputGrid, options: StepperOptions) -> float:
+    """The smaller of the steps of the last output interval (inf with a single output)."""
     tail = np.zeros(0)
     for chunk in outputs.chunks():
         tail = np.concatenate([tail, chunk])[-2:]
     if len(tail) == 2:
         _, h, last = _split(float(tail[1] - tail[0]), options.dt, options.refine)
-        taken = min(taken, h, last)
-    return outputs, layer, taken
+        return min(h, last)
+    return math.inf
 
 
 def _head(outputs: OutputGrid, bound: float | None) -> OutputGrid | np.ndarray:
