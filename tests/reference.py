@@ -274,6 +274,20 @@ def max_error_on_grid(solution: Solution, t_ref: np.ndarray, q_ref: np.ndarray) 
 # ---- [H1]'s series (docs/MODEL.md §4) -----------------------------------------------------------
 
 
+def _series_growth_rate(alpha: float, a: float, b: float) -> float:
+    """The positive root r of r^2 = a r^alpha + b (fixed-point iteration from above): the creep
+    series' absolute terms sum to about e^(r t)."""
+    r = math.sqrt(b + a) + 1.0
+    for _ in range(200):
+        r = math.sqrt(a * r**alpha + b)
+    return r
+
+
+def _series_digits(r: float, t: float) -> int:
+    """Working digits of the creep series at time t: its cancellation, e^(r t), plus 25 (and 5 spare)."""
+    return 25 + int(r * t / math.log(10)) + 5
+
+
 def creep_series_term_by_term(times, *, alpha: float, a: float, b: float, phi0: float, v0: float, derivative: str) -> np.ndarray:
     """phi(t) of ``phi'' + b phi + a D^alpha phi = 0`` by the series of docs/MODEL.md §4, with mpmath.
 
@@ -285,17 +299,13 @@ def creep_series_term_by_term(times, *, alpha: float, a: float, b: float, phi0: 
     """
     mpmath = pytest.importorskip("mpmath", reason="mpmath is needed to evaluate the creep series")
     caputo = derivative == "caputo"
-    # r^2 = a r^alpha + b by fixed-point iteration from above
-    r = math.sqrt(b + a) + 1.0
-    for _ in range(200):
-        r = math.sqrt(a * r**alpha + b)
+    r = _series_growth_rate(alpha, a, b)
     values = []
     for t in np.asarray(times, dtype=float):
         if t == 0.0:
             values.append(phi0)
             continue
-        digits = 25 + int(r * t / math.log(10)) + 5
-        with mpmath.workdps(digits):
+        with mpmath.workdps(_series_digits(r, t)):
             mt, ma, mb, al = mpmath.mpf(t), mpmath.mpf(a), mpmath.mpf(b), mpmath.mpf(alpha)
             total = mpmath.mpf(0)
             tiny = mpmath.mpf(10) ** -25
@@ -334,16 +344,13 @@ def creep_series(times, *, alpha: float, a: float, b: float, phi0: float, v0: fl
     function per k and part instead of per term. tests/test_creep.py compares the two."""
     mpmath = pytest.importorskip("mpmath", reason="mpmath is needed to evaluate the creep series")
     caputo = derivative == "caputo"
-    r = math.sqrt(b + a) + 1.0  # r^2 = a r^alpha + b by fixed-point iteration from above
-    for _ in range(200):
-        r = math.sqrt(a * r**alpha + b)
+    r = _series_growth_rate(alpha, a, b)
     values = []
     for t in np.asarray(times, dtype=float):
         if t == 0.0:
             values.append(phi0)
             continue
-        digits = 25 + int(r * t / math.log(10)) + 5
-        with mpmath.workdps(digits):
+        with mpmath.workdps(_series_digits(r, t)):
             mt, ma, mb, al = mpmath.mpf(t), mpmath.mpf(a), mpmath.mpf(b), mpmath.mpf(alpha)
             t2 = mt * mt
             # the parts of a term: (weight, exponent e, C(k,j) a^j b^(k-j) t^e / Gamma(e+1))
