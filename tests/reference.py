@@ -283,9 +283,32 @@ def _series_growth_rate(alpha: float, a: float, b: float) -> float:
     return r
 
 
-def _series_digits(r: float, t: float) -> int:
-    """Working digits of the creep series at time t: its cancellation, e^(r t), plus 25 (and 5 spare)."""
-    return 25 + int(r * t / math.log(10)) + 5
+def _alternating_sum(times, phi0: float, alpha: float, a: float, b: float, blocks) -> np.ndarray:
+    """The creep series at each time: sum over k of (-1)^k block_k, with ``blocks(mpmath, t)``
+    yielding (block_k, sum of |terms| of block_k) for k = 0, 1, ...; at 25 + 5 digits beyond the
+    cancellation e^(r t), stopped once three blocks in a row past the hump (k > 2 r t + 10) are
+    below 1e-25 of the sum. Shared by both sums, so their digits and stopping rule are one."""
+    mpmath = pytest.importorskip("mpmath", reason="mpmath is needed to evaluate the creep series")
+    r = _series_growth_rate(alpha, a, b)
+    values = []
+    for t in np.asarray(times, dtype=float):
+        if t == 0.0:
+            values.append(phi0)
+            continue
+        with mpmath.workdps(25 + int(r * t / math.log(10)) + 5):
+            total = mpmath.mpf(0)
+            tiny = mpmath.mpf(10) ** -25
+            small_run = 0
+            for k, (block, block_abs) in enumerate(blocks(mpmath, t)):
+                total += (-1) ** k * block
+                if k > 2 * r * t + 10 and block_abs < tiny * (1 + abs(total)):
+                    small_run += 1
+                    if small_run >= 3:
+                        break
+                else:
+                    small_run = 0
+            values.append(float(total))
+    return np.array(values)
 
 
 def creep_series_term_by_term(times, *, alpha: float, a: float, b: float, phi0: float, v0: float, derivative: str) -> np.ndarray:
@@ -297,44 +320,28 @@ def creep_series_term_by_term(times, *, alpha: float, a: float, b: float, phi0: 
     The working precision covers the cancellation (the absolute terms sum to about e^(r t), r the
     positive root of r^2 = a r^alpha + b) plus 25 digits.
     """
-    mpmath = pytest.importorskip("mpmath", reason="mpmath is needed to evaluate the creep series")
     caputo = derivative == "caputo"
-    r = _series_growth_rate(alpha, a, b)
-    values = []
-    for t in np.asarray(times, dtype=float):
-        if t == 0.0:
-            values.append(phi0)
-            continue
-        with mpmath.workdps(_series_digits(r, t)):
-            mt, ma, mb, al = mpmath.mpf(t), mpmath.mpf(a), mpmath.mpf(b), mpmath.mpf(alpha)
-            total = mpmath.mpf(0)
-            tiny = mpmath.mpf(10) ** -25
-            k = 0
-            small_run = 0
-            while True:
-                block = mpmath.mpf(0)
-                block_abs = mpmath.mpf(0)
-                for j in range(k + 1):
-                    coef = mpmath.binomial(k, j) * ma**j * mb ** (k - j)
-                    e = 2 * k - al * j
-                    term = phi0 * mt**e * mpmath.rgamma(e + 1) + v0 * mt ** (e + 1) * mpmath.rgamma(e + 2)
-                    if caputo:
-                        e2 = 2 * k + 2 - al * (j + 1)
-                        term += ma * phi0 * mt**e2 * mpmath.rgamma(e2 + 1)
-                    term *= coef
-                    block += term
-                    block_abs += abs(term)
-                total += (-1) ** k * block
-                # stop once the blocks have become negligible for several k in a row (past the hump)
-                if k > 2 * r * t + 10 and block_abs < tiny * (1 + abs(total)):
-                    small_run += 1
-                    if small_run >= 3:
-                        break
-                else:
-                    small_run = 0
-                k += 1
-            values.append(float(total))
-    return np.array(values)
+
+    def blocks(mpmath, t: float):
+        mt, ma, mb, al = mpmath.mpf(t), mpmath.mpf(a), mpmath.mpf(b), mpmath.mpf(alpha)
+        k = 0
+        while True:
+            block = mpmath.mpf(0)
+            block_abs = mpmath.mpf(0)
+            for j in range(k + 1):
+                coef = mpmath.binomial(k, j) * ma**j * mb ** (k - j)
+                e = 2 * k - al * j
+                term = phi0 * mt**e * mpmath.rgamma(e + 1) + v0 * mt ** (e + 1) * mpmath.rgamma(e + 2)
+                if caputo:
+                    e2 = 2 * k + 2 - al * (j + 1)
+                    term += ma * phi0 * mt**e2 * mpmath.rgamma(e2 + 1)
+                term *= coef
+                block += term
+                block_abs += abs(term)
+            yield block, block_abs
+            k += 1
+
+    return _alternating_sum(times, phi0, alpha, a, b, blocks)
 
 
 def creep_series(times, *, alpha: float, a: float, b: float, phi0: float, v0: float, derivative: str) -> np.ndarray:
@@ -342,53 +349,37 @@ def creep_series(times, *, alpha: float, a: float, b: float, phi0: float, v0: fl
     power-over-Gamma factor t^e / Gamma(e+1) of a fixed j got from the one at k - 1 by
     t^2 / ((e+1)(e+2)) and the coefficient by C(k,j)/C(k-1,j) b: one power and one Gamma
     function per k and part instead of per term. tests/test_creep.py compares the two."""
-    mpmath = pytest.importorskip("mpmath", reason="mpmath is needed to evaluate the creep series")
     caputo = derivative == "caputo"
-    r = _series_growth_rate(alpha, a, b)
-    values = []
-    for t in np.asarray(times, dtype=float):
-        if t == 0.0:
-            values.append(phi0)
-            continue
-        with mpmath.workdps(_series_digits(r, t)):
-            mt, ma, mb, al = mpmath.mpf(t), mpmath.mpf(a), mpmath.mpf(b), mpmath.mpf(alpha)
-            t2 = mt * mt
-            # the parts of a term: (weight, exponent e, C(k,j) a^j b^(k-j) t^e / Gamma(e+1))
-            weights = [mpmath.mpf(phi0), mpmath.mpf(v0)] + ([ma * phi0] if caputo else [])
-            parts: list[list] = []  # per j: [exponent, value] per part
-            total = mpmath.mpf(0)
-            tiny = mpmath.mpf(10) ** -25
-            k = 0
-            small_run = 0
-            while True:
-                for j, part in enumerate(parts):  # from k - 1 to k, for j < k
-                    ratio = mpmath.mpf(k) / (k - j) * mb * t2
-                    for at in range(0, len(part), 2):
-                        e = part[at]
-                        part[at], part[at + 1] = e + 2, part[at + 1] * ratio / ((e + 1) * (e + 2))
-                e = 2 * k - al * k  # the new j = k: C(k,k) a^k t^e / Gamma(e+1), and e + 1, e2
-                exponents = [e, e + 1] + ([2 * k + 2 - al * (k + 1)] if caputo else [])
-                fresh = []
-                for exponent in exponents:
-                    fresh += [exponent, ma**k * mt**exponent * mpmath.rgamma(exponent + 1)]
-                parts.append(fresh)
-                block = mpmath.mpf(0)
-                block_abs = mpmath.mpf(0)
-                for part in parts:
-                    term = mpmath.fsum(w * part[2 * i + 1] for i, w in enumerate(weights))
-                    block += term
-                    block_abs += abs(term)
-                total += (-1) ** k * block
-                # stop once the blocks have become negligible for several k in a row (past the hump)
-                if k > 2 * r * t + 10 and block_abs < tiny * (1 + abs(total)):
-                    small_run += 1
-                    if small_run >= 3:
-                        break
-                else:
-                    small_run = 0
-                k += 1
-            values.append(float(total))
-    return np.array(values)
+
+    def blocks(mpmath, t: float):
+        mt, ma, mb, al = mpmath.mpf(t), mpmath.mpf(a), mpmath.mpf(b), mpmath.mpf(alpha)
+        t2 = mt * mt
+        # the parts of a term: (weight, exponent e, C(k,j) a^j b^(k-j) t^e / Gamma(e+1))
+        weights = [mpmath.mpf(phi0), mpmath.mpf(v0)] + ([ma * phi0] if caputo else [])
+        parts: list[list] = []  # per j: [exponent, value] per part
+        k = 0
+        while True:
+            for j, part in enumerate(parts):  # from k - 1 to k, for j < k
+                ratio = mpmath.mpf(k) / (k - j) * mb * t2
+                for at in range(0, len(part), 2):
+                    e = part[at]
+                    part[at], part[at + 1] = e + 2, part[at + 1] * ratio / ((e + 1) * (e + 2))
+            e = 2 * k - al * k  # the new j = k: C(k,k) a^k t^e / Gamma(e+1), and e + 1, e2
+            exponents = [e, e + 1] + ([2 * k + 2 - al * (k + 1)] if caputo else [])
+            fresh = []
+            for exponent in exponents:
+                fresh += [exponent, ma**k * mt**exponent * mpmath.rgamma(exponent + 1)]
+            parts.append(fresh)
+            block = mpmath.mpf(0)
+            block_abs = mpmath.mpf(0)
+            for part in parts:
+                term = mpmath.fsum(w * part[2 * i + 1] for i, w in enumerate(weights))
+                block += term
+                block_abs += abs(term)
+            yield block, block_abs
+            k += 1
+
+    return _alternating_sum(times, phi0, alpha, a, b, blocks)
 
 
 def plain_scheme_errors(name: str, dt: float, **case_options) -> tuple[float, float]:
