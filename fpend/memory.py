@@ -33,8 +33,10 @@ __all__ = [
     "SOEKernel",
     "exponential_step_weights",
     "fractional_step_weights",
+    "compressed_first_count",
     "compressed_soe",
     "soe_kernel",
+    "trapezoidal_first_count",
     "trapezoidal_soe",
 ]
 
@@ -224,6 +226,22 @@ def _relative_error(alpha: float, ratio: float, rates: np.ndarray, weights: np.n
     return float(np.max(np.abs(decay_matrix(check, rates) @ weights - exact) / exact))
 
 
+def compressed_first_count(ratio: float, tolerance: float) -> int:
+    """The node count the compressed fit on ``[1, ratio]`` tries first (:func:`_compressed_normalized`),
+    a close lower bound of the count it keeps (docs/NUMERICS.md, "Fractional memory"): the
+    trapezoidal rule's node density per decade over the span, less its two tails (about
+    0.5 ln(1/tol) nodes)."""
+    log_tol = math.log(1.0 / tolerance)
+    density = (log_tol + 3.0) * math.log(10.0) / math.pi**2
+    return max(8, int(math.log10(ratio) * density + 0.5 * log_tol) - 2)
+
+
+def trapezoidal_first_count(ratio: float, tolerance: float) -> int:
+    """The node count of :func:`trapezoidal_soe`'s first node set on ``[1, ratio]`` (zero rate
+    included): the count it keeps unless its check refines the spacing."""
+    return len(soe_nodes(1.0, max(ratio, 1.0 + 1e-12), tolerance)[0]) + 1
+
+
 @functools.lru_cache(maxsize=256)
 def _compressed_normalized(alpha: float, ratio: float, tolerance: float) -> tuple[np.ndarray, np.ndarray, float] | None:
     """Rates, weights and measured relative error of the compressed SOE on ``[1, ratio]``, or None.
@@ -232,11 +250,8 @@ def _compressed_normalized(alpha: float, ratio: float, tolerance: float) -> tupl
     checked on a grid of 2500 points per decade (the stated error), and rejected if above tol.
     """
     log_tol = math.log(1.0 / tolerance)
-    decades = math.log10(ratio)
-    # node density of the trapezoidal rule per decade; the fit trims its two tails (about 0.5 ln(1/tol) nodes)
-    density = (log_tol + 3.0) * math.log(10.0) / math.pi**2
     ceiling = int(math.ceil((math.log(ratio) + 1.8 * log_tol + 3.2) * (log_tol + 3.0) / math.pi**2)) + 2
-    count = max(8, int(decades * density + 0.5 * log_tol) - 2)
+    count = compressed_first_count(ratio, tolerance)
     while count <= ceiling:
         rates, weights, on_grid = _nnls_fit(alpha, ratio, count, log_tol)
         if on_grid <= 0.7 * tolerance:

@@ -60,15 +60,17 @@ class StepperOptions:
     seed: int = 0  # random temperatures and loads draw from it
 
 
-COMPRESS_MIN_WORK = 1e6  # element-steps from which the compressed SOE repays its fit
+def compress_memory(alpha: float, elements: int, options: StepperOptions, delta: float) -> bool:
+    """Whether a creep group of order ``alpha`` takes the compressed SOE for lags from ``delta``
+    (docs/NUMERICS.md, "Fractional memory"): when the time its fit is predicted to take is less
+    than the time it is predicted to save over the run's steps (:func:`.kernel_choice.compress_pays`).
+    Decided from the config alone (same bits every run); the accuracy controller's levels sharing a
+    kernel decide by the steps of its finest level (``memory_refine``)."""
+    from .kernel_choice import compress_pays
 
-
-def compress_memory(elements: int, options: StepperOptions) -> bool:
-    """Whether a creep group takes the compressed SOE (docs/NUMERICS.md, "Fractional memory"):
-    its fit costs 10-50 ms and saves about 35 exponentials per element and step, about 35 ns,
-    so it pays from about 1e6 element-steps. Decided from the config alone (same bits every run)."""
-    steps = (options.memory_horizon or options.t_end) / options.dt * max(options.refine, options.memory_refine)
-    return elements * steps >= COMPRESS_MIN_WORK
+    horizon = options.memory_horizon or options.t_end
+    steps = horizon / options.dt * max(options.refine, options.memory_refine)
+    return compress_pays(alpha, elements, steps, max(horizon / delta, 1.0), options.tolerance)
 
 
 def kernel_delta(options: StepperOptions, min_step: float) -> float:
@@ -81,15 +83,16 @@ def creep_terms(model: Model, options: StepperOptions, q: np.ndarray, min_step: 
     """One memory term per creep group, starting from the coordinates ``q``; the SOE kernels are
     built for lags down to ``min_step`` (or the options' shared ``memory_delta``, :func:`kernel_delta`)
     over the memory horizon (docs/NUMERICS.md, "Fractional memory")."""
+    delta = kernel_delta(options, min_step)
     return [
         CreepTerm(
             group,
             group.elements.elongation(q),
             history=options.history,
-            delta=kernel_delta(options, min_step),
+            delta=delta,
             horizon=options.memory_horizon or options.t_end,
             tolerance=options.tolerance,
-            compress=compress_memory(group.elements.count, options),
+            compress=compress_memory(group.alpha, group.elements.count, options, delta),
         )
         for group in model.creep
     ]

@@ -29,7 +29,6 @@ from .linsolve import Factorization
 from .memory_terms import HereditaryTerm
 from .step_plan import (  # re-exported: the names this module has always offered
     CHUNK_BYTES,
-    COMPRESS_MIN_WORK,
     MAX_NODE_GRADING,
     NEWTON_MAX_ITERATIONS,
     NEWTON_TOLERANCE,
@@ -53,7 +52,6 @@ if TYPE_CHECKING:
 
 __all__ = [
     "CHUNK_BYTES",
-    "COMPRESS_MIN_WORK",
     "MAX_NODE_GRADING",
     "NEWTON_MAX_ITERATIONS",
     "NEWTON_TOLERANCE",
