@@ -284,8 +284,8 @@ def soe_kernel(alpha: float, delta: float, horizon: float, tolerance: float, com
     """SOE approximation of ``t^-alpha/Gamma(1-alpha)`` on ``[delta, horizon]`` to relative ``tolerance``.
 
     With ``compress``, the compressed (nonnegative least-squares) node set when its fit reaches
-    the tolerance (10-50 ms to build, about half the nodes); else, or without ``compress``, the
-    trapezoidal one (about 1 ms). docs/NUMERICS.md, "Fractional memory", says which a run takes.
+    the tolerance (about half the nodes; 2 ms to 2 s to build, growing with horizon/delta and
+    1/tolerance); else, or without ``compress``, the trapezoidal one (1-20 ms). docs/NUMERICS.md, "Fractional memory", says which a run takes.
     The last SOE_CACHE_SIZE kernels are kept, keyed on the exact inputs: a process that builds the
     same kernel again (repeated runs, sweep points sharing alpha and the step) takes the kept one,
     whose arrays are read-only (it is shared).
