@@ -19,11 +19,14 @@ NODE_STEP_SECONDS = 0.35e-9
 # the compressed fit's time on [1, ratio] (memory._compressed_normalized, one process, no cache):
 #   FIT_SCALE (1 + log10 ratio)^FIT_RATIO_EXPONENT ln(1/tol)^FIT_TOLERANCE_EXPONENT exp(FIT_ALPHA_FACTOR alpha^2),
 # least squares on ln(time) of alpha = 0.1, 0.5, 0.9, tol = 1e-6 .. 1e-12, ratio = 1e2 .. 1e12
-# (residual sd 0.47 in ln: a factor 1.6; 90 % of the fits within 2x of it, all within 3.3x)
+# (residual sd 0.47 in ln: a factor 1.6; 85 % of the fits within FIT_SAFETY of it, all within 3.3x)
 FIT_SCALE = math.exp(-15.53)
 FIT_RATIO_EXPONENT = 2.68
 FIT_TOLERANCE_EXPONENT = 2.12
 FIT_ALPHA_FACTOR = 1.44
+# the smallest fits (ratio 1e2 .. 1e3 at tol 1e-6 .. 1e-8) take 2 .. 6 ms whatever the power law says: one
+# least-squares solve on 1000 points and one check on 2000 points at least
+FIT_MIN_SECONDS = 3e-3
 FIT_SAFETY = 1.5  # the fit is taken only where it saves at least 1.5 times its predicted time
 # below this tolerance the fit is erratic (at 1e-14 up to 9x the model, one 1.3 s fit at ratio 1e2, one that
 # fails after 2 s): the predicted time is multiplied by FINE_TOLERANCE_SAFETY more
@@ -32,17 +35,19 @@ FINE_TOLERANCE_SAFETY = 10.0
 
 
 def predicted_fit_seconds(alpha: float, ratio: float, tolerance: float) -> float:
-    """The model of the compressed fit's time on ``[1, ratio]`` at ``tolerance`` (module constants),
-    its safety factors included."""
-    seconds = (FIT_SCALE * (1.0 + math.log10(max(ratio, 1.0))) ** FIT_RATIO_EXPONENT
-               * math.log(1.0 / tolerance) ** FIT_TOLERANCE_EXPONENT * math.exp(FIT_ALPHA_FACTOR * alpha**2))
+    """The model of the compressed fit's time on ``[1, ratio]`` at ``tolerance`` (module constants:
+    a power law, at least FIT_MIN_SECONDS), its safety factors included."""
+    seconds = max(FIT_MIN_SECONDS, FIT_SCALE * (1.0 + math.log10(max(ratio, 1.0))) ** FIT_RATIO_EXPONENT
+                  * math.log(1.0 / tolerance) ** FIT_TOLERANCE_EXPONENT * math.exp(FIT_ALPHA_FACTOR * alpha**2))
     return seconds * FIT_SAFETY * (FINE_TOLERANCE_SAFETY if tolerance < FINE_TOLERANCE else 1.0)
 
 
 def nodes_saved(ratio: float, tolerance: float) -> int:
-    """Exponentials the compressed kernel saves on ``[1, ratio]``: the trapezoidal set's count less
-    the count the fit tries first (a lower bound of the one it keeps, so this is an upper bound;
-    within 2-6 of the measured difference over the table of benchmarks/kernel_fit.py)."""
+    """Exponentials the compressed kernel saves on ``[1, ratio]``, from formulas (no kernel built): the
+    trapezoidal rule's first node count less the count the fit tries first. Against the kernels
+    built (benchmarks/kernel_fit.py) it is 10 below to 5 above the measured difference at tolerances
+    down to 1e-12 (the fit keeps a few more nodes than it first tries; the trapezoidal rule sometimes
+    refines its spacing), up to 14 above at 1e-14."""
     return max(0, trapezoidal_first_count(ratio, tolerance) - compressed_first_count(ratio, tolerance))
 
 
