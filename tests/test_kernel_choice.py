@@ -15,7 +15,7 @@ from fpend.backends.step_plan import StepperOptions, compress_memory
 
 @pytest.mark.parametrize(("alpha", "elements", "steps", "ratio", "tolerance", "expected"), [
     # the finest level of A_r9_al0.90 at accuracy 1e-10: one element, a kernel over 5.5e11 at 1e-12, whose
-    # fit took 0.9 .. 2 s against a saving of about 71 nodes x 1e6 steps x 0.35 ns = 25 ms
+    # fit took 0.9 .. 2 s against a saving of about 71 nodes x 1e6 steps x 0.3 ns = 21 ms
     (0.9, 1, 1.0e6, 5.5e11, 1e-12, False),
     # the 20-pendulum creep chain over t_end = 300 at dt = 1e-3 (benchmarks/sweep.py CHAIN_20): 21 elements,
     # 3e5 steps; its fit takes about 20 ms, the compressed kernel saved 64 ms (benchmarks/kernel_fit.py)

@@ -13,9 +13,10 @@ import math
 
 from ..memory import compressed_first_count, trapezoidal_first_count
 
-# the compiled loop's cost of one exponential history per element and step (medians of creep chains of
-# 20, 100 and 1000 pendula run with each kernel: 0.25 .. 0.48 ns, benchmarks/kernel_fit.py section 2)
-NODE_STEP_SECONDS = 0.35e-9
+# the compiled loop's cost of one exponential history per element and step: creep chains of 20, 100 and
+# 1000 pendula run with each kernel (benchmarks/kernel_fit.py section 2), 0.25 .. 0.48 ns over eight
+# such measurements in two runs, median 0.30
+NODE_STEP_SECONDS = 0.30e-9
 # the compressed fit's time on [1, ratio] (memory._compressed_normalized, one process, no cache):
 #   FIT_SCALE (1 + log10 ratio)^FIT_RATIO_EXPONENT ln(1/tol)^FIT_TOLERANCE_EXPONENT exp(FIT_ALPHA_FACTOR alpha^2),
 # least squares on ln(time) of alpha = 0.1, 0.5, 0.9, tol = 1e-6 .. 1e-12, ratio = 1e2 .. 1e12
