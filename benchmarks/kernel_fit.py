@@ -126,7 +126,8 @@ def node_cost(chains) -> None:
                   f"{nodes[False]:6d} {nodes[True]:6d} {1e9 * cost:15.2f}", flush=True)
     finally:
         step_plan.compress_memory = chosen
-    print(f"median {1e9 * statistics.median(per_node):.2f} ns; the rule takes NODE_STEP_SECONDS = {1e9 * NODE_STEP_SECONDS:.2f} ns")
+    print(f"median {1e9 * statistics.median(per_node):.2f} ns; "
+          f"the rule takes NODE_STEP_SECONDS = {1e9 * NODE_STEP_SECONDS:.2f} ns")
 
 
 def main() -> None:

@@ -285,7 +285,8 @@ def soe_kernel(alpha: float, delta: float, horizon: float, tolerance: float, com
 
     With ``compress``, the compressed (nonnegative least-squares) node set when its fit reaches
     the tolerance (about half the nodes; 2 ms to 2 s to build, growing with horizon/delta and
-    1/tolerance); else, or without ``compress``, the trapezoidal one (1-20 ms). docs/NUMERICS.md, "Fractional memory", says which a run takes.
+    1/tolerance); else, or without ``compress``, the trapezoidal one (1-20 ms). docs/NUMERICS.md,
+    "Fractional memory", says which a run takes (:mod:`fpend.backends.kernel_choice`).
     The last SOE_CACHE_SIZE kernels are kept, keyed on the exact inputs: a process that builds the
     same kernel again (repeated runs, sweep points sharing alpha and the step) takes the kept one,
     whose arrays are read-only (it is shared).

@@ -63,4 +63,5 @@ def compress_pays(alpha: float, elements: int, steps: float, ratio: float, toler
     saving exceeds its predicted fit time (docs/NUMERICS.md, "Fractional memory"). The fit is cached
     per process, but a run is not credited with fits an earlier run made (that would make its kernel,
     hence its bits, depend on the process's history)."""
-    return bool(predicted_saving_seconds(elements, steps, ratio, tolerance) > predicted_fit_seconds(alpha, ratio, tolerance))
+    saving = predicted_saving_seconds(elements, steps, ratio, tolerance)
+    return bool(saving > predicted_fit_seconds(alpha, ratio, tolerance))
