@@ -40,7 +40,7 @@ def test_decision_is_monotone_in_steps_and_elements(alpha, ratio, tolerance):
     by_elements = [rule.compress_pays(alpha, int(e), 1e3, ratio, tolerance) for e in np.geomspace(1, 1e9, 61)]
     for decisions in (by_steps, by_elements):
         assert decisions[0] is False and decisions[-1] is True
-        flips = sum(a != b for a, b in zip(decisions, decisions[1:]))
+        flips = sum(a != b for a, b in itertools.pairwise(decisions))
         assert flips == 1  # trapezoidal up to a threshold, compressed from it on
 
 
