@@ -48,7 +48,7 @@ def nodes_saved(ratio: float, tolerance: float) -> int:
     trapezoidal rule's first node count less the count the fit tries first. Against the kernels
     built (benchmarks/kernel_fit.py) it is 10 below to 5 above the measured difference at tolerances
     down to 1e-12 (the fit keeps a few more nodes than it first tries; the trapezoidal rule sometimes
-    refines its spacing), up to 14 above at 1e-14."""
+    refines its spacing), 8 below to 19 above at 1e-14."""
     return max(0, trapezoidal_first_count(ratio, tolerance) - compressed_first_count(ratio, tolerance))
 
 
