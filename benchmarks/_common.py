@@ -192,14 +192,16 @@ def count_steps(config: dict) -> int:
 
 def soe_nodes(config: dict) -> int:
     """How many exponentials fpend's SOE kernel uses for a creep config (0 without creep)."""
-    from fpend.backends.timestep import plan_steps
+    from fpend.backends.step_plan import compress_memory, kernel_delta, plan_steps
     from fpend.memory import soe_kernel
 
     model, options = build(config)
     if not model.creep:
         return 0
     _, _, min_step = plan_steps(model, options)
-    return max(len(soe_kernel(g.alpha, min_step, options.t_end, options.tolerance).rates) for g in model.creep)
+    delta = kernel_delta(options, min_step)
+    return max(len(soe_kernel(g.alpha, delta, options.t_end, options.tolerance,
+                              compress_memory(g.alpha, g.elements.count, options, delta)).rates) for g in model.creep)
 
 
 def read_solve_seconds(path: Path) -> float:
