@@ -184,9 +184,15 @@ class SharedSlots:
         return _rebuild_slots, (DupFd(self.fd), self.free)
 
     def _mapped(self) -> mmap.mmap:
+        """The shared file mapped whole, its pages populated at once (``MAP_POPULATE``, where
+        the system has it): the slots are handed out in turn, so that otherwise each of the first
+        points of a sweep would meet a slot of fresh pages and fault on each of its 4 KiB pages
+        in the worker that writes it and again in the parent that reads it (some 1 ms a point on a
+        virtual machine); populated, the cost is paid once per process, in bulk, when it first
+        maps the file (a worker's first point, the parent's first slot)."""
         size = os.fstat(self.fd).st_size
         if self._map is None or len(self._map) < size:
-            self._map = mmap.mmap(self.fd, size)
+            self._map = mmap.mmap(self.fd, size, flags=mmap.MAP_SHARED | getattr(mmap, "MAP_POPULATE", 0))
         return self._map
 
     # -- the parent
