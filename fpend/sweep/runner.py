@@ -429,7 +429,8 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
                     per_task = points_per_task(todo, executor.workers)
                     window = max(2, 4 // per_task)  # tasks in flight per worker: 4 points, at least 2 tasks
                     if hasattr(executor, "offer_slots"):  # a point's bytes come back through shared memory
-                        executor.offer_slots(point_bytes, (window * per_task + 1) * executor.workers)
+                        # (never more slots than points to run: each process maps them populated)
+                        executor.offer_slots(point_bytes, min(todo, (window * per_task + 1) * executor.workers))
                     slots = getattr(executor, "slots", None)
                     results = executor.run(batched(tasks, per_task), window=window * executor.workers,
                                            function=run_points_packed)
