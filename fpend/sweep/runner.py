@@ -429,7 +429,6 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
                     per_task = points_per_task(todo, executor.workers)
                     window = max(2, 4 // per_task)  # tasks in flight per worker: 4 points, at least 2 tasks
                     if hasattr(executor, "offer_slots"):  # a point's bytes come back through shared memory
-                        # (never more slots than points to run: each process maps them populated)
                         executor.offer_slots(point_bytes, min(todo, (window * per_task + 1) * executor.workers))
                     slots = getattr(executor, "slots", None)
                     results = executor.run(batched(tasks, per_task), window=window * executor.workers,
@@ -444,6 +443,8 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
                             del outcome
                             slots.release(packed.slot)
                             collector.timing["shared_points"] += 1
+                        elif slots is not None and packed.payload is not None and slots.fits(len(packed.payload)):
+                            slots.grow()  # it found no slot free: one more from the reserve
                         ran += 1
                         if progress:
                             progress(int(collector.done.sum()), sum(collector.failures.values()), grid.size)

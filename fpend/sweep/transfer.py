@@ -32,6 +32,7 @@ _ALIGN = 8
 _HEAD = struct.Struct("<QI")
 _MIN_SLOT_BYTES = 64 << 10  # smaller bodies travel inline: a slot's round trip would cost more
 _MAX_SLOTS_BYTES = 256 << 20  # the shared file never grows past this (fewer slots instead)
+_FIRST_SLOTS = 2  # slots free per worker at first (SharedSlots.offer); the others in reserve
 
 
 def _padding(length: int) -> int:
@@ -174,6 +175,7 @@ class SharedSlots:
         self.free = _FreeSlots(context)
         self.slot_bytes = 0
         self.count = 0
+        self._reserve: list[int] = []  # slots not yet made free (the parent's; :meth:`offer`)
         self._map: mmap.mmap | None = None
 
     # -- both sides
@@ -184,22 +186,23 @@ class SharedSlots:
         return _rebuild_slots, (DupFd(self.fd), self.free)
 
     def _mapped(self) -> mmap.mmap:
-        """The shared file mapped whole, its pages populated at once (``MAP_POPULATE``, where
-        the system has it): the slots are handed out in turn, so that otherwise each of the first
-        points of a sweep would meet a slot of fresh pages and fault on each of its 4 KiB pages
-        in the worker that writes it and again in the parent that reads it (some 1 ms a point on a
-        virtual machine); populated, the cost is paid once per process, in bulk, when it first
-        maps the file (a worker's first point, the parent's first slot)."""
         size = os.fstat(self.fd).st_size
         if self._map is None or len(self._map) < size:
-            self._map = mmap.mmap(self.fd, size, flags=mmap.MAP_SHARED | getattr(mmap, "MAP_POPULATE", 0))
+            self._map = mmap.mmap(self.fd, size)
         return self._map
 
     # -- the parent
 
-    def offer(self, body_bytes: int, count: int) -> None:
-        """Size the file for ``count`` slots of bodies up to ``body_bytes`` (with a margin) and
-        make them free; nothing when bodies are small (they go inline)."""
+    def offer(self, body_bytes: int, count: int, workers: int = 1) -> None:
+        """Size the file for ``count`` slots of bodies up to ``body_bytes`` (with a margin), make
+        ``_FIRST_SLOTS`` per worker of them free and keep the rest in reserve (:meth:`grow`);
+        nothing when bodies are small (they go inline).
+
+        Free slots go round in turn (the free list is a pipe), so every slot on it is used, and a
+        slot used for the first time costs its writer a page fault on each of its 4 KiB pages
+        (some 1 ms a point on a virtual machine, again for the reader): with few slots free those
+        few stay mapped in both processes, and more come out of reserve only when a point found
+        none free."""
         if body_bytes < _MIN_SLOT_BYTES or self.count:
             return
         slot = -(-int(1.25 * body_bytes + (64 << 10)) // mmap.PAGESIZE) * mmap.PAGESIZE
@@ -208,8 +211,22 @@ class SharedSlots:
             return
         os.ftruncate(self.fd, slot * count)
         self.slot_bytes, self.count = slot, count
-        for index in range(count):
+        first = min(count, _FIRST_SLOTS * max(1, workers))
+        self._reserve = list(range(count - 1, first - 1, -1))  # popped from the end: lowest first
+        for index in range(first):
             self.free.put((index, slot))
+
+    def fits(self, length: int) -> bool:
+        """A body of ``length`` bytes would have come in a slot, had one been free."""
+        return self.count > 0 and _MIN_SLOT_BYTES <= length <= self.slot_bytes
+
+    def grow(self) -> bool:
+        """Make one more slot free (a point came back inline for want of one); False when none is
+        left in reserve."""
+        if not self._reserve:
+            return False
+        self.release(self._reserve.pop())
+        return True
 
     def view(self, index: int, length: int) -> memoryview:
         """The body in slot ``index`` (valid until the slot is released)."""
@@ -289,5 +306,6 @@ def _rebuild_slots(duplicated: Any, free: Any) -> SharedSlots:
     slots.fd = duplicated.detach()
     slots.free = free
     slots.slot_bytes = slots.count = 0
+    slots._reserve = []
     slots._map = None
     return slots

@@ -1,0 +1,72 @@
+"""The local pool's shared slots (fpend/sweep/transfer.py, SharedSlots.offer and grow): a few are
+free at first and the rest come out of reserve only when a point found none free, so that a sweep
+keeps reusing the same few slots, whose pages stay mapped in the worker and the parent, instead
+of meeting a slot never used before (a page fault on each of its 4 KiB pages) at each of its first
+points; the bodies they carry, and the sweep file, are unchanged."""
+
+from __future__ import annotations
+
+import multiprocessing
+
+import numpy as np
+
+from fpend.sweep import transfer
+from fpend.sweep.transfer import SharedSlots, decode, encode
+
+
+def _slots(count: int, workers: int) -> SharedSlots:
+    slots = SharedSlots(multiprocessing.get_context("spawn"))
+    slots.offer(1 << 20, count, workers)
+    return slots
+
+
+def _take_all(slots: SharedSlots, length: int) -> list[int]:
+    taken = []
+    while (index := slots.take(length)) is not None:
+        taken.append(index)
+    return taken
+
+
+def test_only_a_few_slots_per_worker_are_free_at_first_and_the_reserve_comes_lowest_first():
+    slots = _slots(9, workers=1)
+    try:
+        assert slots.count == 9 and slots.slot_bytes * 9 <= transfer._MAX_SLOTS_BYTES
+        length = 1 << 20
+        assert _take_all(slots, length) == list(range(transfer._FIRST_SLOTS))
+        for expected in range(transfer._FIRST_SLOTS, 9):  # one more each time a point found none free
+            assert slots.grow()
+            assert _take_all(slots, length) == [expected]
+        assert not slots.grow()  # the reserve is spent: no slot beyond the file's
+        assert slots.fits(length) and not slots.fits(slots.slot_bytes + 1) and not slots.fits(100)
+    finally:
+        slots.close()
+    two = _slots(9, workers=2)
+    try:
+        assert len(_take_all(two, 1 << 20)) == 2 * transfer._FIRST_SLOTS
+    finally:
+        two.close()
+
+
+def test_points_in_turn_reuse_the_first_slots_and_their_bodies_come_back_unchanged():
+    slots = _slots(9, workers=1)
+    used = set()
+    rng = np.random.default_rng(3)
+    try:
+        held = []
+        for point in range(12):  # the worker writes a point while the parent holds the one before
+            values = rng.standard_normal((3001, 20))
+            pieces, length = encode({"point": point, "angle": values})
+            index = slots.take(length)
+            assert index is not None
+            used.add(index)
+            slots.write(index, pieces)
+            held.append((index, length, values))
+            if len(held) == 2:
+                index, length, values = held.pop(0)
+                back = decode(slots.view(index, length))
+                assert back["angle"].tobytes() == values.tobytes()
+                del back
+                slots.release(index)
+        assert used == set(range(transfer._FIRST_SLOTS))
+    finally:
+        slots.close()
