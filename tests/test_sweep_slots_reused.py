@@ -70,3 +70,29 @@ def test_points_in_turn_reuse_the_first_slots_and_their_bodies_come_back_unchang
         assert used == set(range(transfer._FIRST_SLOTS))
     finally:
         slots.close()
+
+
+def test_a_fast_sweep_that_reuses_its_slots_writes_each_point_its_own_small_datasets(tmp_path, monkeypatch):
+    """A point's small datasets (``/system``, a few bytes each) wait in the parent for the next
+    flush while its slot is already free again and rewritten by the next points: they must be the
+    point's own values, not what the slot holds by the time of the flush (same bits as a sweep
+    whose bodies all come inline)."""
+    import h5py
+    from test_sweep import assert_same_bits, datasets
+    from test_sweep_transfer import LONG_CHAIN
+
+    from fpend.sweep import spec
+    from fpend.sweep.runner import SweepRequest, run_sweep
+
+    config = tmp_path / "long.toml"
+    config.write_text(LONG_CHAIN)
+    dims = [spec.grid_dim("element.0.stiffness=1:4:13")]
+    shared = run_sweep(SweepRequest(config, dims, workers=1, output=tmp_path / "shared.h5"))
+    assert shared.timing["shared_points"] >= 10  # (a point may come inline while the file is laid out)
+    with h5py.File(tmp_path / "shared.h5", "r") as f:
+        assert (f["sweep/status"][()] == 0).all()
+        swept = f["sweep/element.0.stiffness"][()]
+        assert f["system/stiffness"][()][:, 0].tobytes() == swept.tobytes()
+    monkeypatch.setattr(transfer, "_MIN_SLOT_BYTES", 1 << 40)  # no slots: every body inline
+    run_sweep(SweepRequest(config, dims, workers=1, output=tmp_path / "inline.h5"))
+    assert_same_bits(datasets(tmp_path / "shared.h5"), datasets(tmp_path / "inline.h5"))

@@ -363,7 +363,9 @@ class SweepFile:
                     value = None if var is None else var.values
                 block = self._open[(gname, vname)]
                 if block.nbytes <= _SMALL_BLOCK_BYTES:
-                    small[block] = block.fill() if value is None else value
+                    # it waits for the next flush: a copy of its own, for an array may view a body
+                    # that the caller reuses once this returns (a shared slot of the local pool)
+                    small[block] = block.fill() if value is None else (value.copy() if isinstance(value, np.ndarray) else value)
                 elif value is None:  # not in this point's output: the fill value
                     block.write_fill(index)
                 else:
