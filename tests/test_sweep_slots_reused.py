@@ -1,8 +1,8 @@
-"""The local pool's shared slots (fpend/sweep/transfer.py, SharedSlots.offer and grow): a few are
-free at first and the rest come out of reserve only when a point found none free, so that a sweep
-keeps reusing the same few slots, whose pages stay mapped in the worker and the parent, instead
-of meeting a slot never used before (a page fault on each of its 4 KiB pages) at each of its first
-points; the bodies they carry, and the sweep file, are unchanged."""
+"""The local pool's shared slots (fpend/sweep/transfer.py, SharedSlots and its free list): a worker
+takes the lowest free slot, so that a sweep keeps reusing the same few slots, whose pages stay
+mapped in the worker and the parent, instead of meeting a slot never used before (a page fault on
+each of its 4 KiB pages) at each of its first points; the bodies they carry, and the sweep file,
+are unchanged."""
 
 from __future__ import annotations
 
@@ -14,41 +14,31 @@ from fpend.sweep import transfer
 from fpend.sweep.transfer import SharedSlots, decode, encode
 
 
-def _slots(count: int, workers: int) -> SharedSlots:
+def _slots(count: int) -> SharedSlots:
     slots = SharedSlots(multiprocessing.get_context("spawn"))
-    slots.offer(1 << 20, count, workers)
+    slots.offer(1 << 20, count)
     return slots
 
 
-def _take_all(slots: SharedSlots, length: int) -> list[int]:
-    taken = []
-    while (index := slots.take(length)) is not None:
-        taken.append(index)
-    return taken
-
-
-def test_only_a_few_slots_per_worker_are_free_at_first_and_the_reserve_comes_lowest_first():
-    slots = _slots(9, workers=1)
+def test_a_worker_takes_the_lowest_free_slot_and_none_when_all_are_taken():
+    slots = _slots(9)
     try:
         assert slots.count == 9 and slots.slot_bytes * 9 <= transfer._MAX_SLOTS_BYTES
         length = 1 << 20
-        assert _take_all(slots, length) == list(range(transfer._FIRST_SLOTS))
-        for expected in range(transfer._FIRST_SLOTS, 9):  # one more each time a point found none free
-            assert slots.grow()
-            assert _take_all(slots, length) == [expected]
-        assert not slots.grow()  # the reserve is spent: no slot beyond the file's
-        assert slots.fits(length) and not slots.fits(slots.slot_bytes + 1) and not slots.fits(100)
+        assert [slots.take(length) for _ in range(3)] == [0, 1, 2]
+        slots.release(1)
+        slots.release(0)
+        assert slots.take(length) == 0 and slots.take(length) == 1 and slots.take(length) == 3
+        assert slots.take(slots.slot_bytes + 1) is None  # too large: inline, and the slot stays free
+        assert [slots.take(length) for _ in range(5)] == [4, 5, 6, 7, 8]
+        assert slots.take(length) is None  # none free: inline
+        assert slots.take(100) is None  # small bodies go inline
     finally:
         slots.close()
-    two = _slots(9, workers=2)
-    try:
-        assert len(_take_all(two, 1 << 20)) == 2 * transfer._FIRST_SLOTS
-    finally:
-        two.close()
 
 
 def test_points_in_turn_reuse_the_first_slots_and_their_bodies_come_back_unchanged():
-    slots = _slots(9, workers=1)
+    slots = _slots(9)
     used = set()
     rng = np.random.default_rng(3)
     try:
@@ -67,7 +57,7 @@ def test_points_in_turn_reuse_the_first_slots_and_their_bodies_come_back_unchang
                 assert back["angle"].tobytes() == values.tobytes()
                 del back
                 slots.release(index)
-        assert used == set(range(transfer._FIRST_SLOTS))
+        assert used == {0, 1}  # the two in use at once, never a fresh one
     finally:
         slots.close()
 
@@ -88,7 +78,7 @@ def test_a_fast_sweep_that_reuses_its_slots_writes_each_point_its_own_small_data
     config.write_text(LONG_CHAIN)
     dims = [spec.grid_dim("element.0.stiffness=1:4:13")]
     shared = run_sweep(SweepRequest(config, dims, workers=1, output=tmp_path / "shared.h5"))
-    assert shared.timing["shared_points"] >= 10  # (a point may come inline while the file is laid out)
+    assert shared.timing["shared_points"] == 13  # every body came in a slot
     with h5py.File(tmp_path / "shared.h5", "r") as f:
         assert (f["sweep/status"][()] == 0).all()
         swept = f["sweep/element.0.stiffness"][()]

@@ -95,10 +95,8 @@ class LocalExecutor:
 
     def offer_slots(self, body_bytes: int, count: int) -> None:
         """``count`` shared slots for outcomes of about ``body_bytes`` (one per point in flight, and
-        one more per worker), a few free at first and the rest as points find none free
-        (:meth:`.transfer.SharedSlots.offer`): a point's arrays then come back without going
-        through the pool's pipe."""
-        self.slots.offer(body_bytes, count, self.workers)
+        one more per worker): a point's arrays then come back without going through the pool's pipe."""
+        self.slots.offer(body_bytes, count)
 
     def run(self, tasks: Iterable[PointTask], window: int, function=run_point) -> Iterator[PointOutcome]:
         from concurrent.futures import FIRST_COMPLETED, wait

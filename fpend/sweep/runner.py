@@ -443,8 +443,6 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
                             del outcome
                             slots.release(packed.slot)
                             collector.timing["shared_points"] += 1
-                        elif slots is not None and packed.payload is not None and slots.fits(len(packed.payload)):
-                            slots.grow()  # it found no slot free: one more from the reserve
                         ran += 1
                         if progress:
                             progress(int(collector.done.sum()), sum(collector.failures.values()), grid.size)

@@ -32,7 +32,6 @@ _ALIGN = 8
 _HEAD = struct.Struct("<QI")
 _MIN_SLOT_BYTES = 64 << 10  # smaller bodies travel inline: a slot's round trip would cost more
 _MAX_SLOTS_BYTES = 256 << 20  # the shared file never grows past this (fewer slots instead)
-_FIRST_SLOTS = 2  # slots free per worker at first (SharedSlots.offer); the others in reserve
 
 
 def _padding(length: int) -> int:
@@ -161,8 +160,8 @@ class SharedSlots:
     number on ``free``. A worker :meth:`take` s a free slot (never waiting: without one its
     outcome goes inline), writes a body there (:meth:`write`); the parent reads it
     (:meth:`view`) and :meth:`release` s the slot when the point is in the journal and the file.
-    The slot's number goes each way through a pipe (the pool's result pipe to the parent, the
-    free-slot pipe back), whose system calls order one process's writes into the slot before the
+    The slot's number goes to the parent through the pool's result pipe and back through the
+    free list (:class:`_FreeSlots`, under a lock), which order one process's writes into the slot before the
     other's reads.
     """
 
@@ -175,7 +174,6 @@ class SharedSlots:
         self.free = _FreeSlots(context)
         self.slot_bytes = 0
         self.count = 0
-        self._reserve: list[int] = []  # slots not yet made free (the parent's; :meth:`offer`)
         self._map: mmap.mmap | None = None
 
     # -- both sides
@@ -193,40 +191,19 @@ class SharedSlots:
 
     # -- the parent
 
-    def offer(self, body_bytes: int, count: int, workers: int = 1) -> None:
-        """Size the file for ``count`` slots of bodies up to ``body_bytes`` (with a margin), make
-        ``_FIRST_SLOTS`` per worker of them free and keep the rest in reserve (:meth:`grow`);
-        nothing when bodies are small (they go inline).
-
-        Free slots go round in turn (the free list is a pipe), so every slot on it is used, and a
-        slot used for the first time costs its writer a page fault on each of its 4 KiB pages
-        (some 1 ms a point on a virtual machine, again for the reader): with few slots free those
-        few stay mapped in both processes, and more come out of reserve only when a point found
-        none free."""
+    def offer(self, body_bytes: int, count: int) -> None:
+        """Size the file for ``count`` slots of bodies up to ``body_bytes`` (with a margin) and
+        make them free; nothing when bodies are small (they go inline)."""
         if body_bytes < _MIN_SLOT_BYTES or self.count:
             return
         slot = -(-int(1.25 * body_bytes + (64 << 10)) // mmap.PAGESIZE) * mmap.PAGESIZE
-        count = min(count, _MAX_SLOTS_BYTES // slot)
+        count = min(count, _MAX_SLOTS_BYTES // slot, _FreeSlots.CAPACITY)
         if count < 1:
             return
         os.ftruncate(self.fd, slot * count)
         self.slot_bytes, self.count = slot, count
-        first = min(count, _FIRST_SLOTS * max(1, workers))
-        self._reserve = list(range(count - 1, first - 1, -1))  # popped from the end: lowest first
-        for index in range(first):
+        for index in range(count):
             self.free.put((index, slot))
-
-    def fits(self, length: int) -> bool:
-        """A body of ``length`` bytes would have come in a slot, had one been free."""
-        return self.count > 0 and _MIN_SLOT_BYTES <= length <= self.slot_bytes
-
-    def grow(self) -> bool:
-        """Make one more slot free (a point came back inline for want of one); False when none is
-        left in reserve."""
-        if not self._reserve:
-            return False
-        self.release(self._reserve.pop())
-        return True
 
     def view(self, index: int, length: int) -> memoryview:
         """The body in slot ``index`` (valid until the slot is released)."""
@@ -237,7 +214,7 @@ class SharedSlots:
         self.free.put((index, self.slot_bytes))
 
     def close(self) -> None:
-        """Close the parent's descriptor and pipe (the mapping goes when no view is left)."""
+        """Close the parent's descriptor (the mapping goes when no view is left)."""
         self.free.close()
         if getattr(self, "_file", None) is not None:
             self._file.close()
@@ -272,33 +249,58 @@ class SharedSlots:
 
 
 class _FreeSlots:
-    """The free slots' numbers and sizes: a pipe the parent writes (one writer, a record of 16
-    bytes a write, so each write is whole) and the workers read under a lock, never waiting."""
+    """The free slots: for each slot number its size when it is free, else 0, in memory shared
+    by the parent and the workers, under a lock; a worker takes the lowest free number, never
+    waiting.
 
-    _ITEM = struct.Struct("<qq")
+    Lowest first, so that a sweep keeps reusing the same few slots (as many as are in use at
+    once), whose pages stay mapped in the worker and the parent: a slot used for the first time
+    costs its writer a page fault on each of its 4 KiB pages, and its reader again (some 1 ms a
+    point on a virtual machine), which slots handed out in turn met at each of a sweep's first
+    points. The lock orders one process's writes into a slot before the other's reads, as the
+    result pipe does the other way."""
+
+    CAPACITY = 4096  # slot numbers (the shared file's size limit allows fewer: 256 MiB / 144 KiB)
 
     def __init__(self, context: Any) -> None:
-        self._reader, self._writer = context.Pipe(duplex=False)
+        self._sizes = context.RawArray("q", self.CAPACITY)
         self._lock = context.Lock()
+        self._view = None
+
+    def __getstate__(self) -> dict:
+        return {"_sizes": self._sizes, "_lock": self._lock}
+
+    def __setstate__(self, state: dict) -> None:
+        self._sizes, self._lock, self._view = state["_sizes"], state["_lock"], None
+
+    def _array(self) -> Any:
+        if self._view is None:
+            import numpy as np
+
+            self._view = np.frombuffer(self._sizes, dtype=np.int64)
+        return self._view
 
     def put(self, item: tuple[int, int]) -> None:
-        self._writer.send_bytes(self._ITEM.pack(*item))
+        index, size = item
+        with self._lock:
+            self._array()[index] = size
 
     def get_nowait(self) -> tuple[int, int] | None:
-        if not self._lock.acquire(False):  # another worker is taking one: go inline this time
+        if not self._lock.acquire(False):  # another process is at the list: go inline this time
             return None
         try:
-            if not self._reader.poll():
+            sizes = self._array()
+            index = int((sizes > 0).argmax())  # the lowest free number (0 when none is free)
+            size = int(sizes[index])
+            if size <= 0:
                 return None
-            return self._ITEM.unpack(self._reader.recv_bytes())
-        except (OSError, EOFError):
-            return None
+            sizes[index] = 0
+            return index, size
         finally:
             self._lock.release()
 
     def close(self) -> None:
-        self._writer.close()
-        self._reader.close()
+        self._view = None
 
 
 def _rebuild_slots(duplicated: Any, free: Any) -> SharedSlots:
@@ -306,6 +308,5 @@ def _rebuild_slots(duplicated: Any, free: Any) -> SharedSlots:
     slots.fd = duplicated.detach()
     slots.free = free
     slots.slot_bytes = slots.count = 0
-    slots._reserve = []
     slots._map = None
     return slots
