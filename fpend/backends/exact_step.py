@@ -24,7 +24,7 @@ from ..errors import NumericalError
 from ..geometry import add_to_band, add_transposed
 from ..model import Model
 from .memory_terms import CreepTerm, HereditaryTerm
-from .step_plan import kernel_delta
+from .step_plan import compress_memory, kernel_delta
 
 NEWTON_MAX_ITERATIONS = 40
 NEWTON_TOLERANCE = 1e-13
@@ -46,14 +46,18 @@ class ExactGeometryStepper:
         self.inertia = model.inertia
         self.bandwidth = max(model.bandwidth(), 0)
         self.hereditary = HereditaryTerm(model.hereditary) if model.hereditary.count else None
+        delta = kernel_delta(options, min_step)
+        # the kernel chosen as the compiled loop chooses it (step_plan.compress_memory), so that the
+        # two routes of an exact-geometry model build the same memory
         self.creep = [
             CreepTerm(
                 group,
                 group.elements.geometry.elongation(self.q),
                 history=options.history,
-                delta=kernel_delta(options, min_step),
+                delta=delta,
                 horizon=options.t_end,
                 tolerance=options.tolerance,
+                compress=compress_memory(group.alpha, group.elements.count, options, delta),
             )
             for group in model.creep
         ]
