@@ -47,8 +47,8 @@ class ExactGeometryStepper:
         self.bandwidth = max(model.bandwidth(), 0)
         self.hereditary = HereditaryTerm(model.hereditary) if model.hereditary.count else None
         delta = kernel_delta(options, min_step)
-        # the kernel chosen as the compiled loop chooses it (step_plan.compress_memory), so that the
-        # two routes of an exact-geometry model build the same memory
+        # the kernel chosen by the steppers' one cost rule (step_plan.compress_memory): a short run
+        # does not pay a compressed fit that costs more than it saves
         self.creep = [
             CreepTerm(
                 group,
