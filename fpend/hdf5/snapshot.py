@@ -61,11 +61,11 @@ def snapshot_of(root: h5py.Group | MemoryGroup) -> Snapshot:
     snap = Snapshot(attrs=_plain_attrs(root))
 
     def visit(name: str, obj: Any) -> None:
-        if not isinstance(obj, (h5py.Group, MemoryGroup)):
+        if not isinstance(obj, h5py.Group):
             return
         group = GroupSnapshot(attrs=_plain_attrs(obj))
         for key, ds in obj.items():
-            if isinstance(ds, (h5py.Dataset, MemoryDataset)):
+            if isinstance(ds, h5py.Dataset):
                 var = Variable(_dims_of(ds), _read_array(ds), _plain_attrs(ds))
                 (group.coords if ds.is_scale else group.variables)[key] = var
         snap.groups[name] = group
@@ -109,12 +109,8 @@ def _memory_snapshot(root: MemoryGroup) -> Snapshot:
             for key in (datasets if member._track_order else sorted(datasets)):
                 ds = datasets[key]
                 if isinstance(ds, MemoryDataset):
-                    if ds.is_scale:
-                        out.coords[key] = Variable((key,), _read_array(ds), _memory_attrs(ds.attrs))
-                    else:
-                        dims = tuple(dim._scales[0].name.rsplit("/", 1)[-1] if dim._scales else (dim.label or f"dim_{i}")
-                                     for i, dim in enumerate(ds.dims))
-                        out.variables[key] = Variable(dims, _read_array(ds), _memory_attrs(ds.attrs))
+                    var = Variable(_dims_of(ds), _read_array(ds), _memory_attrs(ds.attrs))
+                    (out.coords if ds.is_scale else out.variables)[key] = var
             snap.groups[prefix + name] = out
             walk(member, f"{prefix}{name}/")
 
