@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import tomllib
 from dataclasses import dataclass
 from typing import Any
@@ -17,8 +18,23 @@ class _Override:
     value: Any
 
 
+# A decimal TOML integer or float without underscores, and a bare boolean: the literals a sweep's
+# points and most ``--set`` values are. TOML reads such a literal as Python's int() or float() of
+# the same text (tomllib's number rule), so :func:`parse_value` converts it directly instead of
+# parsing a one-line TOML document (some 15 us a value; a sweep point parses every override again).
+# Integers are limited to 18 digits, far below Python's limit on the digits of int() (which
+# tomllib would hit too: such values go to it, to fail as they always did).
+_DECIMAL = re.compile(r"[+-]?(?:0|[1-9][0-9]{0,17})(?P<float>(?:\.[0-9]+)?(?:[eE][+-]?[0-9]+)?)")
+_BOOLEANS = {"true": True, "false": False}
+
+
 def parse_value(text: str) -> Any:
     """A value as ``--set`` reads it: TOML, else the bare string (also ``fpend sweep --values``)."""
+    number = _DECIMAL.fullmatch(text)
+    if number is not None:  # what tomllib gives for it (tests/test_override_values.py)
+        return float(text) if number.group("float") else int(text)
+    if text in _BOOLEANS:
+        return _BOOLEANS[text]
     try:
         parsed = tomllib.loads("v = " + text)
     except tomllib.TOMLDecodeError:
