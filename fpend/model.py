@@ -17,7 +17,7 @@ operations.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from functools import cached_property
+from functools import cached_property, lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -416,18 +416,33 @@ def default_links(n: int, ends: str) -> list[tuple[int, int]]:
 
 
 def _incidence(n: int, links: list, arms: np.ndarray, nodes: tuple[str, ...] = ()) -> Incidence:
+    """B of links ``links`` with lever arms ``arms`` (docs/MODEL.md §3): x = h (phi_j - phi_i)
+    for a pendulum-pendulum link, h phi_k for a link to the wall at either end."""
     if nodes:
         return _incidence_with_nodes(n, links, arms, nodes)
-    rows, cols, vals = [], [], []
-    for row, ((i, j), h) in enumerate(zip(links, arms, strict=True)):
+    rows, cols, signs = _link_pattern(tuple(links))
+    return Incidence(rows, cols, signs * arms[rows], (len(links), n))
+
+
+@lru_cache(maxsize=64)
+def _link_pattern(links: tuple[tuple[int, int], ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where the entries of B lie for pendulum links ``links`` (no nodes), row by row, and the
+    sign each takes of its row's arm: one entry (+) for a link to the wall, two (-, +) for a
+    pendulum-pendulum link. It depends on the links alone, which every point of a sweep over a
+    parameter shares, so the last 64 are kept per process; read-only arrays (the entries of every
+    model with those links)."""
+    rows, cols, signs = [], [], []
+    for row, (i, j) in enumerate(links):
         if i == WALL or j == WALL:
-            k = j if i == WALL else i
-            rows.append(row), cols.append(k - 1), vals.append(h)
+            rows.append(row), cols.append((j if i == WALL else i) - 1), signs.append(1.0)
         else:
             rows += [row, row]
             cols += [i - 1, j - 1]
-            vals += [-h, h]
-    return Incidence.from_triplets(rows, cols, vals, (len(links), n))
+            signs += [-1.0, 1.0]
+    pattern = (np.array(rows, dtype=np.intp), np.array(cols, dtype=np.intp), np.array(signs, dtype=float))
+    for array in pattern:
+        array.flags.writeable = False
+    return pattern
 
 
 def _incidence_with_nodes(n: int, links: list, arms: np.ndarray, nodes: tuple[str, ...]) -> Incidence:
@@ -449,15 +464,42 @@ def _incidence_with_nodes(n: int, links: list, arms: np.ndarray, nodes: tuple[st
     return Incidence.from_triplets(rows, cols, vals, (len(links), n + len(nodes)))
 
 
-def _element_set(
-    n: int, placed: list[tuple[int, tuple, float, dict[str, float]]], names: list[str], nodes: tuple[str, ...] = ()
-) -> ElementSet:
-    links = [link for _, link, _, _ in placed]
-    arms = np.array([arm for _, _, arm, _ in placed], dtype=float)
-    params = {name: np.array([p[name] for _, _, _, p in placed], dtype=float) for name in names}
-    index = np.array([i for i, _, _, _ in placed], dtype=int)
+@dataclass(frozen=True)
+class _Placed:
+    """One element of the config placed on its links: config index, links, arm and parameters
+    (the same for each of its instances, one per link)."""
+
+    index: int
+    links: list[tuple]
+    arm: float
+    params: dict[str, float]
+
+
+def _element_set(n: int, placed: list[_Placed], names: list[str], nodes: tuple[str, ...] = ()) -> ElementSet:
+    """The element set of the elements ``placed`` (docs/MODEL.md §3): one instance per element and
+    link, in the order of the elements and of each one's links; per-instance arrays of the arms and
+    of the parameters ``names``."""
     dense = n + len(nodes) <= DENSE_LIMIT
+    if not placed:
+        return ElementSet(Incidence(_NO_INDEX, _NO_INDEX, np.zeros(0), (0, n + len(nodes))), [], np.zeros(0),
+                          {name: np.zeros(0) for name in names}, np.zeros(0, dtype=int), dense)
+    counts = [len(p.links) for p in placed]
+    links = [link for p in placed for link in p.links]
+    arms = _per_instance([p.arm for p in placed], counts)
+    params = {name: _per_instance([p.params[name] for p in placed], counts) for name in names}
+    index = np.repeat(np.array([p.index for p in placed], dtype=int), counts)
     return ElementSet(_incidence(n, links, arms, nodes), links, arms, params, index, dense)
+
+
+_NO_INDEX = np.zeros(0, dtype=np.intp)
+_NO_INDEX.flags.writeable = False
+
+
+def _per_instance(per_element: list[float], counts: list[int]) -> np.ndarray:
+    """Each element's value once per instance (float)."""
+    if len(per_element) == 1:
+        return np.full(counts[0], per_element[0], dtype=float)
+    return np.repeat(np.array(per_element, dtype=float), counts)
 
 
 def build_model(config: Config) -> Model:
@@ -465,41 +507,47 @@ def build_model(config: Config) -> Model:
     system = config.system
     n = system.pendula
     chain_links = default_links(n, system.ends)
-    placed: dict[str, list] = {"spring": [], "damper": [], "hereditary": [], "thermo": []}
+    placed: dict[str, list[_Placed]] = {"spring": [], "damper": [], "hereditary": [], "thermo": []}
     temperature_names = list(config.temperature)
     thermo_temperature: list[int] = []
-    creep: dict[tuple[float, str], list] = {}
+    creep: dict[tuple[float, str], list[_Placed]] = {}
+    terms: list[list[tuple[float, float]]] = []  # of each hereditary element placed
+    # the Prony terms' columns: as many as the element with most of them has, placed or not
     max_terms = max(
         (len(e.prony_terms()) for e in config.element if isinstance(e, HereditaryElement)), default=0
     )
     for index, element in enumerate(config.element):
         links = [tuple(link) for link in element.links] if element.links is not None else chain_links
-        for link in links:
-            if isinstance(element, SpringElement):
-                params = {"stiffness": element.stiffness, "cubic": element.cubic}
-                placed["spring"].append((index, link, element.arm, params))
-            elif isinstance(element, DamperElement):
-                placed["damper"].append((index, link, element.arm, {"coefficient": element.coefficient}))
-            elif isinstance(element, HereditaryElement):
-                placed["hereditary"].append((index, link, element.arm, {"stiffness_long": element.stiffness_long, "terms": element.prony_terms()}))
-            elif isinstance(element, ThermoElement):
-                params = {"stiffness": element.stiffness, "dilatation": element.dilatation,
-                          "natural_length": element.natural_length}
-                placed["thermo"].append((index, link, element.arm, params))
-                thermo_temperature.append(temperature_names.index(element.temperature))
-            elif isinstance(element, CreepElement):
-                key = (element.alpha, element.derivative)
-                creep.setdefault(key, []).append((index, link, element.arm, {"c0": element.c0, "c_alpha": element.c_alpha}))
+        if not links:  # no instance (one pendulum, free ends; or links = []): no trace in the model
+            continue
+        if isinstance(element, SpringElement):
+            placed["spring"].append(_Placed(index, links, element.arm, {"stiffness": element.stiffness,
+                                                                       "cubic": element.cubic}))
+        elif isinstance(element, DamperElement):
+            placed["damper"].append(_Placed(index, links, element.arm, {"coefficient": element.coefficient}))
+        elif isinstance(element, HereditaryElement):
+            placed["hereditary"].append(_Placed(index, links, element.arm, {"stiffness_long": element.stiffness_long}))
+            terms.append(element.prony_terms())
+        elif isinstance(element, ThermoElement):
+            placed["thermo"].append(_Placed(index, links, element.arm, {
+                "stiffness": element.stiffness, "dilatation": element.dilatation, "natural_length": element.natural_length}))
+            thermo_temperature += [temperature_names.index(element.temperature)] * len(links)
+        elif isinstance(element, CreepElement):
+            creep.setdefault((element.alpha, element.derivative), []).append(
+                _Placed(index, links, element.arm, {"c0": element.c0, "c_alpha": element.c_alpha}))
     nodes = tuple(node.name for node in config.node)
     springs = _element_set(n, placed["spring"], ["stiffness", "cubic"], nodes)
     dampers = _element_set(n, placed["damper"], ["coefficient"], nodes)
     hereditary = _element_set(n, placed["hereditary"], ["stiffness_long"], nodes)
     term_stiffness = np.zeros((hereditary.count, max_terms))
     term_time = np.ones((hereditary.count, max_terms))
-    for row, (_, _, _, p) in enumerate(placed["hereditary"]):
-        for col, (stiffness, relaxation_time) in enumerate(p["terms"]):
-            term_stiffness[row, col] = stiffness
-            term_time[row, col] = relaxation_time
+    row = 0
+    for element, element_terms in zip(placed["hereditary"], terms, strict=True):
+        rows = slice(row, row + len(element.links))  # the element's instances
+        for col, (stiffness, relaxation_time) in enumerate(element_terms):
+            term_stiffness[rows, col] = stiffness
+            term_time[rows, col] = relaxation_time
+        row = rows.stop
     hereditary.params["term_stiffness"] = term_stiffness
     hereditary.params["term_relaxation_time"] = term_time
     groups = [
