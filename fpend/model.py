@@ -487,7 +487,7 @@ def _element_set(n: int, placed: list[_Placed], names: list[str], nodes: tuple[s
     links = [link for p in placed for link in p.links]
     arms = _per_instance([p.arm for p in placed], counts)
     params = {name: _per_instance([p.params[name] for p in placed], counts) for name in names}
-    index = np.repeat(np.array([p.index for p in placed], dtype=int), counts)
+    index = _per_instance([p.index for p in placed], counts, int)
     return ElementSet(_incidence(n, links, arms, nodes), links, arms, params, index, dense)
 
 
@@ -495,11 +495,11 @@ _NO_INDEX = np.zeros(0, dtype=np.intp)
 _NO_INDEX.flags.writeable = False
 
 
-def _per_instance(per_element: list[float], counts: list[int]) -> np.ndarray:
-    """Each element's value once per instance (float)."""
+def _per_instance(per_element: list, counts: list[int], dtype: type = float) -> np.ndarray:
+    """Each element's value once per instance."""
     if len(per_element) == 1:
-        return np.full(counts[0], per_element[0], dtype=float)
-    return np.repeat(np.array(per_element, dtype=float), counts)
+        return np.full(counts[0], per_element[0], dtype=dtype)
+    return np.repeat(np.array(per_element, dtype=dtype), counts)
 
 
 def build_model(config: Config) -> Model:

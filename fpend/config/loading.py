@@ -20,7 +20,7 @@ from .fields import _describe
 from .functions import TableFunction
 from .messages import _collect, _located_error, _pendula_problems
 from .root import Config
-from .tablewise import validate_by_table
+from .tablewise import KeptTables, validate_by_table
 
 
 @dataclass(frozen=True)
@@ -85,21 +85,45 @@ class ConfigTemplate:
     text: str
     source: str
     _data: dict[str, Any] = field(repr=False, compare=False)
+    _kept: KeptTables = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_kept", KeptTables(self._data))
 
     def load(self, overrides: Sequence[str] = ()) -> LoadedConfig:
-        # every load works on its own copy of the parsed tables and lists (what TOML parses into;
-        # the values in them are immutable), so the next load starts from the data as parsed
-        return _validate(_copy_tree(self._data), self.text, self.source, overrides, verbatim=True, copied=True)
+        # every load copies the tables and lists its overrides change (_copy_along), so the
+        # template's data stays as parsed for the next load; the tables it leaves alone are the
+        # template's own, whose validated objects are kept (tablewise.KeptTables)
+        return _validate(self._data, self.text, self.source, overrides, verbatim=True, kept=self._kept)
 
 
-def _copy_tree(node: Any) -> Any:
-    """A copy of parsed TOML data: new dicts and lists, the same (immutable) values; what
-    ``copy.deepcopy`` gives for such data, without its bookkeeping."""
-    if type(node) is dict:
-        return {key: _copy_tree(value) for key, value in node.items()}
-    if type(node) is list:
-        return [_copy_tree(value) for value in node]
-    return node
+def _copy_along(data: dict[str, Any], paths: Sequence[tuple[str, ...]]) -> dict[str, Any]:
+    """``data`` (parsed TOML: dicts, lists and immutable values) with a copy of each table and
+    list on the way to each of ``paths`` (as :func:`.overrides._apply_override` walks it: list
+    members by their decimal index), so that setting those paths changes nothing of ``data``;
+    everything else is ``data``'s own."""
+    root = dict(data)
+    mine = {id(root)}  # the containers copied here: changed in place by the overrides
+    for path in paths:
+        node: Any = root
+        for part in path[:-1]:
+            if type(node) is dict:
+                key: str | int = part
+                child = node.get(part)
+            elif type(node) is list and part.isdigit() and int(part) < len(node):
+                key = int(part)
+                child = node[key]
+            else:
+                break  # the override fails here, changing nothing
+            if type(child) is dict or type(child) is list:
+                if id(child) not in mine:
+                    child = dict(child) if type(child) is dict else list(child)
+                    node[key] = child
+                    mine.add(id(child))
+                node = child
+            else:
+                break  # no table here (the override makes one in the copy, or fails)
+    return root
 
 
 def parse_config_template(text: str, source: str = "<string>") -> ConfigTemplate:
@@ -130,16 +154,16 @@ def parse_config_data(data: dict[str, Any], source: str = "<dict>", overrides: S
 
 
 def _validate(data: dict[str, Any], text: str, source: str, overrides: Sequence[str], verbatim: bool,
-              copied: bool = False) -> LoadedConfig:
-    """Apply the overrides to ``data`` (to a copy, unless ``copied``: it is one already) and
-    validate it; ``text`` (may be empty) locates errors."""
+              kept: KeptTables | None = None) -> LoadedConfig:
+    """Apply the overrides to a copy of ``data`` and validate it; ``text`` (may be empty) locates
+    errors. ``kept``: the validated tables of ``data`` (a template's), whose loads copy only what
+    the overrides change and take the tables they leave alone from ``kept``."""
     parsed = []
     if overrides:
         from .overrides import _apply_override, _parse_override  # --set only
 
         parsed = [_parse_override(item, source) for item in overrides]
-        if not copied:
-            data = copy.deepcopy(data)
+        data = _copy_along(data, [o.path for o in parsed]) if kept is not None else copy.deepcopy(data)
         for override in parsed:
             _apply_override(data, override, source)
     paths = tuple(o.path for o in parsed)
@@ -148,7 +172,7 @@ def _validate(data: dict[str, Any], text: str, source: str, overrides: Sequence[
     try:
         # the tables present, each by its own validator (built on first use); any error, or a
         # shape that path does not take, goes through the whole schema, which reports every error
-        config = validate_by_table(data)
+        config = validate_by_table(data, kept)
         if config is None:
             config = Config.model_validate(data)
     except ValidationError as exc:

@@ -42,7 +42,29 @@ def parse_value(text: str) -> Any:
     return parsed["v"] if list(parsed) == ["v"] else text
 
 
+# Overrides parsed before, by their text: a sweep's points all carry the command line's own
+# ``--set`` items (and a grid's values recur across its other dims). Only overrides whose value is
+# an immutable scalar are kept (a table or list value is parsed anew, as the data it lands in is
+# changed by later overrides); errors are never kept (raised anew). At most _KEPT_OVERRIDES.
+_kept_overrides: dict[str, _Override] = {}
+_KEPT_OVERRIDES = 1024
+_SCALARS = (int, float, bool, str)
+
+
 def _parse_override(item: str, source: str) -> _Override:
+    """``KEY=VALUE`` -> the key's path and the value as TOML reads it (:func:`parse_value`)."""
+    kept = _kept_overrides.get(item)
+    if kept is not None:
+        return kept
+    override = _parse_new_override(item, source)
+    if type(override.value) in _SCALARS:
+        if len(_kept_overrides) >= _KEPT_OVERRIDES:
+            _kept_overrides.clear()
+        _kept_overrides[item] = override
+    return override
+
+
+def _parse_new_override(item: str, source: str) -> _Override:
     key, sep, value = item.partition("=")
     key = key.strip()
     if not sep:

@@ -57,16 +57,62 @@ class _NotPlain(Exception):
     """The input is not of the shapes the fast path handles: the whole schema decides."""
 
 
-def validate_by_table(data: dict[str, Any]) -> Config | None:
+class KeptTables:
+    """The validated tables of one config's parsed data (a :class:`.loading.ConfigTemplate`'s), each
+    validated on first use and kept, for loads of data that holds some of those very tables
+    unchanged: a sweep point's overrides touch one table or two, and the others are the
+    template's own objects (:func:`.loading._copy_along` copies only what an override changes).
+
+    A table is taken from here only when the data holds the template's own object for it (``is``,
+    not ``==``: ``1 == 1.0 == True`` in Python, and the schema tells them apart), and the template's
+    data is never changed (every load copies what its overrides touch), so a kept table is the
+    one validating it again would give. Only tables that nothing changes after validation are
+    kept: the one-table tables (``[system]``, ``[solve]``, ...), the default ones of a data without
+    them (``[initial]``, ``[output]``) and the members of ``[[element]]`` and ``[[node]]``; time functions (``[temperature.NAME]``, ``[[load]]``) are validated at every
+    load, as a table function takes its samples when loaded (``loading._read_tables``). Bounded
+    by the template: one validated object per table it holds. Each load's ``Config`` shares the
+    kept objects with the other loads of the template, which fpend never changes (validated
+    configs are read only: tests/test_config_kept_tables.py)."""
+
+    def __init__(self, data: dict[str, Any]) -> None:
+        self._data = data
+        self._validated: dict[tuple[str, int], BaseModel] = {}
+
+    def validated(self, name: str, index: int, value: Any, validate) -> BaseModel:
+        """``validate(value)``, kept when ``value`` is the template's own table ``name`` (member
+        ``index`` of the list ``name``, or -1 for a one-table field)."""
+        own = self._data.get(name)
+        if index >= 0:
+            own = own[index] if type(own) is list and index < len(own) else None
+        if own is None or value is not own:
+            return validate(value)
+        key = (name, index)
+        found = self._validated.get(key)
+        if found is None:
+            found = self._validated[key] = validate(value)
+        return found
+
+    def default(self, name: str, make) -> BaseModel:
+        """``make()``, the table ``name`` of its own defaults (a data without that table), kept."""
+        key = (name, -2)
+        found = self._validated.get(key)
+        if found is None:
+            found = self._validated[key] = make()
+        return found
+
+
+def validate_by_table(data: dict[str, Any], kept: KeptTables | None = None) -> Config | None:
     """The validated ``Config`` of ``data`` (the shape ``tomllib`` gives), or None when the whole
-    schema must decide: a shape the fast path does not handle, or any validation error."""
+    schema must decide: a shape the fast path does not handle, or any validation error. ``kept``:
+    the validated tables of the data ``data`` was made from (:class:`KeptTables`)."""
     if not {"system", "solve"} <= data.keys() or not data.keys() <= Config.model_fields.keys():
         return None  # a missing or unknown top-level key: an error, reported by the whole schema
     try:
-        values = {name: _field(name, value) for name, value in data.items()}
+        values = {name: _field(name, value, kept) for name, value in data.items()}
         # model_fields_set: the keys given, as validation sets it; the defaults of the others as
         # validation fills them in
-        config = Config.model_construct(_fields_set=set(values), **_defaults(values.keys()), **values)
+        defaults = _defaults(values.keys()) if kept is None else _kept_defaults(values.keys(), kept)
+        config = Config.model_construct(_fields_set=set(values), **defaults, **values)
         config._check_against_pendula()
     except (_NotPlain, ValidationError, PydanticCustomError, ValueError, AssertionError):
         return None  # the errors a validator raises, which pydantic reports: the whole schema reports them
@@ -84,6 +130,22 @@ def _defaults(given: Iterable[str]) -> dict[str, Any]:
             for name, field in fields.items() if name not in given}
 
 
+def _kept_defaults(given: Iterable[str], kept: KeptTables) -> dict[str, Any]:
+    """:func:`_defaults`, the default tables (``[initial]``, ``[output]``: a table made of its own
+    defaults when absent) kept in ``kept`` (:meth:`KeptTables.default`); lists and dicts anew."""
+    defaults = {}
+    for name, field in Config.model_fields.items():
+        if name in given:
+            continue
+        if field.default_factory is None:
+            defaults[name] = _copied(field.default)
+        elif name in _TABLES:
+            defaults[name] = kept.default(name, field.default_factory)
+        else:
+            defaults[name] = field.default_factory()
+    return defaults
+
+
 def _copied(default: Any) -> Any:
     """A default as model_construct would own it: a deep copy, except of immutable plain values
     (None, text, numbers), which are themselves."""
@@ -92,16 +154,25 @@ def _copied(default: Any) -> Any:
     return copy.deepcopy(default)
 
 
-def _field(name: str, value: Any) -> Any:
-    """One top-level value, validated as the field ``name`` of ``Config`` validates it."""
+def _field(name: str, value: Any, kept: KeptTables | None = None) -> Any:
+    """One top-level value, validated as the field ``name`` of ``Config`` validates it (the
+    tables ``kept`` holds taken from it)."""
     if name == "title":
         if type(value) is not str:  # Text | None: strict str
             raise _NotPlain
         return value
     if name in _TABLES:
+        if kept is not None:
+            return kept.validated(name, -1, value, lambda table: _table(_TABLES[name], table))
         return _table(_TABLES[name], value)
     if name == "node":
+        if kept is not None:
+            return [kept.validated(name, k, item, lambda table: _table(NodeConfig, table))
+                    for k, item in enumerate(_list(value))]
         return [_table(NodeConfig, item) for item in _list(value)]
+    if name == "element" and kept is not None:
+        return [kept.validated(name, k, item, lambda table: _tagged(ELEMENT_KINDS, table))
+                for k, item in enumerate(_list(value))]
     if name in _KINDS:
         return [_tagged(_KINDS[name], item) for item in _list(value)]
     if name == "temperature":
