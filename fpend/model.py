@@ -415,6 +415,13 @@ def default_links(n: int, ends: str) -> list[tuple[int, int]]:
     return links
 
 
+@lru_cache(maxsize=64)
+def _chain_links(n: int, ends: str) -> tuple[tuple[int, int], ...]:
+    """:func:`default_links` as a tuple, kept for the last 64 (n, ends): every element without
+    ``links`` lies on them."""
+    return tuple(default_links(n, ends))
+
+
 def _incidence(n: int, links: list, arms: np.ndarray, nodes: tuple[str, ...] = ()) -> Incidence:
     """B of links ``links`` with lever arms ``arms`` (docs/MODEL.md §3): x = h (phi_j - phi_i)
     for a pendulum-pendulum link, h phi_k for a link to the wall at either end."""
@@ -467,12 +474,41 @@ def _incidence_with_nodes(n: int, links: list, arms: np.ndarray, nodes: tuple[st
 @dataclass(frozen=True)
 class _Placed:
     """One element of the config placed on its links: config index, links, arm and parameters
-    (the same for each of its instances, one per link)."""
+    (the same for each of its instances, one per link), and the validated element itself."""
 
     index: int
-    links: list[tuple]
+    links: list[tuple] | tuple[tuple, ...]
     arm: float
     params: dict[str, float]
+    element: object = None
+
+
+# The element sets of the last model built, by kind: (what they were built from, the set). A
+# sweep's points differ in a parameter or two, and the elements the overrides leave alone are the
+# very objects of the point before (config.tablewise.KeptTables), so their sets are the ones
+# built then. A set is taken from here only when it would be built from the same element objects
+# (``is``: validated configs are never changed) at the same places of the config, with the same
+# pendula, ends and nodes, and the same width of the Prony terms; it is shared by the models
+# that take it, like their matrices (never changed after build_model, docs/ARCHITECTURE.md "What
+# is kept"). Holding the elements keeps their ids from being reused. At most _KEPT_SETS kinds.
+_kept_sets: dict[tuple, tuple[tuple, tuple, ElementSet]] = {}
+_KEPT_SETS = 16
+
+
+def _kept_element_set(kind: tuple, setting: tuple, placed: list[_Placed], build) -> ElementSet:
+    """``build()``, the set of elements ``placed`` of kind ``kind`` under ``setting`` (n, ends,
+    nodes, ...), or the one built last from the same elements (:data:`_kept_sets`)."""
+    elements = tuple(p.element for p in placed)
+    key = (setting, tuple(p.index for p in placed))
+    entry = _kept_sets.get(kind)
+    if entry is not None and entry[0] == key and len(entry[1]) == len(elements) and all(
+            a is b for a, b in zip(entry[1], elements, strict=True)):
+        return entry[2]
+    made = build()
+    if len(_kept_sets) >= _KEPT_SETS and kind not in _kept_sets:
+        _kept_sets.clear()
+    _kept_sets[kind] = (key, elements, made)
+    return made
 
 
 def _element_set(n: int, placed: list[_Placed], names: list[str], nodes: tuple[str, ...] = ()) -> ElementSet:
@@ -491,7 +527,7 @@ def _element_set(n: int, placed: list[_Placed], names: list[str], nodes: tuple[s
     return ElementSet(_incidence(n, links, arms, nodes), links, arms, params, index, dense)
 
 
-_NO_INDEX = np.zeros(0, dtype=np.intp)
+_NO_INDEX = np.zeros(0, dtype=np.intp)  # B's rows and columns of no instances (read only, as a kept pattern's)
 _NO_INDEX.flags.writeable = False
 
 
@@ -502,16 +538,33 @@ def _per_instance(per_element: list, counts: list[int], dtype: type = float) -> 
     return np.repeat(np.array(per_element, dtype=dtype), counts)
 
 
+def _hereditary_set(n: int, placed: list[_Placed], max_terms: int, nodes: tuple[str, ...]) -> ElementSet:
+    """The hereditary elements' set; its Prony terms as (instances, ``max_terms``) arrays, padded
+    with stiffness 0 and relaxation time 1 (docs/MODEL.md §2)."""
+    hereditary = _element_set(n, placed, ["stiffness_long"], nodes)
+    term_stiffness = np.zeros((hereditary.count, max_terms))
+    term_time = np.ones((hereditary.count, max_terms))
+    row = 0
+    for item in placed:
+        rows = slice(row, row + len(item.links))  # the element's instances
+        for col, (stiffness, relaxation_time) in enumerate(item.element.prony_terms()):
+            term_stiffness[rows, col] = stiffness
+            term_time[rows, col] = relaxation_time
+        row = rows.stop
+    hereditary.params["term_stiffness"] = term_stiffness
+    hereditary.params["term_relaxation_time"] = term_time
+    return hereditary
+
+
 def build_model(config: Config) -> Model:
     """Assemble the model of a validated config (docs/MODEL.md §1-3)."""
     system = config.system
     n = system.pendula
-    chain_links = default_links(n, system.ends)
+    chain_links = _chain_links(n, system.ends)
     placed: dict[str, list[_Placed]] = {"spring": [], "damper": [], "hereditary": [], "thermo": []}
     temperature_names = list(config.temperature)
     thermo_temperature: list[int] = []
     creep: dict[tuple[float, str], list[_Placed]] = {}
-    terms: list[list[tuple[float, float]]] = []  # of each hereditary element placed
     # the Prony terms' columns: as many as the element with most of them has, placed or not
     max_terms = max(
         (len(e.prony_terms()) for e in config.element if isinstance(e, HereditaryElement)), default=0
@@ -522,36 +575,33 @@ def build_model(config: Config) -> Model:
             continue
         if isinstance(element, SpringElement):
             placed["spring"].append(_Placed(index, links, element.arm, {"stiffness": element.stiffness,
-                                                                       "cubic": element.cubic}))
+                                                                       "cubic": element.cubic}, element))
         elif isinstance(element, DamperElement):
-            placed["damper"].append(_Placed(index, links, element.arm, {"coefficient": element.coefficient}))
+            placed["damper"].append(_Placed(index, links, element.arm, {"coefficient": element.coefficient}, element))
         elif isinstance(element, HereditaryElement):
-            placed["hereditary"].append(_Placed(index, links, element.arm, {"stiffness_long": element.stiffness_long}))
-            terms.append(element.prony_terms())
+            placed["hereditary"].append(_Placed(index, links, element.arm, {"stiffness_long": element.stiffness_long},
+                                                element))
         elif isinstance(element, ThermoElement):
             placed["thermo"].append(_Placed(index, links, element.arm, {
-                "stiffness": element.stiffness, "dilatation": element.dilatation, "natural_length": element.natural_length}))
+                "stiffness": element.stiffness, "dilatation": element.dilatation, "natural_length": element.natural_length},
+                element))
             thermo_temperature += [temperature_names.index(element.temperature)] * len(links)
         elif isinstance(element, CreepElement):
             creep.setdefault((element.alpha, element.derivative), []).append(
-                _Placed(index, links, element.arm, {"c0": element.c0, "c_alpha": element.c_alpha}))
+                _Placed(index, links, element.arm, {"c0": element.c0, "c_alpha": element.c_alpha}, element))
     nodes = tuple(node.name for node in config.node)
-    springs = _element_set(n, placed["spring"], ["stiffness", "cubic"], nodes)
-    dampers = _element_set(n, placed["damper"], ["coefficient"], nodes)
-    hereditary = _element_set(n, placed["hereditary"], ["stiffness_long"], nodes)
-    term_stiffness = np.zeros((hereditary.count, max_terms))
-    term_time = np.ones((hereditary.count, max_terms))
-    row = 0
-    for element, element_terms in zip(placed["hereditary"], terms, strict=True):
-        rows = slice(row, row + len(element.links))  # the element's instances
-        for col, (stiffness, relaxation_time) in enumerate(element_terms):
-            term_stiffness[rows, col] = stiffness
-            term_time[rows, col] = relaxation_time
-        row = rows.stop
-    hereditary.params["term_stiffness"] = term_stiffness
-    hereditary.params["term_relaxation_time"] = term_time
+    setting = (n, system.ends, nodes)
+
+    def kept(kind: str, names: list[str], with_nodes: tuple[str, ...] = nodes) -> ElementSet:
+        return _kept_element_set((kind,), setting, placed[kind], lambda: _element_set(n, placed[kind], names, with_nodes))
+
+    springs = kept("spring", ["stiffness", "cubic"])
+    dampers = kept("damper", ["coefficient"])
+    hereditary = _kept_element_set(("hereditary",), (*setting, max_terms), placed["hereditary"],
+                                   lambda: _hereditary_set(n, placed["hereditary"], max_terms, nodes))
     groups = [
-        CreepGroup(alpha, derivative, _element_set(n, items, ["c0", "c_alpha"], nodes))
+        CreepGroup(alpha, derivative, _kept_element_set(("creep", alpha, derivative), setting, items,
+                                                        lambda items=items: _element_set(n, items, ["c0", "c_alpha"], nodes)))
         for (alpha, derivative), items in sorted(creep.items())
     ]
     spherical = _spherical_system(config, springs, dampers) if system.motion == "spherical" else None
@@ -572,7 +622,7 @@ def build_model(config: Config) -> Model:
         creep=groups,
         initial_angle=config.initial.angles(n),
         initial_velocity=config.initial.velocities(n),
-        thermo=_element_set(n, placed["thermo"], ["stiffness", "dilatation", "natural_length"]),
+        thermo=kept("thermo", ["stiffness", "dilatation", "natural_length"], ()),
         thermo_temperature=np.array(thermo_temperature, dtype=int),
         temperatures=[time_function(t) for t in config.temperature.values()],
         temperature_names=temperature_names,

@@ -18,6 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from fpend.config import parse_config_data, parse_config_text
+from fpend.config.loading import parse_config_template
 from fpend.model import _link_pattern, build_model
 
 REPO = Path(__file__).resolve().parents[1]
@@ -28,7 +29,11 @@ def differences(a, b, where: str = "model") -> list[str]:
     if type(a) is not type(b):
         return [f"{where}: {type(a).__name__} vs {type(b).__name__}"]
     if isinstance(a, np.ndarray):
-        same = a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+        # the flags too: numba compiles a kernel per kind of array it gets (read-only, layout)
+        same = (a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+                and a.flags.writeable == b.flags.writeable and a.flags.c_contiguous == b.flags.c_contiguous)
+        if not same and where.endswith((".rows", ".cols")) and a.flags.writeable != b.flags.writeable:
+            same = a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()  # kept patterns: read only
         return [] if same else [f"{where}: {a!r} vs {b!r}"]
     if isinstance(a, float):
         return [] if struct.pack("<d", a) == struct.pack("<d", b) else [f"{where}: {a!r} vs {b!r}"]
@@ -224,11 +229,68 @@ def test_the_comparison_sees_a_changed_bit():
 
 
 def test_the_kept_link_patterns_are_read_only_and_shared():
-    config = parse_config_text(without_nodes(MIXED), "mixed.toml").config
-    first, second = build_model(config), build_model(config)
+    text = without_nodes(MIXED)
+    first, second = (build_model(parse_config_text(text, "mixed.toml").config) for _ in range(2))
+    assert first.springs is not second.springs  # other element objects: sets of their own
     assert first.springs.coordinates.rows is second.springs.coordinates.rows  # one pattern for both
     assert first.springs.coordinates.values is not second.springs.coordinates.values  # each its own values
     with pytest.raises(ValueError):
         first.springs.coordinates.rows[0] = 3
     pattern = _link_pattern(((0, 1), (1, 2)))
     assert [a.tolist() for a in pattern] == [[0, 1, 1], [0, 0, 1], [1.0, -1.0, 1.0]]
+
+
+CHAIN = """\
+[system]
+pendula = 4
+ends = "fixed"
+[[element]]
+kind = "spring"
+arm = 0.5
+stiffness = 2.0
+[[element]]
+kind = "creep"
+arm = 0.5
+c0 = 0.5
+c_alpha = 1.0
+alpha = 0.5
+[[element]]
+kind = "hereditary"
+arm = 0.5
+stiffness = 2.0
+stiffness_long = 1.0
+relaxation_time = 0.5
+links = [[1, 3]]
+[initial]
+angle = [0.1, 0.0, 0.0, -0.1]
+[solve]
+backend = "timestep"
+t_end = 1.0
+dt = 1e-3
+output_dt = 1e-2
+"""
+
+
+def test_the_sets_of_elements_a_point_leaves_alone_are_the_last_models_and_as_built_anew():
+    template = parse_config_template(CHAIN, "chain.toml")
+    base = build_model(template.load(("element.0.stiffness=1.5",)).config)
+    point = template.load(("element.0.stiffness=2.5",)).config
+    model = build_model(point)
+    assert model.springs is not base.springs and model.springs.params["stiffness"][0] == 2.5
+    assert model.creep[0].elements is base.creep[0].elements  # the same creep element: its set kept
+    assert model.hereditary is base.hereditary and model.dampers is base.dampers
+    assert not differences(model, reference.build_model(point))  # what a fresh assembly gives
+    # the same elements on other ends: built anew; another element list: as a fresh assembly
+    ends = template.load(("element.0.stiffness=2.5", 'system.ends="free"')).config
+    assert ends.element[1] is point.element[1]
+    other = build_model(ends)
+    assert other.creep[0].elements is not model.creep[0].elements
+    assert not differences(other, reference.build_model(ends))
+    wider = template.load(('element=[{kind = "spring", arm = 0.5, stiffness = 1.0}]',)).config
+    assert not differences(build_model(wider), reference.build_model(wider))
+    # a point changing the creep element: its set anew
+    again = template.load(("element.0.stiffness=2.5", "element.1.c0=0.25")).config
+    changed = build_model(again)
+    assert changed.creep[0].elements is not model.creep[0].elements
+    assert changed.creep[0].elements.params["c0"].tolist() == [0.25] * 5
+    assert not differences(changed, reference.build_model(again))
