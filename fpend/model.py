@@ -427,8 +427,17 @@ def _incidence(n: int, links: list, arms: np.ndarray, nodes: tuple[str, ...] = (
     for a pendulum-pendulum link, h phi_k for a link to the wall at either end."""
     if nodes:
         return _incidence_with_nodes(n, links, arms, nodes)
-    rows, cols, signs = _link_pattern(tuple(links))
-    return Incidence(rows, cols, signs * arms[rows], (len(links), n))
+    return _pendulum_incidence(tuple(links), arms.tobytes(), n)
+
+
+@lru_cache(maxsize=64)
+def _pendulum_incidence(links: tuple[tuple[int, int], ...], arms: bytes, n: int) -> Incidence:
+    """B of pendulum links ``links`` with the lever arms ``arms`` (float64 bytes), kept for the
+    last 64: B depends on the links and arms alone, and a sweep over a parameter of an element
+    (a stiffness) leaves both alone. The models that take it share it, and its dense and CSR
+    forms once made (never changed after build_model, docs/ARCHITECTURE.md "What is kept")."""
+    rows, cols, signs = _link_pattern(links)
+    return Incidence(rows, cols, signs * np.frombuffer(arms)[rows], (len(links), n))
 
 
 @lru_cache(maxsize=64)
@@ -533,8 +542,10 @@ _NO_INDEX.flags.writeable = False
 
 def _per_instance(per_element: list, counts: list[int], dtype: type = float) -> np.ndarray:
     """Each element's value once per instance."""
-    if len(per_element) == 1:
-        return np.full(counts[0], per_element[0], dtype=dtype)
+    if len(per_element) == 1:  # np.full's result, without its Python-level checks
+        out = np.empty(counts[0], dtype=dtype)
+        out.fill(per_element[0])
+        return out
     return np.repeat(np.array(per_element, dtype=dtype), counts)
 
 

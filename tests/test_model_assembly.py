@@ -232,8 +232,12 @@ def test_the_kept_link_patterns_are_read_only_and_shared():
     text = without_nodes(MIXED)
     first, second = (build_model(parse_config_text(text, "mixed.toml").config) for _ in range(2))
     assert first.springs is not second.springs  # other element objects: sets of their own
-    assert first.springs.coordinates.rows is second.springs.coordinates.rows  # one pattern for both
-    assert first.springs.coordinates.values is not second.springs.coordinates.values  # each its own values
+    assert first.springs.coordinates is second.springs.coordinates  # the same links and arms: one B
+    longer = build_model(parse_config_text(text.replace("arm = 0.75", "arm = 0.8"), "mixed.toml").config)
+    assert longer.springs.coordinates is not first.springs.coordinates  # another arm: its own B ...
+    assert longer.springs.coordinates.rows is first.springs.coordinates.rows  # ... on the same pattern
+    assert not differences(longer, reference.build_model(parse_config_text(text.replace("arm = 0.75", "arm = 0.8"),
+                                                                           "mixed.toml").config))
     with pytest.raises(ValueError):
         first.springs.coordinates.rows[0] = 3
     pattern = _link_pattern(((0, 1), (1, 2)))

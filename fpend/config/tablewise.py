@@ -53,6 +53,10 @@ _TABLES: dict[str, type[BaseModel]] = {
 _KINDS: dict[str, dict[str, type[BaseModel]]] = {"element": ELEMENT_KINDS, "load": LOAD_KINDS}
 
 
+_REQUIRED = frozenset(("system", "solve"))  # Config's fields without a default
+_FIELDS = frozenset(Config.model_fields)
+
+
 class _NotPlain(Exception):
     """The input is not of the shapes the fast path handles: the whole schema decides."""
 
@@ -105,7 +109,7 @@ def validate_by_table(data: dict[str, Any], kept: KeptTables | None = None) -> C
     """The validated ``Config`` of ``data`` (the shape ``tomllib`` gives), or None when the whole
     schema must decide: a shape the fast path does not handle, or any validation error. ``kept``:
     the validated tables of the data ``data`` was made from (:class:`KeptTables`)."""
-    if not {"system", "solve"} <= data.keys() or not data.keys() <= Config.model_fields.keys():
+    if not _REQUIRED <= data.keys() or not data.keys() <= _FIELDS:
         return None  # a missing or unknown top-level key: an error, reported by the whole schema
     try:
         values = {name: _field(name, value, kept) for name, value in data.items()}
