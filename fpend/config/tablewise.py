@@ -55,6 +55,7 @@ _KINDS: dict[str, dict[str, type[BaseModel]]] = {"element": ELEMENT_KINDS, "load
 
 _REQUIRED = frozenset(("system", "solve"))  # Config's fields without a default
 _FIELDS = frozenset(Config.model_fields)
+_FIELD_ITEMS = tuple(Config.model_fields.items())
 
 
 class _NotPlain(Exception):
@@ -115,8 +116,10 @@ def validate_by_table(data: dict[str, Any], kept: KeptTables | None = None) -> C
         values = {name: _field(name, value, kept) for name, value in data.items()}
         # model_fields_set: the keys given, as validation sets it; the defaults of the others as
         # validation fills them in
-        defaults = _defaults(values.keys()) if kept is None else _kept_defaults(values.keys(), kept)
-        config = Config.model_construct(_fields_set=set(values), **defaults, **values)
+        if kept is None:
+            config = Config.model_construct(_fields_set=set(values), **_defaults(values.keys()), **values)
+        else:
+            config = _constructed(_with_kept_defaults(values, kept), set(values))
         config._check_against_pendula()
     except (_NotPlain, ValidationError, PydanticCustomError, ValueError, AssertionError):
         return None  # the errors a validator raises, which pydantic reports: the whole schema reports them
@@ -134,20 +137,43 @@ def _defaults(given: Iterable[str]) -> dict[str, Any]:
             for name, field in fields.items() if name not in given}
 
 
-def _kept_defaults(given: Iterable[str], kept: KeptTables) -> dict[str, Any]:
-    """:func:`_defaults`, the default tables (``[initial]``, ``[output]``: a table made of its own
-    defaults when absent) kept in ``kept`` (:meth:`KeptTables.default`); lists and dicts anew."""
-    defaults = {}
-    for name, field in Config.model_fields.items():
-        if name in given:
-            continue
-        if field.default_factory is None:
-            defaults[name] = _copied(field.default)
+def _with_kept_defaults(values: dict[str, Any], kept: KeptTables) -> dict[str, Any]:
+    """Every field of Config in its order: ``values``, else its default as :func:`_defaults` makes
+    it, the default tables (``[initial]``, ``[output]``: a table of its own defaults when absent)
+    kept in ``kept`` (:meth:`KeptTables.default`); lists and dicts anew."""
+    fields = {}
+    for name, field in _FIELD_ITEMS:
+        if name in values:
+            fields[name] = values[name]
+        elif field.default_factory is None:
+            fields[name] = _copied(field.default)
         elif name in _TABLES:
-            defaults[name] = kept.default(name, field.default_factory)
+            fields[name] = kept.default(name, field.default_factory)
         else:
-            defaults[name] = field.default_factory()
-    return defaults
+            fields[name] = field.default_factory()
+    return fields
+
+
+# Config.model_construct of every field at once is pydantic's instance with __dict__ (the fields
+# in Config's order), the fields set, no extra and no private values: what _constructed makes
+# without model_construct's walk over aliases and defaults, as long as Config has none of what
+# that walk handles (checked here once; tests/test_config_kept_tables.py compares the two).
+_PLAIN_MODEL = (not Config.__private_attributes__ and Config.__pydantic_post_init__ is None
+                and not Config.__pydantic_root_model__ and Config.model_config.get("extra") != "allow"
+                and all(f.alias is None and f.validation_alias is None for _, f in _FIELD_ITEMS))
+
+
+def _constructed(fields: dict[str, Any], fields_set: set[str]) -> Config:
+    """``Config.model_construct(_fields_set=fields_set, **fields)`` for ``fields`` holding every
+    field in Config's order (:func:`_with_kept_defaults`)."""
+    if not _PLAIN_MODEL:
+        return Config.model_construct(_fields_set=fields_set, **fields)
+    config = Config.__new__(Config)
+    object.__setattr__(config, "__dict__", fields)
+    object.__setattr__(config, "__pydantic_fields_set__", fields_set)
+    object.__setattr__(config, "__pydantic_extra__", None)
+    object.__setattr__(config, "__pydantic_private__", None)
+    return config
 
 
 def _copied(default: Any) -> Any:
