@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from functools import cached_property, lru_cache
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -480,16 +480,13 @@ def _incidence_with_nodes(n: int, links: list, arms: np.ndarray, nodes: tuple[st
     return Incidence.from_triplets(rows, cols, vals, (len(links), n + len(nodes)))
 
 
-@dataclass(frozen=True)
-class _Placed:
-    """One element of the config placed on its links: config index, links, arm and parameters
-    (the same for each of its instances, one per link), and the validated element itself."""
+class _Placed(NamedTuple):
+    """One element of the config placed on its links: its config index, the links (one instance
+    on each) and the validated element, whose arm and parameters every instance takes."""
 
     index: int
     links: list[tuple] | tuple[tuple, ...]
-    arm: float
-    params: dict[str, float]
-    element: object = None
+    element: Any
 
 
 # The element sets of the last model built, by kind: (what they were built from, the set). A
@@ -523,15 +520,15 @@ def _kept_element_set(kind: tuple, setting: tuple, placed: list[_Placed], build)
 def _element_set(n: int, placed: list[_Placed], names: list[str], nodes: tuple[str, ...] = ()) -> ElementSet:
     """The element set of the elements ``placed`` (docs/MODEL.md §3): one instance per element and
     link, in the order of the elements and of each one's links; per-instance arrays of the arms and
-    of the parameters ``names``."""
+    of the parameters ``names`` (the elements' attributes of those names)."""
     dense = n + len(nodes) <= DENSE_LIMIT
     if not placed:
         return ElementSet(Incidence(_NO_INDEX, _NO_INDEX, np.zeros(0), (0, n + len(nodes))), [], np.zeros(0),
                           {name: np.zeros(0) for name in names}, np.zeros(0, dtype=int), dense)
     counts = [len(p.links) for p in placed]
     links = [link for p in placed for link in p.links]
-    arms = _per_instance([p.arm for p in placed], counts)
-    params = {name: _per_instance([p.params[name] for p in placed], counts) for name in names}
+    arms = _per_instance([p.element.arm for p in placed], counts)
+    params = {name: _per_instance([getattr(p.element, name) for p in placed], counts) for name in names}
     index = _per_instance([p.index for p in placed], counts, int)
     return ElementSet(_incidence(n, links, arms, nodes), links, arms, params, index, dense)
 
@@ -585,21 +582,16 @@ def build_model(config: Config) -> Model:
         if not links:  # no instance (one pendulum, free ends; or links = []): no trace in the model
             continue
         if isinstance(element, SpringElement):
-            placed["spring"].append(_Placed(index, links, element.arm, {"stiffness": element.stiffness,
-                                                                       "cubic": element.cubic}, element))
+            placed["spring"].append(_Placed(index, links, element))
         elif isinstance(element, DamperElement):
-            placed["damper"].append(_Placed(index, links, element.arm, {"coefficient": element.coefficient}, element))
+            placed["damper"].append(_Placed(index, links, element))
         elif isinstance(element, HereditaryElement):
-            placed["hereditary"].append(_Placed(index, links, element.arm, {"stiffness_long": element.stiffness_long},
-                                                element))
+            placed["hereditary"].append(_Placed(index, links, element))
         elif isinstance(element, ThermoElement):
-            placed["thermo"].append(_Placed(index, links, element.arm, {
-                "stiffness": element.stiffness, "dilatation": element.dilatation, "natural_length": element.natural_length},
-                element))
+            placed["thermo"].append(_Placed(index, links, element))
             thermo_temperature += [temperature_names.index(element.temperature)] * len(links)
         elif isinstance(element, CreepElement):
-            creep.setdefault((element.alpha, element.derivative), []).append(
-                _Placed(index, links, element.arm, {"c0": element.c0, "c_alpha": element.c_alpha}, element))
+            creep.setdefault((element.alpha, element.derivative), []).append(_Placed(index, links, element))
     nodes = tuple(node.name for node in config.node)
     setting = (n, system.ends, nodes)
 
