@@ -430,12 +430,14 @@ def _incidence(n: int, links: list, arms: np.ndarray, nodes: tuple[str, ...] = (
     return _pendulum_incidence(tuple(links), arms.tobytes(), n)
 
 
-@lru_cache(maxsize=64)
+@lru_cache(maxsize=8)
 def _pendulum_incidence(links: tuple[tuple[int, int], ...], arms: bytes, n: int) -> Incidence:
     """B of pendulum links ``links`` with the lever arms ``arms`` (float64 bytes), kept for the
-    last 64: B depends on the links and arms alone, and a sweep over a parameter of an element
+    last 8: B depends on the links and arms alone, and a sweep over a parameter of an element
     (a stiffness) leaves both alone. The models that take it share it, and its dense and CSR
-    forms once made (never changed after build_model, docs/ARCHITECTURE.md "What is kept")."""
+    forms once made (never changed after build_model, docs/ARCHITECTURE.md "What is kept"); 8
+    so that what they hold stays small beside a model's own arrays (a dense B of a
+    1000-pendulum chain is 8 MB)."""
     rows, cols, signs = _link_pattern(links)
     return Incidence(rows, cols, signs * np.frombuffer(arms)[rows], (len(links), n))
 
