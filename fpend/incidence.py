@@ -14,6 +14,10 @@ products and never imports scipy (docs/ARCHITECTURE.md, "Start-up").
 
 :meth:`Incidence.gram` forms ``B^T diag(c) B`` densely with the same products and the same order
 of summation as the sparse product, so both forms give the same numbers.
+
+:func:`pendulum_incidence` builds B of pendulum links and lever arms (docs/MODEL.md §3: ``+h`` at
+j and ``-h`` at i, ``+h`` at the pendulum of a wall link) and keeps the last few: the points of a
+sweep over an element's parameter share their links and arms, and so one B and its forms.
 """
 
 from __future__ import annotations
@@ -26,6 +30,8 @@ import numpy as np
 
 if TYPE_CHECKING:
     import scipy.sparse as sp
+
+WALL = 0  # the wall as a link end (docs/MODEL.md §3; fpend.model re-exports it)
 
 
 @dataclass(frozen=True, eq=False)
@@ -74,6 +80,39 @@ class Incidence:
         c = np.asarray(per_instance, dtype=float)
         np.add.at(out, (i, j), (b_ki * c[k]) * b_kj)  # in ascending k for every (i, j)
         return out
+
+
+@lru_cache(maxsize=8)
+def pendulum_incidence(links: tuple[tuple[int, int], ...], arms: bytes, n: int) -> Incidence:
+    """B of pendulum links ``links`` with the lever arms ``arms`` (float64 bytes), kept for the
+    last 8: B depends on the links and arms alone, and a sweep over a parameter of an element
+    (a stiffness) leaves both alone. The models that take it share it, and its dense and CSR
+    forms once made (never changed after fpend.model.build_model, docs/ARCHITECTURE.md "What is kept"); 8
+    so that what they hold stays small beside a model's own arrays (a dense B of a
+    1000-pendulum chain is 8 MB)."""
+    rows, cols, signs = link_pattern(links)
+    return Incidence(rows, cols, signs * np.frombuffer(arms)[rows], (len(links), n))
+
+
+@lru_cache(maxsize=64)
+def link_pattern(links: tuple[tuple[int, int], ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where the entries of B lie for pendulum links ``links`` (no nodes), row by row, and the
+    sign each takes of its row's arm: one entry (+) for a link to the wall, two (-, +) for a
+    pendulum-pendulum link. It depends on the links alone, which every point of a sweep over a
+    parameter shares, so the last 64 are kept per process; read-only arrays (the entries of every
+    model with those links)."""
+    rows, cols, signs = [], [], []
+    for row, (i, j) in enumerate(links):
+        if i == WALL or j == WALL:
+            rows.append(row), cols.append((j if i == WALL else i) - 1), signs.append(1.0)
+        else:
+            rows += [row, row]
+            cols += [i - 1, j - 1]
+            signs += [-1.0, 1.0]
+    pattern = (np.array(rows, dtype=np.intp), np.array(cols, dtype=np.intp), np.array(signs, dtype=float))
+    for array in pattern:
+        array.flags.writeable = False
+    return pattern
 
 
 @lru_cache(maxsize=64)

@@ -35,7 +35,7 @@ from .config import (
     TableFunction,
     ThermoElement,
 )
-from .incidence import Incidence
+from .incidence import WALL, Incidence, pendulum_incidence
 
 if TYPE_CHECKING:
     import scipy.sparse as sp  # imported where a sparse matrix is built: it costs ~0.2 s of start-up
@@ -48,7 +48,6 @@ if TYPE_CHECKING:
     # dataclasses, ~5 ms of start-up that a model without them does not need)
     from . import timefunctions as tf
 
-WALL = 0
 DENSE_LIMIT = 32  # coordinates up to which a model keeps its incidence matrices dense (sparse products cost more)
 
 
@@ -427,40 +426,7 @@ def _incidence(n: int, links: list, arms: np.ndarray, nodes: tuple[str, ...] = (
     for a pendulum-pendulum link, h phi_k for a link to the wall at either end."""
     if nodes:
         return _incidence_with_nodes(n, links, arms, nodes)
-    return _pendulum_incidence(tuple(links), arms.tobytes(), n)
-
-
-@lru_cache(maxsize=8)
-def _pendulum_incidence(links: tuple[tuple[int, int], ...], arms: bytes, n: int) -> Incidence:
-    """B of pendulum links ``links`` with the lever arms ``arms`` (float64 bytes), kept for the
-    last 8: B depends on the links and arms alone, and a sweep over a parameter of an element
-    (a stiffness) leaves both alone. The models that take it share it, and its dense and CSR
-    forms once made (never changed after build_model, docs/ARCHITECTURE.md "What is kept"); 8
-    so that what they hold stays small beside a model's own arrays (a dense B of a
-    1000-pendulum chain is 8 MB)."""
-    rows, cols, signs = _link_pattern(links)
-    return Incidence(rows, cols, signs * np.frombuffer(arms)[rows], (len(links), n))
-
-
-@lru_cache(maxsize=64)
-def _link_pattern(links: tuple[tuple[int, int], ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Where the entries of B lie for pendulum links ``links`` (no nodes), row by row, and the
-    sign each takes of its row's arm: one entry (+) for a link to the wall, two (-, +) for a
-    pendulum-pendulum link. It depends on the links alone, which every point of a sweep over a
-    parameter shares, so the last 64 are kept per process; read-only arrays (the entries of every
-    model with those links)."""
-    rows, cols, signs = [], [], []
-    for row, (i, j) in enumerate(links):
-        if i == WALL or j == WALL:
-            rows.append(row), cols.append((j if i == WALL else i) - 1), signs.append(1.0)
-        else:
-            rows += [row, row]
-            cols += [i - 1, j - 1]
-            signs += [-1.0, 1.0]
-    pattern = (np.array(rows, dtype=np.intp), np.array(cols, dtype=np.intp), np.array(signs, dtype=float))
-    for array in pattern:
-        array.flags.writeable = False
-    return pattern
+    return pendulum_incidence(tuple(links), arms.tobytes(), n)
 
 
 def _incidence_with_nodes(n: int, links: list, arms: np.ndarray, nodes: tuple[str, ...]) -> Incidence:

@@ -19,7 +19,8 @@ from hypothesis import strategies as st
 
 from fpend.config import parse_config_data, parse_config_text
 from fpend.config.loading import parse_config_template
-from fpend.model import _link_pattern, build_model
+from fpend.incidence import link_pattern
+from fpend.model import build_model
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -240,7 +241,7 @@ def test_the_kept_link_patterns_are_read_only_and_shared():
                                                                            "mixed.toml").config))
     with pytest.raises(ValueError):
         first.springs.coordinates.rows[0] = 3
-    pattern = _link_pattern(((0, 1), (1, 2)))
+    pattern = link_pattern(((0, 1), (1, 2)))
     assert [a.tolist() for a in pattern] == [[0, 1, 1], [0, 0, 1], [1.0, -1.0, 1.0]]
 
 
