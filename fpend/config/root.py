@@ -50,7 +50,9 @@ class Config(_Table):
 
     @property
     def is_random(self) -> bool:
-        return any(isinstance(f, RandomFunction) for _, f in self.time_functions())
+        """A temperature or a load is random (of :meth:`time_functions`, without their key paths)."""
+        return (any(isinstance(f, RandomFunction) for f in self.temperature.values())
+                or any(isinstance(f, RandomFunction) for f in self.load))
 
     @model_validator(mode="after")
     def _check_against_pendula(self) -> "Config":
