@@ -124,8 +124,9 @@ def _watch_parent() -> None:
 
 def config_template(text: str, source: str):
     """The sweep's config text parsed once per process (:class:`fpend.config.loading.ConfigTemplate`):
-    every point then only applies its overrides and validates, as ``--set`` would. A text that
-    does not parse raises its ConfigError at every point alike."""
+    every point then only applies its overrides and validates, as ``--set`` would (the tables
+    its overrides leave alone validated once per template and kept: config.tablewise.KeptTables).
+    A text that does not parse raises its ConfigError at every point alike."""
     key = (text, source)
     template = _templates.get(key)
     if template is None:
