@@ -72,8 +72,9 @@ class KeptTables:
     not ``==``: ``1 == 1.0 == True`` in Python, and the schema tells them apart), and the template's
     data is never changed (every load copies what its overrides touch), so a kept table is the
     one validating it again would give. Only tables that nothing changes after validation are
-    kept: the one-table tables (``[system]``, ``[solve]``, ...), the default ones of a data without
-    them (``[initial]``, ``[output]``) and the members of ``[[element]]`` and ``[[node]]``; time functions (``[temperature.NAME]``, ``[[load]]``) are validated at every
+    kept: the one-table tables (``[system]``, ``[solve]``, ...), the default ones of a data
+    without them (``[initial]``, ``[output]``) and the members of ``[[element]]`` and
+    ``[[node]]``; time functions (``[temperature.NAME]``, ``[[load]]``) are validated at every
     load, as a table function takes its samples when loaded (``loading._read_tables``). Bounded
     by the template: one validated object per table it holds. Each load's ``Config`` shares the
     kept objects with the other loads of the template, which fpend never changes (validated
