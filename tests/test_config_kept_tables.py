@@ -212,7 +212,13 @@ def test_kept_overrides_are_scalars_and_errors_are_raised_every_time():
 
 def test_a_constructed_config_is_what_model_construct_makes():
     from fpend.config.root import Config
-    from fpend.config.tablewise import _FIELDS, _PLAIN_MODEL, _REQUIRED, _constructed, _with_kept_defaults
+    from fpend.config.tablewise import (
+        _FIELDS,
+        _PLAIN_MODEL,
+        _REQUIRED,
+        _constructed,
+        _with_kept_defaults,
+    )
 
     assert _REQUIRED == {name for name, f in Config.model_fields.items() if f.is_required()}
     assert _FIELDS == set(Config.model_fields)
