@@ -1,5 +1,6 @@
 """The model assembly as fpend did it before its assembly per element (commit 63116c4,
-fpend/model.py ``_incidence``, ``_incidence_with_nodes``, ``_element_set``, ``build_model``): a
+fpend/model.py ``_incidence``, ``_incidence_with_nodes``, ``_element_set``, ``build_model``; the
+sets are built in fpend/element_sets.py now): a
 Python loop per element instance. Kept verbatim (only its imports added) as the reference that
 :func:`fpend.model.build_model` must reproduce bit for bit (tests/test_model_assembly.py)."""
 
