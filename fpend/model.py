@@ -17,7 +17,7 @@ operations.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from functools import cached_property
+from functools import lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -35,93 +35,27 @@ from .config import (
     TableFunction,
     ThermoElement,
 )
-from .incidence import Incidence
+from .element_sets import (  # noqa: F401  (DENSE_LIMIT and _incidence: re-exported, the model's parts)
+    DENSE_LIMIT,
+    CreepGroup,
+    ElementSet,
+    _element_set,
+    _hereditary_set,
+    _incidence,
+    _kept_element_set,
+    _Placed,
+)
+from .incidence import WALL
 
 if TYPE_CHECKING:
     import scipy.sparse as sp  # imported where a sparse matrix is built: it costs ~0.2 s of start-up
 
-    # exact geometry and spherical motion: imported by the functions that build them
-    from .geometry import ElementGeometry
+    # spherical motion: imported by the functions that build it
     from .spherical import SphericalSystem
 
     # temperatures and loads: imported where a model with time functions is built (five frozen
     # dataclasses, ~5 ms of start-up that a model without them does not need)
     from . import timefunctions as tf
-
-WALL = 0
-DENSE_LIMIT = 32  # coordinates up to which a model keeps its incidence matrices dense (sparse products cost more)
-
-
-@dataclass(frozen=True)
-class ElementSet:
-    """Element instances of one kind: incidence ``B`` (K x n) and per-instance parameters.
-
-    ``B`` is held as triplets (:class:`fpend.incidence.Incidence`); :attr:`incidence` is its CSR
-    form, built (and scipy.sparse imported) on first use.
-    """
-
-    coordinates: Incidence
-    links: list[tuple[int | str, int | str]]
-    arms: np.ndarray
-    params: dict[str, np.ndarray] = field(default_factory=dict)
-    config_index: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
-
-    @property
-    def count(self) -> int:
-        return self.coordinates.shape[0]
-
-    @property
-    def incidence(self) -> sp.csr_matrix:
-        """B as a scipy CSR matrix."""
-        return self.coordinates.sparse
-
-    dense: bool = False  # small systems (at most DENSE_LIMIT coordinates): B held dense
-    geometry: ElementGeometry | None = None  # geometry = "exact": attachments along the true line
-
-    def elongation(self, angles: np.ndarray, dense: bool = False) -> np.ndarray:
-        """x = B q (docs/MODEL.md §3, small-angle lever geometry); ``dense``: with the dense B
-        whatever the set holds (small systems: no scipy.sparse)."""
-        if self.dense or dense:
-            return self._dense @ angles
-        return self.incidence @ angles
-
-    @property
-    def _dense(self) -> np.ndarray:
-        return self.coordinates.dense
-
-    @property
-    def elongation_matrix(self) -> np.ndarray:
-        """B as a dense array (for sets with ``dense``)."""
-        return self._dense
-
-    @cached_property
-    def transposed(self) -> sp.spmatrix | np.ndarray:
-        """B^T, built once (a stepper forms B^T P every step)."""
-        return self._dense.T.copy() if self.dense else self.incidence.T
-
-    def moments(self, forces: np.ndarray, dense: bool = False) -> np.ndarray:
-        """Q = B^T P (``dense`` as in :meth:`elongation`)."""
-        if dense and not self.dense:
-            return self._dense.T @ forces
-        return self.transposed @ forces
-
-    def stiffness_matrix(self, per_instance: np.ndarray, dense: bool = False) -> sp.csr_matrix | np.ndarray:
-        """B^T diag(c) B: the moment matrix of a linear law P = -c x; ``dense``: as a numpy array,
-        the same numbers as the sparse product (:meth:`fpend.incidence.Incidence.gram`)."""
-        if dense:
-            return self.coordinates.gram(per_instance)
-        import scipy.sparse as sp
-
-        return (self.incidence.T @ sp.diags(per_instance) @ self.incidence).tocsr()
-
-
-@dataclass(frozen=True)
-class CreepGroup:
-    """Creep instances sharing one order alpha and one derivative definition (docs/MODEL.md §2)."""
-
-    alpha: float
-    derivative: str
-    elements: ElementSet  # params: c0, c_alpha
 
 
 @dataclass(frozen=True)
@@ -415,95 +349,54 @@ def default_links(n: int, ends: str) -> list[tuple[int, int]]:
     return links
 
 
-def _incidence(n: int, links: list, arms: np.ndarray, nodes: tuple[str, ...] = ()) -> Incidence:
-    if nodes:
-        return _incidence_with_nodes(n, links, arms, nodes)
-    rows, cols, vals = [], [], []
-    for row, ((i, j), h) in enumerate(zip(links, arms, strict=True)):
-        if i == WALL or j == WALL:
-            k = j if i == WALL else i
-            rows.append(row), cols.append(k - 1), vals.append(h)
-        else:
-            rows += [row, row]
-            cols += [i - 1, j - 1]
-            vals += [-h, h]
-    return Incidence.from_triplets(rows, cols, vals, (len(links), n))
-
-
-def _incidence_with_nodes(n: int, links: list, arms: np.ndarray, nodes: tuple[str, ...]) -> Incidence:
-    """x = d_j - d_i with d = h phi at a pendulum, u at a node, 0 at the wall (docs/MODEL.md §5);
-    a wall link reads x = d of its other end, as a pendulum-wall link does."""
-    column = {name: n + k for k, name in enumerate(nodes)}
-    rows, cols, vals = [], [], []
-    for row, ((i, j), h) in enumerate(zip(links, arms, strict=True)):
-        if i == WALL:
-            i, j = j, WALL
-        for end, sign in ((i, -1.0 if j != WALL else 1.0), (j, 1.0)):
-            if end == WALL:
-                continue
-            rows.append(row)
-            if isinstance(end, str):
-                cols.append(column[end]), vals.append(sign)
-            else:
-                cols.append(end - 1), vals.append(sign * h)
-    return Incidence.from_triplets(rows, cols, vals, (len(links), n + len(nodes)))
-
-
-def _element_set(
-    n: int, placed: list[tuple[int, tuple, float, dict[str, float]]], names: list[str], nodes: tuple[str, ...] = ()
-) -> ElementSet:
-    links = [link for _, link, _, _ in placed]
-    arms = np.array([arm for _, _, arm, _ in placed], dtype=float)
-    params = {name: np.array([p[name] for _, _, _, p in placed], dtype=float) for name in names}
-    index = np.array([i for i, _, _, _ in placed], dtype=int)
-    dense = n + len(nodes) <= DENSE_LIMIT
-    return ElementSet(_incidence(n, links, arms, nodes), links, arms, params, index, dense)
+@lru_cache(maxsize=64)
+def _chain_links(n: int, ends: str) -> tuple[tuple[int, int], ...]:
+    """:func:`default_links` as a tuple, kept for the last 64 (n, ends): every element without
+    ``links`` lies on them."""
+    return tuple(default_links(n, ends))
 
 
 def build_model(config: Config) -> Model:
     """Assemble the model of a validated config (docs/MODEL.md §1-3)."""
     system = config.system
     n = system.pendula
-    chain_links = default_links(n, system.ends)
-    placed: dict[str, list] = {"spring": [], "damper": [], "hereditary": [], "thermo": []}
+    chain_links = _chain_links(n, system.ends)
+    placed: dict[str, list[_Placed]] = {"spring": [], "damper": [], "hereditary": [], "thermo": []}
     temperature_names = list(config.temperature)
     thermo_temperature: list[int] = []
-    creep: dict[tuple[float, str], list] = {}
+    creep: dict[tuple[float, str], list[_Placed]] = {}
+    # the Prony terms' columns: as many as the element with most of them has, placed or not
     max_terms = max(
         (len(e.prony_terms()) for e in config.element if isinstance(e, HereditaryElement)), default=0
     )
     for index, element in enumerate(config.element):
         links = [tuple(link) for link in element.links] if element.links is not None else chain_links
-        for link in links:
-            if isinstance(element, SpringElement):
-                params = {"stiffness": element.stiffness, "cubic": element.cubic}
-                placed["spring"].append((index, link, element.arm, params))
-            elif isinstance(element, DamperElement):
-                placed["damper"].append((index, link, element.arm, {"coefficient": element.coefficient}))
-            elif isinstance(element, HereditaryElement):
-                placed["hereditary"].append((index, link, element.arm, {"stiffness_long": element.stiffness_long, "terms": element.prony_terms()}))
-            elif isinstance(element, ThermoElement):
-                params = {"stiffness": element.stiffness, "dilatation": element.dilatation,
-                          "natural_length": element.natural_length}
-                placed["thermo"].append((index, link, element.arm, params))
-                thermo_temperature.append(temperature_names.index(element.temperature))
-            elif isinstance(element, CreepElement):
-                key = (element.alpha, element.derivative)
-                creep.setdefault(key, []).append((index, link, element.arm, {"c0": element.c0, "c_alpha": element.c_alpha}))
+        if not links:  # no instance (one pendulum, free ends; or links = []): no trace in the model
+            continue
+        if isinstance(element, SpringElement):
+            placed["spring"].append(_Placed(index, links, element))
+        elif isinstance(element, DamperElement):
+            placed["damper"].append(_Placed(index, links, element))
+        elif isinstance(element, HereditaryElement):
+            placed["hereditary"].append(_Placed(index, links, element))
+        elif isinstance(element, ThermoElement):
+            placed["thermo"].append(_Placed(index, links, element))
+            thermo_temperature += [temperature_names.index(element.temperature)] * len(links)
+        elif isinstance(element, CreepElement):
+            creep.setdefault((element.alpha, element.derivative), []).append(_Placed(index, links, element))
     nodes = tuple(node.name for node in config.node)
-    springs = _element_set(n, placed["spring"], ["stiffness", "cubic"], nodes)
-    dampers = _element_set(n, placed["damper"], ["coefficient"], nodes)
-    hereditary = _element_set(n, placed["hereditary"], ["stiffness_long"], nodes)
-    term_stiffness = np.zeros((hereditary.count, max_terms))
-    term_time = np.ones((hereditary.count, max_terms))
-    for row, (_, _, _, p) in enumerate(placed["hereditary"]):
-        for col, (stiffness, relaxation_time) in enumerate(p["terms"]):
-            term_stiffness[row, col] = stiffness
-            term_time[row, col] = relaxation_time
-    hereditary.params["term_stiffness"] = term_stiffness
-    hereditary.params["term_relaxation_time"] = term_time
+    setting = (n, system.ends, nodes)
+
+    def kept(kind: str, names: list[str], with_nodes: tuple[str, ...] = nodes) -> ElementSet:
+        return _kept_element_set((kind,), setting, placed[kind], lambda: _element_set(n, placed[kind], names, with_nodes))
+
+    springs = kept("spring", ["stiffness", "cubic"])
+    dampers = kept("damper", ["coefficient"])
+    hereditary = _kept_element_set(("hereditary",), (*setting, max_terms), placed["hereditary"],
+                                   lambda: _hereditary_set(n, placed["hereditary"], max_terms, nodes))
     groups = [
-        CreepGroup(alpha, derivative, _element_set(n, items, ["c0", "c_alpha"], nodes))
+        CreepGroup(alpha, derivative, _kept_element_set(("creep", alpha, derivative), setting, items,
+                                                        lambda items=items: _element_set(n, items, ["c0", "c_alpha"], nodes)))
         for (alpha, derivative), items in sorted(creep.items())
     ]
     spherical = _spherical_system(config, springs, dampers) if system.motion == "spherical" else None
@@ -524,7 +417,7 @@ def build_model(config: Config) -> Model:
         creep=groups,
         initial_angle=config.initial.angles(n),
         initial_velocity=config.initial.velocities(n),
-        thermo=_element_set(n, placed["thermo"], ["stiffness", "dilatation", "natural_length"]),
+        thermo=kept("thermo", ["stiffness", "dilatation", "natural_length"], ()),
         thermo_temperature=np.array(thermo_temperature, dtype=int),
         temperatures=[time_function(t) for t in config.temperature.values()],
         temperature_names=temperature_names,

@@ -53,20 +53,74 @@ _TABLES: dict[str, type[BaseModel]] = {
 _KINDS: dict[str, dict[str, type[BaseModel]]] = {"element": ELEMENT_KINDS, "load": LOAD_KINDS}
 
 
+_REQUIRED = frozenset(("system", "solve"))  # Config's fields without a default
+_FIELDS = frozenset(Config.model_fields)
+_FIELD_ITEMS = tuple(Config.model_fields.items())
+
+
 class _NotPlain(Exception):
     """The input is not of the shapes the fast path handles: the whole schema decides."""
 
 
-def validate_by_table(data: dict[str, Any]) -> Config | None:
+class KeptTables:
+    """The validated tables of one config's parsed data (a :class:`.loading.ConfigTemplate`'s), each
+    validated on first use and kept, for loads of data that holds some of those very tables
+    unchanged: a sweep point's overrides touch one table or two, and the others are the
+    template's own objects (:func:`.loading._copy_along` copies only what an override changes).
+
+    A table is taken from here only when the data holds the template's own object for it (``is``,
+    not ``==``: ``1 == 1.0 == True`` in Python, and the schema tells them apart), and the template's
+    data is never changed (every load copies what its overrides touch), so a kept table is the
+    one validating it again would give. Only tables that nothing changes after validation are
+    kept: the one-table tables (``[system]``, ``[solve]``, ...), the default ones of a data
+    without them (``[initial]``, ``[output]``) and the members of ``[[element]]`` and
+    ``[[node]]``; time functions (``[temperature.NAME]``, ``[[load]]``) are validated at every
+    load, as a table function takes its samples when loaded (``loading._read_tables``). Bounded
+    by the template: one validated object per table it holds. Each load's ``Config`` shares the
+    kept objects with the other loads of the template, which fpend never changes (validated
+    configs are read only: tests/test_config_kept_tables.py)."""
+
+    def __init__(self, data: dict[str, Any]) -> None:
+        self._data = data
+        self._validated: dict[tuple[str, int], BaseModel] = {}
+
+    def validated(self, name: str, index: int, value: Any, validate) -> BaseModel:
+        """``validate(value)``, kept when ``value`` is the template's own table ``name`` (member
+        ``index`` of the list ``name``, or -1 for a one-table field)."""
+        own = self._data.get(name)
+        if index >= 0:
+            own = own[index] if type(own) is list and index < len(own) else None
+        if own is None or value is not own:
+            return validate(value)
+        key = (name, index)
+        found = self._validated.get(key)
+        if found is None:
+            found = self._validated[key] = validate(value)
+        return found
+
+    def default(self, name: str, make) -> BaseModel:
+        """``make()``, the table ``name`` of its own defaults (a data without that table), kept."""
+        key = (name, -2)
+        found = self._validated.get(key)
+        if found is None:
+            found = self._validated[key] = make()
+        return found
+
+
+def validate_by_table(data: dict[str, Any], kept: KeptTables | None = None) -> Config | None:
     """The validated ``Config`` of ``data`` (the shape ``tomllib`` gives), or None when the whole
-    schema must decide: a shape the fast path does not handle, or any validation error."""
-    if not {"system", "solve"} <= data.keys() or not data.keys() <= Config.model_fields.keys():
+    schema must decide: a shape the fast path does not handle, or any validation error. ``kept``:
+    the validated tables of the data ``data`` was made from (:class:`KeptTables`)."""
+    if not _REQUIRED <= data.keys() or not data.keys() <= _FIELDS:
         return None  # a missing or unknown top-level key: an error, reported by the whole schema
     try:
-        values = {name: _field(name, value) for name, value in data.items()}
+        values = {name: _field(name, value, kept) for name, value in data.items()}
         # model_fields_set: the keys given, as validation sets it; the defaults of the others as
         # validation fills them in
-        config = Config.model_construct(_fields_set=set(values), **_defaults(values.keys()), **values)
+        if kept is None:
+            config = Config.model_construct(_fields_set=set(values), **_defaults(values.keys()), **values)
+        else:
+            config = _constructed(_with_kept_defaults(values, kept), set(values))
         config._check_against_pendula()
     except (_NotPlain, ValidationError, PydanticCustomError, ValueError, AssertionError):
         return None  # the errors a validator raises, which pydantic reports: the whole schema reports them
@@ -84,6 +138,45 @@ def _defaults(given: Iterable[str]) -> dict[str, Any]:
             for name, field in fields.items() if name not in given}
 
 
+def _with_kept_defaults(values: dict[str, Any], kept: KeptTables) -> dict[str, Any]:
+    """Every field of Config in its order: ``values``, else its default as :func:`_defaults` makes
+    it, the default tables (``[initial]``, ``[output]``: a table of its own defaults when absent)
+    kept in ``kept`` (:meth:`KeptTables.default`); lists and dicts anew."""
+    fields = {}
+    for name, field in _FIELD_ITEMS:
+        if name in values:
+            fields[name] = values[name]
+        elif field.default_factory is None:
+            fields[name] = _copied(field.default)
+        elif name in _TABLES:
+            fields[name] = kept.default(name, field.default_factory)
+        else:
+            fields[name] = field.default_factory()
+    return fields
+
+
+# Config.model_construct of every field at once is pydantic's instance with __dict__ (the fields
+# in Config's order), the fields set, no extra and no private values: what _constructed makes
+# without model_construct's walk over aliases and defaults, as long as Config has none of what
+# that walk handles (checked here once; tests/test_config_kept_tables.py compares the two).
+_PLAIN_MODEL = (not Config.__private_attributes__ and Config.__pydantic_post_init__ is None
+                and not Config.__pydantic_root_model__ and Config.model_config.get("extra") != "allow"
+                and all(f.alias is None and f.validation_alias is None for _, f in _FIELD_ITEMS))
+
+
+def _constructed(fields: dict[str, Any], fields_set: set[str]) -> Config:
+    """``Config.model_construct(_fields_set=fields_set, **fields)`` for ``fields`` holding every
+    field in Config's order (:func:`_with_kept_defaults`)."""
+    if not _PLAIN_MODEL:
+        return Config.model_construct(_fields_set=fields_set, **fields)
+    config = Config.__new__(Config)
+    object.__setattr__(config, "__dict__", fields)
+    object.__setattr__(config, "__pydantic_fields_set__", fields_set)
+    object.__setattr__(config, "__pydantic_extra__", None)
+    object.__setattr__(config, "__pydantic_private__", None)
+    return config
+
+
 def _copied(default: Any) -> Any:
     """A default as model_construct would own it: a deep copy, except of immutable plain values
     (None, text, numbers), which are themselves."""
@@ -92,16 +185,25 @@ def _copied(default: Any) -> Any:
     return copy.deepcopy(default)
 
 
-def _field(name: str, value: Any) -> Any:
-    """One top-level value, validated as the field ``name`` of ``Config`` validates it."""
+def _field(name: str, value: Any, kept: KeptTables | None = None) -> Any:
+    """One top-level value, validated as the field ``name`` of ``Config`` validates it (the
+    tables ``kept`` holds taken from it)."""
     if name == "title":
         if type(value) is not str:  # Text | None: strict str
             raise _NotPlain
         return value
     if name in _TABLES:
+        if kept is not None:
+            return kept.validated(name, -1, value, lambda table: _table(_TABLES[name], table))
         return _table(_TABLES[name], value)
     if name == "node":
+        if kept is not None:
+            return [kept.validated(name, k, item, lambda table: _table(NodeConfig, table))
+                    for k, item in enumerate(_list(value))]
         return [_table(NodeConfig, item) for item in _list(value)]
+    if name == "element" and kept is not None:
+        return [kept.validated(name, k, item, lambda table: _tagged(ELEMENT_KINDS, table))
+                for k, item in enumerate(_list(value))]
     if name in _KINDS:
         return [_tagged(_KINDS[name], item) for item in _list(value)]
     if name == "temperature":
