@@ -61,20 +61,30 @@ def resolved_text(config: Config) -> str:
     return tomli_w.dumps(resolved_config(config))
 
 
+_ELEMENT_FIELDS: dict[type, tuple[frozenset[str], tuple[str, ...]]] = {}  # element class -> its fields
+
+
+def _fields_of(kind: type) -> tuple[frozenset[str], tuple[str, ...]]:
+    """An element class's field names, and of them those that are ``/system`` columns, in
+    declaration order (a fixed property of the class, looked up once per class and process)."""
+    fields = _ELEMENT_FIELDS.get(kind)
+    if fields is None:
+        names = tuple(kind.model_fields)
+        fields = _ELEMENT_FIELDS[kind] = (frozenset(names), tuple(k for k in names if k not in _NOT_COLUMNS))
+    return fields
+
+
 def system_table(config: Config) -> SystemTable:
     """Pendula, elements, their links and Prony terms as flat arrays (NaN / "" where a key does not apply)."""
     system = config.system
     n = system.pendula
     elements = config.element
-    columns: dict[str, list[Any]] = {}
-    for element in elements:
-        for name in type(element).model_fields:
-            if name not in _NOT_COLUMNS:
-                columns.setdefault(name, [])
+    fields = [_fields_of(type(e)) for e in elements]
+    columns = dict.fromkeys(name for _, names in fields for name in names)  # in order of first use
     numeric: dict[str, tuple[np.ndarray, str]] = {}
     labels: dict[str, list[str]] = {}
     for name in columns:
-        values = [getattr(e, name, None) if name in type(e).model_fields else None for e in elements]
+        values = [getattr(e, name, None) if name in keys else None for e, (keys, _) in zip(elements, fields)]
         if all(v is None or isinstance(v, str) for v in values) and any(isinstance(v, str) for v in values):
             labels[name] = [v if isinstance(v, str) else "" for v in values]
         else:
@@ -90,9 +100,11 @@ def system_table(config: Config) -> SystemTable:
     # a massless node (docs/MODEL.md §5) is written as -k for the k-th [[node]]
     node_code = {node.name: -(k + 1) for k, node in enumerate(config.node)}
     for index, element in enumerate(elements):
-        for pair in (element.links if element.links is not None else chain):
-            links.append(tuple(node_code[e] if isinstance(e, str) else int(e) for e in pair))
-            link_element.append(index)
+        if element.links is None:  # the chain's links: pairs of ints already
+            links.extend(chain)
+        else:
+            links.extend(tuple(node_code[e] if isinstance(e, str) else int(e) for e in pair) for pair in element.links)
+        link_element.extend([index] * (len(links) - len(link_element)))
         if isinstance(element, HereditaryElement):
             for stiffness, relaxation_time in element.prony_terms():
                 term_element.append(index)

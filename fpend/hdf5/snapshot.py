@@ -12,9 +12,7 @@ import numpy as np
 
 from .memory import MemoryDataset, MemoryGroup, _stored_attr
 from .reading import _dims_of, _read_array
-from .values import _attr_value, _decode
-
-_SCALE_ATTRS = ("CLASS", "NAME", "DIMENSION_LIST", "REFERENCE_LIST", "_Netcdf4Dimid", "_Netcdf4Coordinates")
+from .values import _SCALE_ATTRS, _attr_value, _decode
 
 
 @dataclass

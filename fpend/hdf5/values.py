@@ -18,6 +18,8 @@ SYSTEM = "system"
 SWEEP = "sweep"
 _CHUNK_BYTES = 1 << 20  # upper bound on the bytes of one chunk of a 2-D trajectory dataset
 _CHUNK_CACHE_BYTES = 1 << 18  # HDF5 chunk cache per dataset (appends fill whole chunks anyway)
+# attributes of dimension scales (HDF5's and netCDF's own): not read back into a snapshot
+_SCALE_ATTRS = ("CLASS", "NAME", "DIMENSION_LIST", "REFERENCE_LIST", "_Netcdf4Dimid", "_Netcdf4Coordinates")
 
 
 def _attr_value(key: str, value: Any) -> Any:
