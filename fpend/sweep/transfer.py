@@ -51,35 +51,59 @@ class _Pickler(pickle.Pickler):
     rebuilt by :func:`_array`: numpy's own reduction pickles each array's dtype as an object
     and rebuilds it through more calls, which for the few dozen small arrays of a point cost more
     than their bytes. Arrays it does not take (text, objects, records, not C-contiguous) are
-    numpy's, as before (in band when not contiguous)."""
+    numpy's, as before (in band when not contiguous). A snapshot's :class:`fpend.hdf5.Variable`
+    is reduced here too, as its own ``__reduce__`` does (the same pickle), in one call instead of
+    two (this hook is asked first for every object that is not a plain container or atom)."""
 
     def reducer_override(self, obj: Any) -> Any:
-        dtype = getattr(obj, "dtype", None)
-        if (dtype is None or type(obj).__module__ != "numpy" or type(obj).__name__ != "ndarray"
-                or dtype.kind not in "biufc" or dtype.names is not None or not obj.flags.c_contiguous):
-            return NotImplemented
-        return _array, (pickle.PickleBuffer(obj), dtype.str, obj.shape)
+        kind = type(obj)
+        if kind is _ndarray:
+            dtype = obj.dtype
+            if dtype.kind not in "biufc" or dtype.names is not None or not obj.flags.c_contiguous:
+                return NotImplemented
+            return _array, (pickle.PickleBuffer(obj), dtype.str, obj.shape)
+        if kind is _Variable:
+            return _Variable, (obj.dims, obj.values, obj.attrs)
+        return NotImplemented
+
+
+_ndarray: Any = None  # numpy.ndarray and fpend.hdf5.Variable, set by the first encode (imported lazily)
+_Variable: Any = None
 
 
 def encode(obj: Any) -> tuple[list[Any], int]:
     """The record body of ``obj`` as pieces (bytes and memoryviews of its arrays) and its length."""
+    global _ndarray, _Variable
+    if _Variable is None:
+        import numpy as np
+
+        from fpend.hdf5.snapshot import Variable
+
+        _ndarray, _Variable = np.ndarray, Variable
     buffers: list[pickle.PickleBuffer] = []
     sink = io.BytesIO()
     _Pickler(sink, protocol=5, buffer_callback=buffers.append).dump(obj)
     meta = sink.getvalue()
     raws = [b.raw() for b in buffers]
-    head = _HEAD.pack(len(meta), len(raws)) + struct.pack(f"<{len(raws)}Q", *(r.nbytes for r in raws))
+    sizes = [r.nbytes for r in raws]
+    head = _HEAD.pack(len(meta), len(raws)) + struct.pack(f"<{len(raws)}Q", *sizes)
     pieces: list[Any] = [head, meta]
     length = len(head) + len(meta)
-    for raw in [None, *raws]:
-        if raw is not None:
-            pieces.append(raw)
-            length += raw.nbytes
-        pad = _padding(length)
+    pad = -length % _ALIGN
+    if pad:
+        pieces.append(_ZEROS[:pad])
+        length += pad
+    for raw, size in zip(raws, sizes):
+        pieces.append(raw)
+        length += size
+        pad = -length % _ALIGN
         if pad:
-            pieces.append(bytes(pad))
+            pieces.append(_ZEROS[:pad])
             length += pad
     return pieces, length
+
+
+_ZEROS = bytes(_ALIGN)  # the padding's bytes
 
 
 _LEFT_OUT = 1 << 63  # a buffer's length with this bit: the buffer is left out of the body (:func:`leave_out`)
