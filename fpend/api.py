@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Generator, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -245,6 +245,29 @@ def simulate(
     With `backend = "auto"`, an exact route that fails numerically (see :mod:`.backends.laplace`,
     its limits) before writing anything hands over to the time stepper, and the note says so.
     """
+    return run_stages(simulate_stages(run, output, progress))
+
+
+def run_stages(stages: Generator[str, None, Summary]) -> Summary:
+    """Run a command's stages (:func:`simulate_stages`) to the end: its Summary."""
+    while True:
+        try:
+            next(stages)
+        except StopIteration as done:
+            return done.value
+
+
+def simulate_stages(
+    run: Run,
+    output: str | os.PathLike | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> Generator[str, None, Summary]:
+    """:func:`simulate` in three stages, for a caller that runs several of them side by side (a
+    sweep's worker: the same code then runs for a task's points one after the other, and finds
+    the processor's caches warm from the point before): it yields ``"solve"`` when the output is
+    open with its provenance, just before the solve, then ``"finish"`` after the solve, and
+    returns the Summary when the output is complete. Stopped early (``close()``), its output is
+    discarded, as by an exception."""
     clock = resources.wall_clock(run.loaded)  # limits.wall_seconds, checked in the sink and the progress
     if clock is not None:
         progress = clock.watch(progress)
@@ -299,8 +322,10 @@ def simulate(
             io_seconds += time.perf_counter() - start
             return group
 
+        yield "solve"
         backend, counters, solve_seconds, note = _run_backend(run, sink, progress, restart, open_group)
         solve_seconds -= io_seconds
+        yield "finish"
         for name, (coords, data_vars, attrs) in backend.groups.items():
             out.write_group(name, coords, data_vars, attrs)
         warnings, a_priori = step_warnings(run, backend.name)

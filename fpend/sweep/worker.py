@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 # One thread per worker for BLAS/OpenMP: the workers are the parallelism, and a fixed thread count
@@ -155,49 +155,141 @@ def run_point(task: PointTask) -> PointOutcome:
 
     The command's API function writes into a :class:`fpend.hdf5.MemoryOutput` (the groups a
     single-run file would hold, as arrays, no file), which comes back as the outcome's snapshot."""
-    global _points_run
-    start, cpu = time.perf_counter(), time.process_time()
-    first = _points_run == 0
-    _points_run += 1
-    try:
-        return _run_point(task, start, cpu, first)
-    finally:
-        if first and _freeze_after_first:
-            _freeze_start_up()
+    return _run_points((task,), pack=False)[0][0]
 
 
-def _run_point(task: PointTask, start: float, cpu: float, first: bool) -> PointOutcome:
-    from fpend.errors import EXIT_INTERNAL, FpendError
+class _PointRun:
+    """One point run in stages (:func:`fpend.api.simulate_stages` for ``simulate``; other
+    commands in one stage), so that a task of several points runs each stage for all of its
+    points one after the other (:func:`_run_points`). Every failure becomes the outcome's status
+    and message. ``seconds`` and ``cpu``: the point's own wall and CPU time, summed over its
+    stages."""
 
-    try:
+    def __init__(self, task: PointTask, first: bool) -> None:
+        self.task = task
+        self.first = first
+        self.seconds = self.cpu = 0.0
+        self.stages = None  # the command's stages (a generator), while some are left
+        self.output = None
+        self.summary = None
+        self.outcome: PointOutcome | None = None
+
+    def step(self) -> None:
+        """Run the point's next stage (nothing when it is done)."""
+        if self.outcome is not None:
+            return
+        start, cpu = time.perf_counter(), time.process_time()
+        try:
+            self._step()
+        except Exception as err:  # a bug in one point must not stop the sweep
+            self._fail(err)
+        finally:
+            self.seconds += time.perf_counter() - start
+            self.cpu += time.process_time() - cpu
+
+    def _step(self) -> None:
         from fpend import api
-        from fpend.hdf5 import MemoryOutput
-        from fpend.model import build_model
 
-        from .commands import POINT_COMMANDS
+        if self.stages is None:
+            from fpend.hdf5 import MemoryOutput
+            from fpend.model import build_model
 
-        loaded = config_template(task.config_text, task.source).load(task.overrides)
-        run = api.Run(loaded, build_model(loaded.config))
-        # the sweep file keeps the config and its resolved text once, not per point
-        output = MemoryOutput(keep_config_text=False, keep_config_resolved=False)
-        summary = getattr(api, POINT_COMMANDS[task.command].api_function)(run, output)
-        snapshot = output.snapshot()
+            from .commands import POINT_COMMANDS
+
+            task = self.task
+            loaded = config_template(task.config_text, task.source).load(task.overrides)
+            run = api.Run(loaded, build_model(loaded.config))
+            # the sweep file keeps the config and its resolved text once, not per point
+            self.output = MemoryOutput(keep_config_text=False, keep_config_resolved=False)
+            name = POINT_COMMANDS[task.command].api_function
+            if name == "simulate":
+                self.stages = api.simulate_stages(run, self.output)
+            else:  # in one stage
+                self.summary = getattr(api, name)(run, self.output)
+                self._done()
+                return
+        try:
+            next(self.stages)
+        except StopIteration as done:
+            self.summary = done.value
+            self._done()
+
+    def _done(self) -> None:
+        snapshot = self.output.snapshot()
         # every point carries the attribute, so that /sweep/warnings exists whichever point lays out the file
         snapshot.attrs.setdefault("warnings", "")
-        if task.reduce:
+        if self.task.reduce:
             from .reduce import reduce_snapshot
 
             snapshot = reduce_snapshot(snapshot)
+        summary = self.summary
         warnings = tuple(getattr(summary, "warnings", ()) or ())
-        return PointOutcome(task.point, 0, "", snapshot, time.perf_counter() - start, first, warnings,
-                            time.process_time() - cpu, cpu, solve_cpu_seconds=getattr(summary, "solve_cpu_seconds", 0.0))
-    except FpendError as err:
-        return PointOutcome(task.point, err.exit_code, str(err), None, time.perf_counter() - start, first,
-                            cpu_seconds=time.process_time() - cpu, cpu_start=cpu)
-    except Exception as err:  # a bug in one point must not stop the sweep
-        return PointOutcome(task.point, EXIT_INTERNAL, f"internal error ({type(err).__name__}: {err})",
-                            None, time.perf_counter() - start, first, cpu_seconds=time.process_time() - cpu,
-                            cpu_start=cpu)
+        self.outcome = PointOutcome(self.task.point, 0, "", snapshot, 0.0, self.first, warnings,
+                                    solve_cpu_seconds=getattr(summary, "solve_cpu_seconds", 0.0))
+        self.stages = self.output = None
+
+    def _fail(self, err: Exception) -> None:
+        from fpend.errors import EXIT_INTERNAL, FpendError
+
+        if isinstance(err, FpendError):
+            self.outcome = PointOutcome(self.task.point, err.exit_code, str(err), None, 0.0, self.first)
+        else:
+            self.outcome = PointOutcome(self.task.point, EXIT_INTERNAL, f"internal error ({type(err).__name__}: {err})",
+                                        None, 0.0, self.first)
+        if self.stages is not None:
+            self.stages.close()  # its output is discarded
+        self.stages = self.output = None
+
+
+_STAGES = 3  # stages of the longest command (fpend.api.simulate_stages: open, solve, finish)
+
+
+def _run_points(tasks: tuple[PointTask, ...], pack: bool) -> list[tuple[PointOutcome, PackedOutcome | None]]:
+    """Run ``tasks`` stage by stage: each stage of every point, then the next stage of every point
+    (the same code runs a few times in a row and finds the processor's caches warm; each point's
+    result stays the same: its stages run in their order on its own data); then each outcome,
+    encoded (``pack``, :func:`pack_outcome`) or not.
+
+    The time of the whole run is shared out: each point's ``seconds`` and ``cpu_seconds`` are its
+    own stages', and the last point takes the rest (the loop between stages); its CPU clock span
+    (``cpu_start`` to the packed ``cpu_end``) is laid end to end with the others', so that the
+    spans cover the run once, in point order, without overlapping."""
+    global _points_run
+    began, began_cpu = time.perf_counter(), time.process_time()
+    runs = []
+    for task in tasks:
+        runs.append(_PointRun(task, _points_run == 0))
+        _points_run += 1
+    try:
+        for _ in range(_STAGES):
+            for point_run in runs:
+                point_run.step()
+        for point_run in runs:  # (a command with more stages: the rest one point at a time)
+            while point_run.outcome is None:
+                point_run.step()
+        results = []
+        clock = began_cpu
+        for index, point_run in enumerate(runs):
+            outcome = point_run.outcome
+            outcome.seconds, outcome.cpu_seconds, outcome.cpu_start = point_run.seconds, point_run.cpu, clock
+            last = index == len(runs) - 1
+            if last:  # the rest of the run's time: between the stages
+                outcome.seconds = time.perf_counter() - began - sum(r.seconds for r in runs[:-1])
+                if pack:
+                    outcome.seconds -= sum(packed.pack_seconds for _, packed in results)
+                outcome.cpu_seconds = time.process_time() - clock
+            packed = pack_outcome(outcome) if pack else None  # (cpu_start: this span's start)
+            if packed is not None:
+                if not last:  # its span ends where its own CPU does (the last one's: at its packing's end)
+                    packed = replace(packed, cpu_end=clock + outcome.cpu_seconds + packed.pack_cpu)
+                clock = packed.cpu_end
+            else:
+                clock += outcome.cpu_seconds
+            results.append((outcome, packed))
+        return results
+    finally:
+        if runs[0].first and _freeze_after_first:
+            _freeze_start_up()
 
 
 @dataclass(frozen=True)
@@ -221,6 +313,7 @@ class PackedOutcome:
     cpu_end: float = 0.0
     slot: int = -1
     length: int = 0
+    pack_cpu: float = 0.0  # the worker's CPU time to encode it
 
     def body(self, slots=None) -> bytes | memoryview:
         """The encoded outcome (a view into ``slots`` when it came in a slot)."""
@@ -234,10 +327,14 @@ class PackedOutcome:
 
 def run_point_packed(task: PointTask) -> PackedOutcome:
     """:func:`run_point`, its outcome encoded here (what a sweep's executor returns to the parent)."""
+    return run_points_packed((task,))[0]
+
+
+def pack_outcome(outcome: PointOutcome) -> PackedOutcome:
+    """``outcome`` encoded (:func:`.transfer.encode`), into a shared slot when there is one."""
     from .transfer import encode
 
-    outcome = run_point(task)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     pieces, length = encode(outcome)
     slot = _slots.take(length) if _slots is not None else None
     if slot is None:
@@ -245,14 +342,15 @@ def run_point_packed(task: PointTask) -> PackedOutcome:
     else:
         _slots.write(slot, pieces)
         payload = None
+    end_cpu = time.process_time()
     return PackedOutcome(outcome.point, payload, time.perf_counter() - start, os.getpid(), outcome.cpu_start,
-                         time.process_time(), slot, length)
+                         end_cpu, slot, length, end_cpu - cpu)
 
 
 def run_points_packed(tasks: tuple[PointTask, ...]) -> list[PackedOutcome]:
     """:func:`run_point_packed` for a few points given as one task (one round trip through the
-    executor for all of them; :func:`.runner.points_per_task`)."""
-    return [run_point_packed(task) for task in tasks]
+    executor for all of them; :func:`.runner.points_per_task`), run stage by stage (:func:`_run_points`)."""
+    return [packed for _, packed in _run_points(tuple(tasks), pack=True)]
 
 
 @dataclass(frozen=True)
