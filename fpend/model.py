@@ -274,8 +274,9 @@ class Model:
         return self.derived("bandwidth", self._bandwidth)
 
     def _bandwidth(self) -> int:
-        if not self.nodes:
-            return max((abs(i - j) for i, j in self.all_links() if i != WALL and j != WALL), default=0)
+        if not self.nodes:  # (every group's links as they are: the widest pair needs no sorted, merged list)
+            return max((abs(i - j) for group in [*self.element_sets(), self.thermo] for i, j in group.links
+                        if i != WALL and j != WALL), default=0)
         width = 0
         for group in self.element_sets():
             matrix = group.incidence.tocsr()
