@@ -279,6 +279,12 @@ def simulate_stages(
         io_seconds = 0.0  # the sink's I/O time is taken off, so solve_seconds is the solve alone
 
         n = run.model.n
+        if _in_memory(out) and not (run.model.nodes or run.model.spherical is not None or run.config.output.energy
+                                    or run.config.output.elements):
+            # the rows of angle and angular_velocity, as many as output times (where they may lie)
+            from .backends.grid import output_count
+
+            out.expect_rows(output_count(run.config.solve.t_end, run.config.solve.output_step), 2 * n)
         spatial = None
         if run.model.spherical is not None:
             from .spherical import SphericalSamples  # spherical motion only

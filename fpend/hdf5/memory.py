@@ -104,13 +104,16 @@ class MemoryDataset:
     only when they are first read or written in part: the writers resize and then write the
     new rows whole at once (``ds[start:] = rows``), which then costs one copy and no zeros."""
 
-    def __init__(self, name: str, array: np.ndarray, resizable: bool, reserve: int = 0) -> None:
+    def __init__(self, name: str, array: np.ndarray, resizable: bool, reserve: int = 0, arena: Any = None) -> None:
         self.name = name
         self.attrs = MemoryAttributes(track_order=False)
         self.is_scale = False
         self._rows = array.shape[0] if array.ndim else 0
         if resizable and array.ndim and reserve > self._rows and array.dtype.kind != "O":
-            spare = np.empty((reserve, *array.shape[1:]), dtype=array.dtype)
+            shape = (reserve, *array.shape[1:])
+            spare = arena.allocate(shape, array.dtype) if arena is not None else None  # (.arena.RowArena)
+            if spare is None:
+                spare = np.empty(shape, dtype=array.dtype)
             spare[: self._rows] = array
             array = spare
         self._buffer = array
@@ -338,6 +341,7 @@ class MemoryGroup:
     a group written whole (:meth:`MemoryOutput.write_group`), which then holds no members."""
 
     prebuilt: Any = None
+    arena: Any = None  # the output's .arena.RowArena for its row datasets (None: the heap)
 
     def __init__(self, name: str, track_order: bool = False) -> None:
         self.name = name
@@ -357,6 +361,7 @@ class MemoryGroup:
 
     def create_group(self, name: str, track_order: bool | None = None) -> MemoryGroup:
         group = MemoryGroup(self._path(name), bool(track_order))
+        group.arena = self.arena
         self._add(name, group)
         return group
 
@@ -383,7 +388,10 @@ class MemoryGroup:
         resizable = maxshape is not None and len(maxshape) > 0 and maxshape[0] is None
         chunks = storage.get("chunks")
         reserve = int(chunks[0]) if resizable and isinstance(chunks, (tuple, list)) and chunks else 0
-        dataset = MemoryDataset(path, array, resizable, reserve)
+        arena = self.arena if resizable and array.ndim >= 2 else None
+        if arena is not None:  # the run's rows, known in advance (MemoryOutput.expect_rows), in the arena
+            reserve = arena.rows
+        dataset = MemoryDataset(path, array, resizable, reserve, arena)
         self._add(name, dataset)
         return dataset
 
@@ -434,12 +442,17 @@ class MemoryOutput(GroupWriters):
 
     in_memory = True  # how fpend.api tells it from a path without importing this package
 
-    def __init__(self, keep_config_text: bool = True, keep_config_resolved: bool = True) -> None:
+    def __init__(self, keep_config_text: bool = True, keep_config_resolved: bool = True,
+                 arena: Callable[[int, int], Any] | None = None) -> None:
         """``keep_config_text=False``: the root attribute ``config`` (the config as run) is left
         out, and fpend.api does not write it (a sweep point: the sweep file keeps the config once,
         in its own root, and each point's overrides as its coordinates).
         ``keep_config_resolved=False``: the same for ``config_resolved`` (a sweep point: the
-        sweep file keeps the resolved config once, of the config before the points' overrides)."""
+        sweep file keeps the resolved config once, of the config before the points' overrides).
+        ``arena``: called as ``arena(rows, width)`` by :meth:`expect_rows`, it gives the
+        :class:`.arena.RowArena` the row datasets are to be laid out in, or None (the heap)."""
+        self._arena_source = arena
+        self.arena = None
         self._root: MemoryGroup | None = None
         self._done = False
         self.keep_config_text = keep_config_text
@@ -459,10 +472,20 @@ class MemoryOutput(GroupWriters):
         self.config_resolved, self.system = config_resolved, system
         return self
 
+    def expect_rows(self, rows: int, width: int) -> None:
+        """The run will write ``rows`` rows into row datasets (resizable, 2-D) of ``width`` values
+        a row in all (call before they are created): with an ``arena`` source, they are laid
+        out in the arena it gives, else nothing changes. What they hold is the same either way."""
+        if self._arena_source is not None and self.arena is None:
+            self.arena = self._arena_source(int(rows), int(width))
+            if self._root is not None:
+                self._root.arena = self.arena
+
     def __enter__(self) -> MemoryOutput:
         if self._root is not None or self._done:
             raise RuntimeError("a MemoryOutput holds one run")
         root = MemoryGroup("/", track_order=True)
+        root.arena = self.arena
         attrs = root_attrs(self.config_text or "", self.config_resolved)
         if self.config_text is None:
             del attrs["config"]

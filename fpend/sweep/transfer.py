@@ -229,9 +229,9 @@ class SharedSlots:
         for index in range(count):
             self.free.put((index, slot))
 
-    def view(self, index: int, length: int) -> memoryview:
-        """The body in slot ``index`` (valid until the slot is released)."""
-        start = index * self.slot_bytes
+    def view(self, index: int, length: int, offset: int = 0) -> memoryview:
+        """The body in slot ``index``, ``offset`` bytes from its start (valid until the slot is released)."""
+        start = index * self.slot_bytes + offset
         return memoryview(self._mapped())[start : start + length]
 
     def release(self, index: int) -> None:
@@ -261,10 +261,16 @@ class SharedSlots:
         self.slot_bytes = slot
         return index
 
-    def write(self, index: int, pieces: list[Any]) -> None:
-        """Lay ``pieces`` end to end from the start of slot ``index`` (taken by :meth:`take`)."""
+    def region(self, index: int) -> memoryview:
+        """The whole of slot ``index`` (taken by :meth:`take`), writable: a worker may build a body's
+        arrays in place there (:func:`.worker.pack_outcome`)."""
+        start = index * self.slot_bytes
+        return memoryview(self._mapped())[start : start + self.slot_bytes]
+
+    def write(self, index: int, pieces: list[Any], offset: int = 0) -> None:
+        """Lay ``pieces`` end to end from ``offset`` bytes into slot ``index`` (taken by :meth:`take`)."""
         target = memoryview(self._mapped())
-        pos = index * self.slot_bytes
+        pos = index * self.slot_bytes + offset
         for piece in pieces:
             size = len(piece) if isinstance(piece, bytes) else piece.nbytes
             target[pos : pos + size] = piece

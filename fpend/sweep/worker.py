@@ -165,7 +165,7 @@ class _PointRun:
     and message. ``seconds`` and ``cpu``: the point's own wall and CPU time, summed over its
     stages."""
 
-    def __init__(self, task: PointTask, first: bool) -> None:
+    def __init__(self, task: PointTask, first: bool, slots: Any = None) -> None:
         self.task = task
         self.first = first
         self.seconds = self.cpu = 0.0
@@ -173,6 +173,29 @@ class _PointRun:
         self.output = None
         self.summary = None
         self.outcome: PointOutcome | None = None
+        self.slots = slots  # the local pool's shared slots, when the outcome is to be packed into one
+        self.slot: int | None = None  # the slot taken for its rows (MemoryOutput's arena), if any
+        self.arena = None
+
+    def _arena(self, rows: int, width: int) -> Any:
+        """A shared slot's end for the run's rows (:class:`fpend.hdf5.arena.RowArena`), where the
+        encoded body will hold them (:func:`pack_outcome`); None when there is no slot to take."""
+        from fpend.hdf5.arena import RowArena
+
+        from .transfer import _MIN_SLOT_BYTES
+
+        size = 8 * rows * width
+        if size < _MIN_SLOT_BYTES:  # a small body goes inline
+            return None
+        slot = self.slots.take(size)
+        if slot is None:
+            return None
+        arena = RowArena(self.slots.region(slot), rows, width)
+        if not arena.fits:
+            self.slots.release(slot)
+            return None
+        self.slot, self.arena = slot, arena
+        return arena
 
     def step(self) -> None:
         """Run the point's next stage (nothing when it is done)."""
@@ -200,7 +223,9 @@ class _PointRun:
             loaded = config_template(task.config_text, task.source).load(task.overrides)
             run = api.Run(loaded, build_model(loaded.config))
             # the sweep file keeps the config and its resolved text once, not per point
-            self.output = MemoryOutput(keep_config_text=False, keep_config_resolved=False)
+            in_place = self.slots is not None and not task.reduce
+            self.output = MemoryOutput(keep_config_text=False, keep_config_resolved=False,
+                                       arena=self._arena if in_place else None)
             name = POINT_COMMANDS[task.command].api_function
             if name == "simulate":
                 self.stages = api.simulate_stages(run, self.output)
@@ -239,6 +264,13 @@ class _PointRun:
         if self.stages is not None:
             self.stages.close()  # its output is discarded
         self.stages = self.output = None
+        self.release()
+
+    def release(self) -> None:
+        """Give back the slot taken for the rows (a failed point: its outcome holds no rows)."""
+        if self.slot is not None:
+            self.slots.release(self.slot)
+            self.slot = self.arena = None
 
 
 _STAGES = 3  # stages of the longest command (fpend.api.simulate_stages: open, solve, finish)
@@ -258,7 +290,7 @@ def _run_points(tasks: tuple[PointTask, ...], pack: bool) -> list[tuple[PointOut
     began, began_cpu = time.perf_counter(), time.process_time()
     runs = []
     for task in tasks:
-        runs.append(_PointRun(task, _points_run == 0))
+        runs.append(_PointRun(task, _points_run == 0, _slots if pack else None))
         _points_run += 1
     try:
         for _ in range(_STAGES):
@@ -278,7 +310,8 @@ def _run_points(tasks: tuple[PointTask, ...], pack: bool) -> list[tuple[PointOut
                 if pack:
                     outcome.seconds -= sum(packed.pack_seconds for _, packed in results)
                 outcome.cpu_seconds = time.process_time() - clock
-            packed = pack_outcome(outcome) if pack else None  # (cpu_start: this span's start)
+            packed = pack_outcome(outcome, point_run.slot, point_run.arena) if pack else None  # (cpu_start: this span's start)
+            point_run.slot = point_run.arena = None  # (the slot is the parent's now, or given back)
             if packed is not None:
                 if not last:  # its span ends where its own CPU does (the last one's: at its packing's end)
                     packed = replace(packed, cpu_end=clock + outcome.cpu_seconds + packed.pack_cpu)
@@ -314,10 +347,11 @@ class PackedOutcome:
     slot: int = -1
     length: int = 0
     pack_cpu: float = 0.0  # the worker's CPU time to encode it
+    offset: int = 0  # where the body starts in its slot
 
     def body(self, slots=None) -> bytes | memoryview:
         """The encoded outcome (a view into ``slots`` when it came in a slot)."""
-        return self.payload if self.slot < 0 else slots.view(self.slot, self.length)
+        return self.payload if self.slot < 0 else slots.view(self.slot, self.length, self.offset)
 
     def unpack(self, slots=None) -> PointOutcome:
         from .transfer import decode
@@ -330,21 +364,67 @@ def run_point_packed(task: PointTask) -> PackedOutcome:
     return run_points_packed((task,))[0]
 
 
-def pack_outcome(outcome: PointOutcome) -> PackedOutcome:
-    """``outcome`` encoded (:func:`.transfer.encode`), into a shared slot when there is one."""
+def pack_outcome(outcome: PointOutcome, slot: int | None = None, arena: Any = None) -> PackedOutcome:
+    """``outcome`` encoded (:func:`.transfer.encode`), into a shared slot when there is one.
+
+    ``slot``: the slot already taken for the run's rows, whose end is ``arena``
+    (:class:`fpend.hdf5.arena.RowArena`). When the body's last arrays are those rows, laid end
+    to end there as the body lays them out, the body is put so that they fall where they are:
+    only what comes before them is written (``offset`` into the slot); else the body is written
+    whole (joined first when it holds rows of the arena, which the writing could overwrite)."""
     from .transfer import encode
 
     start, cpu = time.perf_counter(), time.process_time()
     pieces, length = encode(outcome)
-    slot = _slots.take(length) if _slots is not None else None
+    offset = 0
+    if slot is None:
+        slot = _slots.take(length) if _slots is not None else None
+        if slot is not None:
+            _slots.write(slot, pieces)
+    else:
+        head = _in_place(pieces, arena)
+        if head is not None:
+            count, offset = head
+            _slots.write(slot, pieces[:count], offset)
+        elif length <= _slots.slot_bytes:
+            _slots.write(slot, [b"".join(pieces)] if arena.used else pieces)
+        else:
+            _slots.release(slot)
+            slot = None
     if slot is None:
         payload, slot = b"".join(pieces), -1
     else:
-        _slots.write(slot, pieces)
         payload = None
     end_cpu = time.process_time()
     return PackedOutcome(outcome.point, payload, time.perf_counter() - start, os.getpid(), outcome.cpu_start,
-                         end_cpu, slot, length, end_cpu - cpu)
+                         end_cpu, slot, length, end_cpu - cpu, offset)
+
+
+def _in_place(pieces: list[Any], arena: Any) -> tuple[int, int] | None:
+    """(pieces to write, offset into the slot) when the last of ``pieces`` are all that ``arena``
+    handed out, end to end in the order of the body (then the body starts where those before
+    them reach to them); None otherwise."""
+    import numpy as np
+
+    if arena is None or not arena.used:
+        return None
+    reach = None  # address the next piece (going back from the end) must end at
+    covered = 0
+    count = len(pieces)
+    while count and covered < arena.used:
+        piece = pieces[count - 1]
+        if isinstance(piece, bytes):
+            return None  # (padding between rows: they were not laid out as the body lays them)
+        size = piece.nbytes
+        address = np.frombuffer(piece, dtype=np.uint8).ctypes.data if size else 0
+        if not arena.holds(address, size) or (reach is not None and address + size != reach):
+            return None
+        reach, covered, count = address, covered + size, count - 1
+    if covered != arena.used:
+        return None
+    before = sum(len(p) if isinstance(p, bytes) else p.nbytes for p in pieces[:count])
+    offset = arena.offset_of(reach) - before
+    return (count, offset) if offset >= 0 and offset % 8 == 0 else None
 
 
 def run_points_packed(tasks: tuple[PointTask, ...]) -> list[PackedOutcome]:
