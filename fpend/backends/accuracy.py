@@ -363,10 +363,22 @@ def _estimate_eigenproblem(model: Model) -> tuple[np.ndarray, np.ndarray]:
         from .modal import elastic_eigenproblem
 
         return elastic_eigenproblem(model)
-    scale = 1.0 / np.sqrt(model.inertia)
-    standard = model.momentary_stiffness_matrix(dense=True) * np.outer(scale, scale)
-    values, vectors = np.linalg.eigh(0.5 * (standard + standard.T))
-    return values, scale[:, None] * vectors
+    inertia = np.asarray(model.inertia, dtype=float)
+    stiffness = model.momentary_stiffness_matrix(dense=True)
+    key = (inertia.shape, inertia.tobytes(), stiffness.tobytes())
+    if _last_eigenproblem[0] != key:
+        scale = 1.0 / np.sqrt(inertia)
+        standard = stiffness * np.outer(scale, scale)
+        values, vectors = np.linalg.eigh(0.5 * (standard + standard.T))
+        _last_eigenproblem[:] = [key, (values, scale[:, None] * vectors)]
+    values, vectors = _last_eigenproblem[1]
+    return values.copy(), vectors.copy()
+
+
+# the last small eigenproblem solved, with its inputs' bytes (the inertia and the momentary
+# stiffness): a sweep over a key that leaves them alone (alpha, c_alpha, dampers, initial state,
+# dt, t_end) estimates every point from the same problem, solved once; a few kilobytes
+_last_eigenproblem: list = [None, None]
 
 
 SMALL_EIGENPROBLEM = 64  # pendula: the a-priori estimate takes numpy's dense eigensolver up to here
