@@ -50,8 +50,9 @@ class _Pickler(pickle.Pickler):
     """Pickle protocol 5 with each numeric array as (out-of-band buffer, dtype string, shape),
     rebuilt by :func:`_array`: numpy's own reduction pickles each array's dtype as an object
     and rebuilds it through more calls, which for the few dozen small arrays of a point cost more
-    than their bytes. Arrays it does not take (text, objects, records, not C-contiguous) are
-    numpy's, as before (in band when not contiguous). A snapshot's :class:`fpend.hdf5.Variable`
+    than their bytes; a text array (fixed-width unicode, such as ``/system/kind``) goes the same
+    way, its characters as its bytes. Arrays it does not take (objects, records, not
+    C-contiguous) are numpy's, as before (in band when not contiguous). A snapshot's :class:`fpend.hdf5.Variable`
     is reduced here too, as its own ``__reduce__`` does (the same pickle), in one call instead of
     two (this hook is asked first for every object that is not a plain container or atom)."""
 
@@ -59,7 +60,7 @@ class _Pickler(pickle.Pickler):
         kind = type(obj)
         if kind is _ndarray:
             dtype = obj.dtype
-            if dtype.kind not in "biufc" or dtype.names is not None or not obj.flags.c_contiguous:
+            if dtype.kind not in "biufcU" or dtype.names is not None or not obj.flags.c_contiguous:
                 return NotImplemented
             return _array, (pickle.PickleBuffer(obj), dtype.str, obj.shape)
         if kind is _Variable:
