@@ -20,6 +20,7 @@ Nothing touches the disk. The layout itself stays in the writers: this module kn
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable, Iterator, Mapping
 from types import TracebackType
 from typing import Any
@@ -27,6 +28,7 @@ from typing import Any
 import h5py
 import numpy as np
 
+from fpend.jit import lazy_njit
 from fpend.result import SystemTable
 
 from .groups import GroupWriters, plan_group
@@ -196,6 +198,24 @@ class MemoryDataset:
             return values  # one element: a numpy scalar
         return values[()] if values.ndim == 0 else values.copy()
 
+    def write_rows(self, start: int, values: np.ndarray) -> bool:
+        """``self[start:] = values`` for the rows the last resize added, written whole (what the
+        row writers do), and whether every value is finite: numbers in one pass that copies and
+        checks them (:func:`_copy_finite`, once numba is loaded in this process: a sweep's worker),
+        else a copy and a check."""
+        if self._final:
+            raise RuntimeError(f"{self.name}: the run is over, nothing more is written")
+        if self._unset != (start, self._rows) or values.shape != (self._rows - start, *self._buffer.shape[1:]):
+            self[start:] = values
+            return values.dtype.kind not in "fc" or bool(np.all(np.isfinite(values)))
+        target = self._buffer[start : self._rows]
+        self._unset = None
+        if (values.dtype == np.float64 and target.dtype == np.float64 and values.flags.c_contiguous
+                and "numba" in sys.modules):
+            return bool(_copy_finite(values.reshape(-1), target.reshape(-1)))
+        target[...] = values
+        return target.dtype.kind not in "fc" or bool(np.all(np.isfinite(target)))
+
     def __setitem__(self, key: Any, value: Any) -> None:
         if self._final:
             raise RuntimeError(f"{self.name}: the run is over, nothing more is written")
@@ -204,6 +224,18 @@ class MemoryDataset:
             self._unset = None
             return
         self._view()[key] = value
+
+
+@lazy_njit(cache=True)
+def _copy_finite(source: np.ndarray, target: np.ndarray) -> bool:
+    """Copy ``source`` into ``target`` (1-D float64 of one size); True when no value is NaN or inf
+    (``x - x`` is 0 exactly for a finite x, NaN otherwise)."""
+    finite = True
+    for i in range(source.size):
+        value = source[i]
+        target[i] = value
+        finite &= (value - value) == 0.0
+    return finite
 
 
 def _stored_data(name: str, data: Any) -> np.ndarray:

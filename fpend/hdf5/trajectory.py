@@ -178,13 +178,25 @@ class TrajectoryWriter:
             raise ValueError("node_displacement: the writer was made without nodes")
         if k == 0:
             return
-        _refuse_non_finite("/trajectory", t, blocks)
         start = self.rows
-        self._time.resize((start + k,))
-        self._time[start:] = t
-        for ds, arr in zip(self._vars, blocks, strict=True):
-            ds.resize((start + k, self.n_pendula))
-            ds[start:, :] = arr
+        if getattr(self._time, "write_rows", None) is None:  # a file: nothing is written unless all is finite
+            _refuse_non_finite("/trajectory", t, blocks)
+            self._time.resize((start + k,))
+            self._time[start:] = t
+            for ds, arr in zip(self._vars, blocks, strict=True):
+                ds.resize((start + k, self.n_pendula))
+                ds[start:, :] = arr
+        else:  # in memory: copied and checked in one pass; not finite, the rows are taken back and refused
+            self._time.resize((start + k,))
+            finite = self._time.write_rows(start, t)
+            for ds, arr in zip(self._vars, blocks, strict=True):
+                ds.resize((start + k, self.n_pendula))
+                finite = ds.write_rows(start, arr) and finite
+            if not finite:
+                self._time.resize((start,))
+                for ds in self._vars:
+                    ds.resize((start, self.n_pendula))
+                _refuse_non_finite("/trajectory", t, blocks)
         if self._nodes is not None:
             self._nodes.resize((start + k, self.n_nodes))
             self._nodes[start:, :] = nodes
