@@ -8,6 +8,7 @@ is the one a fresh process computes; rows with a NaN are refused in memory as in
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import multiprocessing
 import time
 
@@ -114,7 +115,7 @@ def test_a_tasks_points_run_stage_by_stage_are_each_the_point_run_alone_failures
     outcomes = [p.unpack(slots) for p in packed]
     total = sum(o.seconds for o in outcomes) + sum(p.pack_seconds for p in packed)
     assert 0 < total <= wall + 1e-6 and total > 0.9 * wall
-    for before, after in zip(packed, packed[1:]):
+    for before, after in itertools.pairwise(packed):
         assert before.cpu_start <= before.cpu_end == after.cpu_start <= after.cpu_end
     assert all(o.seconds > 0 and o.cpu_seconds >= 0 for o in outcomes)
 
@@ -158,7 +159,9 @@ def test_only_rows_at_the_end_of_the_body_and_all_of_the_arena_are_left_in_place
     first, second = arena.allocate((8, 2), np.float64), arena.allocate((8, 2), np.float64)
     assert arena.allocate((8, 1), np.float64) is None and arena.allocate((7, 2), np.float64) is None
     assert arena.stop == len(buffer) and arena.used == 256
-    view = lambda a: memoryview(a).cast("B")  # noqa: E731
+    def view(a):
+        return memoryview(a).cast("B")
+
     head = [b"h" * 16, view(np.zeros(3))]
     assert worker._in_place([*head, view(first), view(second)], arena) == (2, arena.start - 40)
     assert worker._in_place([*head, view(second), view(first)], arena) is None  # not in the body's order
@@ -195,7 +198,7 @@ def test_the_a_priori_estimate_kept_for_the_next_point_is_a_fresh_ones():
 def test_rows_with_a_nan_are_refused_in_memory_as_in_a_file(tmp_path, monkeypatch, numba_loaded):
     import sys
 
-    import fpend.hdf5.memory as memory
+    from fpend.hdf5 import memory
 
     if numba_loaded:
         import numba  # noqa: F401
@@ -230,7 +233,7 @@ def test_a_group_written_whole_takes_the_short_route_only_where_it_gives_the_gen
         with short:
             pass
         general = MemoryOutput(False, False).provenance(None, None, system_table(run.config))
-        import fpend.hdf5.memory as memory
+        from fpend.hdf5 import memory
 
         saved = memory._whole_group
         memory._whole_group = lambda *a: None
