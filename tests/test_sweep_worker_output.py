@@ -20,7 +20,7 @@ from fpend import api
 from fpend.errors import NumericalError
 from fpend.hdf5 import MemoryOutput, OutputFile
 from fpend.hdf5.arena import RowArena
-from fpend.sweep import transfer, worker
+from fpend.sweep import stages, transfer, worker
 from fpend.sweep.worker import PointTask
 
 # a 12-pendulum creep chain: 401 output rows, some 38 KB of angles and as many of velocities,
@@ -163,10 +163,10 @@ def test_only_rows_at_the_end_of_the_body_and_all_of_the_arena_are_left_in_place
         return memoryview(a).cast("B")
 
     head = [b"h" * 16, view(np.zeros(3))]
-    assert worker._in_place([*head, view(first), view(second)], arena) == (2, arena.start - 40)
-    assert worker._in_place([*head, view(second), view(first)], arena) is None  # not in the body's order
-    assert worker._in_place([*head, view(first)], arena) is None  # the arena holds rows not in the body
-    assert worker._in_place([*head, view(first), view(second), b"\0" * 8], arena) is None
+    assert stages._in_place([*head, view(first), view(second)], arena) == (2, arena.start - 40)
+    assert stages._in_place([*head, view(second), view(first)], arena) is None  # not in the body's order
+    assert stages._in_place([*head, view(first)], arena) is None  # the arena holds rows not in the body
+    assert stages._in_place([*head, view(first), view(second), b"\0" * 8], arena) is None
     small = RowArena(memoryview(bytearray(64)), rows=8, width=4)
     assert not small.fits and small.allocate((8, 4), np.float64) is None
 
@@ -224,7 +224,7 @@ def test_rows_with_a_nan_are_refused_in_memory_as_in_a_file(tmp_path, monkeypatc
 
 
 def test_a_group_written_whole_takes_the_short_route_only_where_it_gives_the_general_routes_values():
-    from fpend.hdf5.memory import _whole_group
+    from fpend.hdf5 import whole_group as route
     from fpend.provenance import system_table
 
     for text, overrides in ((CREEP, []), (CREEP, ["element.1.alpha=0.3"])):
@@ -233,18 +233,16 @@ def test_a_group_written_whole_takes_the_short_route_only_where_it_gives_the_gen
         with short:
             pass
         general = MemoryOutput(False, False).provenance(None, None, system_table(run.config))
-        from fpend.hdf5 import memory
-
-        saved = memory._whole_group
-        memory._whole_group = lambda *a: None
+        saved = route.whole_group
+        route.whole_group = lambda *a: None
         try:
             with general:
                 pass
         finally:
-            memory._whole_group = saved
+            route.whole_group = saved
         _same_snapshot(short.snapshot(), general.snapshot())
     ints = np.arange(3, dtype=np.int64)
-    assert _whole_group("/g", {"x": (ints, "1")}, {"v": (("x",), np.ones(3), "m")}) is not None
+    assert route.whole_group("/g", {"x": (ints, "1")}, {"v": (("x",), np.ones(3), "m")}) is not None
     for coords, data_vars in (
         ({"x": (ints, "1")}, {"v": (("x",), np.array([True, False, True]), "1")}),  # bools: int8 on the general route
         ({"x": (ints, "1")}, {"v": (("x",), [1.0, 2.0, 3.0], "1")}),  # a list
@@ -253,4 +251,4 @@ def test_a_group_written_whole_takes_the_short_route_only_where_it_gives_the_gen
         ({"time": (np.arange(3.0), "s")}, {"v": (("time",), np.ones(3), "1")}),  # a time history
         ({"x": (ints, "1")}, {"v": (("x",), np.ones(3), "1", [("long_name", "no dict")])}),
     ):
-        assert _whole_group("/g", coords, data_vars) is None
+        assert route.whole_group("/g", coords, data_vars) is None

@@ -3,7 +3,7 @@
 A sweep point's time series are about a megabyte; its worker encodes them for the parent into a
 slot of shared memory (:mod:`fpend.sweep.transfer`). When they are built in that slot in the
 first place, at the place the encoded body will put them, the body needs no copy of them
-(:func:`fpend.sweep.worker.pack_outcome`). A :class:`RowArena` is that place: the end of the
+(:func:`fpend.sweep.stages.pack_outcome`). A :class:`RowArena` is that place: the end of the
 buffer, where the row datasets of a run whose row count is known in advance
 (:meth:`fpend.hdf5.MemoryOutput.expect_rows`) are laid end to end, in the order the writer
 creates them, with nothing between them; the values stored are the same wherever they lie.

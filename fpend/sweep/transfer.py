@@ -264,7 +264,7 @@ class SharedSlots:
 
     def region(self, index: int) -> memoryview:
         """The whole of slot ``index`` (taken by :meth:`take`), writable: a worker may build a body's
-        arrays in place there (:func:`.worker.pack_outcome`)."""
+        arrays in place there (:func:`.stages.pack_outcome`)."""
         start = index * self.slot_bytes
         return memoryview(self._mapped())[start : start + self.slot_bytes]
 
