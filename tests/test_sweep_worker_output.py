@@ -243,6 +243,27 @@ def test_a_group_written_whole_takes_the_short_route_only_where_it_gives_the_gen
         _same_snapshot(short.snapshot(), general.snapshot())
     ints = np.arange(3, dtype=np.int64)
     assert route.whole_group("/g", {"x": (ints, "1")}, {"v": (("x",), np.ones(3), "m")}) is not None
+    # text: the strings of the general route (stored as UTF-8, read back as str), in its width
+    texts = {"kind": (("x",), np.array(["spring", "creep", ""]), "1", {"long_name": "k"}),
+             "wide": (("x",), np.array(["a", "b", "c"], dtype="<U20"), "1"),
+             "nul": (("x",), np.array(["a\x00b", "c", "d"]), "1"),
+             "grid": (("x", "y"), np.array([["ab", "c"], ["", "dddd"], ["e", "f"]]), "1"),
+             "accent": (("x",), np.array(["é", "b", "c"]), "1")}
+    coords = {"x": (ints, "1"), "y": (np.arange(2, dtype=np.int64), "1")}
+    short = route.whole_group("/g", coords, texts)
+    out = MemoryOutput()
+    with out:
+        saved = route.whole_group
+        route.whole_group = lambda *a: None
+        try:
+            out.write_group("g", coords, texts)
+        finally:
+            route.whole_group = saved
+    general = out.snapshot().groups["g"]
+    for name, var in general.variables.items():
+        got = short.variables[name]
+        assert got.values.dtype == var.values.dtype and got.values.tolist() == var.values.tolist(), name
+        assert got.attrs == var.attrs and got.dims == var.dims, name
     for coords, data_vars in (
         ({"x": (ints, "1")}, {"v": (("x",), np.array([True, False, True]), "1")}),  # bools: int8 on the general route
         ({"x": (ints, "1")}, {"v": (("x",), [1.0, 2.0, 3.0], "1")}),  # a list

@@ -52,6 +52,16 @@ _TEXT_ATTRS: dict[tuple, dict[str, str]] = {}  # (units, *extra items) -> what t
 _TEXT_ATTRS_KEPT = 1024
 
 
+def _text(values: np.ndarray) -> np.ndarray | None:
+    """What a text array (numpy unicode) reads back as from a memory dataset (stored as UTF-8
+    bytes, read back as str: the same strings in an array of the longest one's width), when
+    every string is ASCII (UTF-8 gives it back as it is); None otherwise (the general route)."""
+    texts = [str(v) for v in values.ravel()]
+    if not all(t.isascii() for t in texts):
+        return None
+    return np.array(texts, dtype=str).reshape(values.shape)
+
+
 def _dataset_attrs(units: Any, extra: dict | None) -> dict[str, Any]:
     """What a dataset's attributes ``units`` and ``extra`` read back as (:func:`.snapshot._read_attrs`
     of ``{"units": str(units), **extra}``), a dict of its own; when all of them are text, taken
@@ -111,7 +121,9 @@ def whole_group(path: str, coords: Mapping[str, tuple], data_vars: Mapping[str, 
         if stored is None:
             if type(values) is not np.ndarray or values.dtype.kind != "U" or not values.size:
                 return None
-            stored = memory._read_back(memory._stored_data(f"{path}/{vname}", _data_array(vname, values)))
+            stored = _text(values)
+            if stored is None:
+                stored = memory._read_back(memory._stored_data(f"{path}/{vname}", _data_array(vname, values)))
         if stored.ndim != len(dims):
             return None
         for dim, size in zip(dims, stored.shape):
