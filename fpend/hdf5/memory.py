@@ -20,6 +20,7 @@ Nothing touches the disk. The layout itself stays in the writers: this module kn
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable, Iterator, Mapping
 from types import TracebackType
 from typing import Any
@@ -27,6 +28,7 @@ from typing import Any
 import h5py
 import numpy as np
 
+from fpend.jit import lazy_njit
 from fpend.result import SystemTable
 
 from .groups import GroupWriters, plan_group
@@ -104,13 +106,16 @@ class MemoryDataset:
     only when they are first read or written in part: the writers resize and then write the
     new rows whole at once (``ds[start:] = rows``), which then costs one copy and no zeros."""
 
-    def __init__(self, name: str, array: np.ndarray, resizable: bool, reserve: int = 0) -> None:
+    def __init__(self, name: str, array: np.ndarray, resizable: bool, reserve: int = 0, arena: Any = None) -> None:
         self.name = name
         self.attrs = MemoryAttributes(track_order=False)
         self.is_scale = False
         self._rows = array.shape[0] if array.ndim else 0
         if resizable and array.ndim and reserve > self._rows and array.dtype.kind != "O":
-            spare = np.empty((reserve, *array.shape[1:]), dtype=array.dtype)
+            shape = (reserve, *array.shape[1:])
+            spare = arena.allocate(shape, array.dtype) if arena is not None else None  # (.arena.RowArena)
+            if spare is None:
+                spare = np.empty(shape, dtype=array.dtype)
             spare[: self._rows] = array
             array = spare
         self._buffer = array
@@ -193,6 +198,24 @@ class MemoryDataset:
             return values  # one element: a numpy scalar
         return values[()] if values.ndim == 0 else values.copy()
 
+    def write_rows(self, start: int, values: np.ndarray) -> bool:
+        """``self[start:] = values`` for the rows the last resize added, written whole (what the
+        row writers do), and whether every value is finite: numbers in one pass that copies and
+        checks them (:func:`_copy_finite`, once numba is loaded in this process: a sweep's worker),
+        else a copy and a check."""
+        if self._final:
+            raise RuntimeError(f"{self.name}: the run is over, nothing more is written")
+        if self._unset != (start, self._rows) or values.shape != (self._rows - start, *self._buffer.shape[1:]):
+            self[start:] = values
+            return values.dtype.kind not in "fc" or bool(np.all(np.isfinite(values)))
+        target = self._buffer[start : self._rows]
+        self._unset = None
+        if (values.dtype == np.float64 and target.dtype == np.float64 and values.flags.c_contiguous
+                and "numba" in sys.modules):
+            return bool(_copy_finite(values.reshape(-1), target.reshape(-1)))
+        target[...] = values
+        return target.dtype.kind not in "fc" or bool(np.all(np.isfinite(target)))
+
     def __setitem__(self, key: Any, value: Any) -> None:
         if self._final:
             raise RuntimeError(f"{self.name}: the run is over, nothing more is written")
@@ -201,6 +224,18 @@ class MemoryDataset:
             self._unset = None
             return
         self._view()[key] = value
+
+
+@lazy_njit(cache=True)
+def _copy_finite(source: np.ndarray, target: np.ndarray) -> bool:
+    """Copy ``source`` into ``target`` (1-D float64 of one size); True when no value is NaN or inf
+    (``x - x`` is 0 exactly for a finite x, NaN otherwise)."""
+    finite = True
+    for i in range(source.size):
+        value = source[i]
+        target[i] = value
+        finite &= (value - value) == 0.0
+    return finite
 
 
 def _stored_data(name: str, data: Any) -> np.ndarray:
@@ -234,6 +269,7 @@ class MemoryGroup:
     a group written whole (:meth:`MemoryOutput.write_group`), which then holds no members."""
 
     prebuilt: Any = None
+    arena: Any = None  # the output's .arena.RowArena for its row datasets (None: the heap)
 
     def __init__(self, name: str, track_order: bool = False) -> None:
         self.name = name
@@ -253,6 +289,7 @@ class MemoryGroup:
 
     def create_group(self, name: str, track_order: bool | None = None) -> MemoryGroup:
         group = MemoryGroup(self._path(name), bool(track_order))
+        group.arena = self.arena
         self._add(name, group)
         return group
 
@@ -279,7 +316,10 @@ class MemoryGroup:
         resizable = maxshape is not None and len(maxshape) > 0 and maxshape[0] is None
         chunks = storage.get("chunks")
         reserve = int(chunks[0]) if resizable and isinstance(chunks, (tuple, list)) and chunks else 0
-        dataset = MemoryDataset(path, array, resizable, reserve)
+        arena = self.arena if resizable and array.ndim >= 2 else None
+        if arena is not None:  # the run's rows, known in advance (MemoryOutput.expect_rows), in the arena
+            reserve = arena.rows
+        dataset = MemoryDataset(path, array, resizable, reserve, arena)
         self._add(name, dataset)
         return dataset
 
@@ -330,12 +370,17 @@ class MemoryOutput(GroupWriters):
 
     in_memory = True  # how fpend.api tells it from a path without importing this package
 
-    def __init__(self, keep_config_text: bool = True, keep_config_resolved: bool = True) -> None:
+    def __init__(self, keep_config_text: bool = True, keep_config_resolved: bool = True,
+                 arena: Callable[[int, int], Any] | None = None) -> None:
         """``keep_config_text=False``: the root attribute ``config`` (the config as run) is left
         out, and fpend.api does not write it (a sweep point: the sweep file keeps the config once,
         in its own root, and each point's overrides as its coordinates).
         ``keep_config_resolved=False``: the same for ``config_resolved`` (a sweep point: the
-        sweep file keeps the resolved config once, of the config before the points' overrides)."""
+        sweep file keeps the resolved config once, of the config before the points' overrides).
+        ``arena``: called as ``arena(rows, width)`` by :meth:`expect_rows`, it gives the
+        :class:`.arena.RowArena` the row datasets are to be laid out in, or None (the heap)."""
+        self._arena_source = arena
+        self.arena = None
         self._root: MemoryGroup | None = None
         self._done = False
         self.keep_config_text = keep_config_text
@@ -355,10 +400,20 @@ class MemoryOutput(GroupWriters):
         self.config_resolved, self.system = config_resolved, system
         return self
 
+    def expect_rows(self, rows: int, width: int) -> None:
+        """The run will write ``rows`` rows into row datasets (resizable, 2-D) of ``width`` values
+        a row in all (call before they are created): with an ``arena`` source, they are laid
+        out in the arena it gives, else nothing changes. What they hold is the same either way."""
+        if self._arena_source is not None and self.arena is None:
+            self.arena = self._arena_source(int(rows), int(width))
+            if self._root is not None:
+                self._root.arena = self.arena
+
     def __enter__(self) -> MemoryOutput:
         if self._root is not None or self._done:
             raise RuntimeError("a MemoryOutput holds one run")
         root = MemoryGroup("/", track_order=True)
+        root.arena = self.arena
         attrs = root_attrs(self.config_text or "", self.config_resolved)
         if self.config_text is None:
             del attrs["config"]
@@ -393,17 +448,20 @@ class MemoryOutput(GroupWriters):
         its group in the tree stays empty (``prebuilt``)."""
         if name in self.h5:
             raise ValueError(f"the file already holds /{name}")
-        plan = plan_group(name, coords, data_vars)
-        if plan.streamed:
-            return self._write_planned(name, plan, attrs)
         from .snapshot import GroupSnapshot, Variable, _memory_attrs, _read_attrs
+        from .whole_group import whole_group
 
         group = MemoryGroup(self.h5._path(name), track_order=True)
-        snap = GroupSnapshot()
-        for entries, out in ((plan.coords, snap.coords), (plan.variables, snap.variables)):
-            for entry in entries:
-                stored = _read_back(_stored_data(f"{group.name}/{entry.name}", entry.array))
-                out[entry.name] = Variable(entry.dims, stored, _read_attrs(entry.attrs))
+        snap = whole_group(group.name, coords, data_vars)
+        if snap is None:  # streamed, or an entry the short route does not take: the general one
+            plan = plan_group(name, coords, data_vars)
+            if plan.streamed:
+                return self._write_planned(name, plan, attrs)
+            snap = GroupSnapshot()
+            for entries, out in ((plan.coords, snap.coords), (plan.variables, snap.variables)):
+                for entry in entries:
+                    stored = _read_back(_stored_data(f"{group.name}/{entry.name}", entry.array))
+                    out[entry.name] = Variable(entry.dims, stored, _read_attrs(entry.attrs))
         if attrs:
             _set_attrs(group, attrs)
         snap.attrs = _memory_attrs(group.attrs)

@@ -50,36 +50,61 @@ class _Pickler(pickle.Pickler):
     """Pickle protocol 5 with each numeric array as (out-of-band buffer, dtype string, shape),
     rebuilt by :func:`_array`: numpy's own reduction pickles each array's dtype as an object
     and rebuilds it through more calls, which for the few dozen small arrays of a point cost more
-    than their bytes. Arrays it does not take (text, objects, records, not C-contiguous) are
-    numpy's, as before (in band when not contiguous)."""
+    than their bytes; a text array (fixed-width unicode, such as ``/system/kind``) goes the same
+    way, its characters as its bytes. Arrays it does not take (objects, records, not
+    C-contiguous) are numpy's, as before (in band when not contiguous). A snapshot's :class:`fpend.hdf5.Variable`
+    is reduced here too, as its own ``__reduce__`` does (the same pickle), in one call instead of
+    two (this hook is asked first for every object that is not a plain container or atom)."""
 
     def reducer_override(self, obj: Any) -> Any:
-        dtype = getattr(obj, "dtype", None)
-        if (dtype is None or type(obj).__module__ != "numpy" or type(obj).__name__ != "ndarray"
-                or dtype.kind not in "biufc" or dtype.names is not None or not obj.flags.c_contiguous):
-            return NotImplemented
-        return _array, (pickle.PickleBuffer(obj), dtype.str, obj.shape)
+        kind = type(obj)
+        if kind is _ndarray:
+            dtype = obj.dtype
+            if dtype.kind not in "biufcU" or dtype.names is not None or not obj.flags.c_contiguous:
+                return NotImplemented
+            return _array, (pickle.PickleBuffer(obj), dtype.str, obj.shape)
+        if kind is _Variable:
+            return _Variable, (obj.dims, obj.values, obj.attrs)
+        return NotImplemented
+
+
+_ndarray: Any = None  # numpy.ndarray and fpend.hdf5.Variable, set by the first encode (imported lazily)
+_Variable: Any = None
 
 
 def encode(obj: Any) -> tuple[list[Any], int]:
     """The record body of ``obj`` as pieces (bytes and memoryviews of its arrays) and its length."""
+    global _ndarray, _Variable
+    if _Variable is None:
+        import numpy as np
+
+        from fpend.hdf5.snapshot import Variable
+
+        _ndarray, _Variable = np.ndarray, Variable
     buffers: list[pickle.PickleBuffer] = []
     sink = io.BytesIO()
     _Pickler(sink, protocol=5, buffer_callback=buffers.append).dump(obj)
     meta = sink.getvalue()
     raws = [b.raw() for b in buffers]
-    head = _HEAD.pack(len(meta), len(raws)) + struct.pack(f"<{len(raws)}Q", *(r.nbytes for r in raws))
+    sizes = [r.nbytes for r in raws]
+    head = _HEAD.pack(len(meta), len(raws)) + struct.pack(f"<{len(raws)}Q", *sizes)
     pieces: list[Any] = [head, meta]
     length = len(head) + len(meta)
-    for raw in [None, *raws]:
-        if raw is not None:
-            pieces.append(raw)
-            length += raw.nbytes
-        pad = _padding(length)
+    pad = -length % _ALIGN
+    if pad:
+        pieces.append(_ZEROS[:pad])
+        length += pad
+    for raw, size in zip(raws, sizes):
+        pieces.append(raw)
+        length += size
+        pad = -length % _ALIGN
         if pad:
-            pieces.append(bytes(pad))
+            pieces.append(_ZEROS[:pad])
             length += pad
     return pieces, length
+
+
+_ZEROS = bytes(_ALIGN)  # the padding's bytes
 
 
 _LEFT_OUT = 1 << 63  # a buffer's length with this bit: the buffer is left out of the body (:func:`leave_out`)
@@ -205,9 +230,9 @@ class SharedSlots:
         for index in range(count):
             self.free.put((index, slot))
 
-    def view(self, index: int, length: int) -> memoryview:
-        """The body in slot ``index`` (valid until the slot is released)."""
-        start = index * self.slot_bytes
+    def view(self, index: int, length: int, offset: int = 0) -> memoryview:
+        """The body in slot ``index``, ``offset`` bytes from its start (valid until the slot is released)."""
+        start = index * self.slot_bytes + offset
         return memoryview(self._mapped())[start : start + length]
 
     def release(self, index: int) -> None:
@@ -237,10 +262,16 @@ class SharedSlots:
         self.slot_bytes = slot
         return index
 
-    def write(self, index: int, pieces: list[Any]) -> None:
-        """Lay ``pieces`` end to end from the start of slot ``index`` (taken by :meth:`take`)."""
+    def region(self, index: int) -> memoryview:
+        """The whole of slot ``index`` (taken by :meth:`take`), writable: a worker may build a body's
+        arrays in place there (:func:`.stages.pack_outcome`)."""
+        start = index * self.slot_bytes
+        return memoryview(self._mapped())[start : start + self.slot_bytes]
+
+    def write(self, index: int, pieces: list[Any], offset: int = 0) -> None:
+        """Lay ``pieces`` end to end from ``offset`` bytes into slot ``index`` (taken by :meth:`take`)."""
         target = memoryview(self._mapped())
-        pos = index * self.slot_bytes
+        pos = index * self.slot_bytes + offset
         for piece in pieces:
             size = len(piece) if isinstance(piece, bytes) else piece.nbytes
             target[pos : pos + size] = piece

@@ -156,49 +156,9 @@ def run_point(task: PointTask) -> PointOutcome:
 
     The command's API function writes into a :class:`fpend.hdf5.MemoryOutput` (the groups a
     single-run file would hold, as arrays, no file), which comes back as the outcome's snapshot."""
-    global _points_run
-    start, cpu = time.perf_counter(), time.process_time()
-    first = _points_run == 0
-    _points_run += 1
-    try:
-        return _run_point(task, start, cpu, first)
-    finally:
-        if first and _freeze_after_first:
-            _freeze_start_up()
+    from .stages import run_points
 
-
-def _run_point(task: PointTask, start: float, cpu: float, first: bool) -> PointOutcome:
-    from fpend.errors import EXIT_INTERNAL, FpendError
-
-    try:
-        from fpend import api
-        from fpend.hdf5 import MemoryOutput
-        from fpend.model import build_model
-
-        from .commands import POINT_COMMANDS
-
-        loaded = config_template(task.config_text, task.source).load(task.overrides)
-        run = api.Run(loaded, build_model(loaded.config))
-        # the sweep file keeps the config and its resolved text once, not per point
-        output = MemoryOutput(keep_config_text=False, keep_config_resolved=False)
-        summary = getattr(api, POINT_COMMANDS[task.command].api_function)(run, output)
-        snapshot = output.snapshot()
-        # every point carries the attribute, so that /sweep/warnings exists whichever point lays out the file
-        snapshot.attrs.setdefault("warnings", "")
-        if task.reduce:
-            from .reduce import reduce_snapshot
-
-            snapshot = reduce_snapshot(snapshot)
-        warnings = tuple(getattr(summary, "warnings", ()) or ())
-        return PointOutcome(task.point, 0, "", snapshot, time.perf_counter() - start, first, warnings,
-                            time.process_time() - cpu, cpu, solve_cpu_seconds=getattr(summary, "solve_cpu_seconds", 0.0))
-    except FpendError as err:
-        return PointOutcome(task.point, err.exit_code, str(err), None, time.perf_counter() - start, first,
-                            cpu_seconds=time.process_time() - cpu, cpu_start=cpu)
-    except Exception as err:  # a bug in one point must not stop the sweep
-        return PointOutcome(task.point, EXIT_INTERNAL, f"internal error ({type(err).__name__}: {err})",
-                            None, time.perf_counter() - start, first, cpu_seconds=time.process_time() - cpu,
-                            cpu_start=cpu)
+    return run_points((task,), pack=False)[0][0]
 
 
 @dataclass(frozen=True)
@@ -222,10 +182,12 @@ class PackedOutcome:
     cpu_end: float = 0.0
     slot: int = -1
     length: int = 0
+    pack_cpu: float = 0.0  # the worker's CPU time to encode it
+    offset: int = 0  # where the body starts in its slot
 
     def body(self, slots=None) -> bytes | memoryview:
         """The encoded outcome (a view into ``slots`` when it came in a slot)."""
-        return self.payload if self.slot < 0 else slots.view(self.slot, self.length)
+        return self.payload if self.slot < 0 else slots.view(self.slot, self.length, self.offset)
 
     def unpack(self, slots=None) -> PointOutcome:
         from .transfer import decode
@@ -235,25 +197,15 @@ class PackedOutcome:
 
 def run_point_packed(task: PointTask) -> PackedOutcome:
     """:func:`run_point`, its outcome encoded here (what a sweep's executor returns to the parent)."""
-    from .transfer import encode
-
-    outcome = run_point(task)
-    start = time.perf_counter()
-    pieces, length = encode(outcome)
-    slot = _slots.take(length) if _slots is not None else None
-    if slot is None:
-        payload, slot = b"".join(pieces), -1
-    else:
-        _slots.write(slot, pieces)
-        payload = None
-    return PackedOutcome(outcome.point, payload, time.perf_counter() - start, os.getpid(), outcome.cpu_start,
-                         time.process_time(), slot, length)
+    return run_points_packed((task,))[0]
 
 
 def run_points_packed(tasks: tuple[PointTask, ...]) -> list[PackedOutcome]:
     """:func:`run_point_packed` for a few points given as one task (one round trip through the
-    executor for all of them; :func:`.runner.points_per_task`)."""
-    return [run_point_packed(task) for task in tasks]
+    executor for all of them; :func:`.runner.points_per_task`), run stage by stage (:func:`.stages.run_points`)."""
+    from .stages import run_points
+
+    return [packed for _, packed in run_points(tuple(tasks), pack=True)]
 
 
 @dataclass(frozen=True)
