@@ -40,6 +40,10 @@ import fpend
 from fpend import outputs
 from fpend.errors import UsageError
 
+from .point_blocks import TEXT_BYTES as _TEXT_BYTES
+from .point_blocks import PointBlock as _PointBlock
+from .point_blocks import RawFile
+from .point_blocks import fixed_text as _fixed_text  # noqa: F401 (the name tests use)
 from .snapshot import Snapshot, _plain_attrs
 from .values import SWEEP, _attr_value, _data_array, _decode, _set_attrs
 
@@ -50,7 +54,6 @@ _SMALL_BLOCK_BYTES = 4096  # a point's block of at most this size waits for the 
 _IN_FILE_BYTES = 256 << 10
 _BATCH_POINTS = 256  # points whose small blocks may wait
 _MESSAGE_BYTES = 240
-_TEXT_BYTES = 64
 _LONG_TEXT_ATTRS = {"warnings": 4 * _MESSAGE_BYTES}  # root attributes kept longer per point
 _PROVENANCE = ("fpend_version", "config", "config_resolved", "created")  # kept once, in the root
 _SWEEP_LIBVER = ("v108", "v108")  # superblock v2: no write-in-progress flag to clear after a crash
@@ -66,11 +69,6 @@ _ATTR_UNITS = {
 
 def _text_dtype(length: int) -> np.dtype:
     return h5py.string_dtype("utf-8", length)
-
-
-def _fixed_text(value: Any, length: int) -> bytes:
-    """UTF-8 bytes of ``value`` cut to ``length`` bytes at a character boundary."""
-    return str(value).encode("utf-8")[:length].decode("utf-8", "ignore").encode("utf-8")
 
 
 def _preallocated(group: h5py.Group, name: str, shape: tuple[int, ...], dtype: Any, fill: Any,
@@ -130,7 +128,12 @@ class SweepFile:
         # points written but for their small blocks, message and status: (index, {block: value}, message, status)
         self._waiting: list[tuple[tuple[int, ...], dict, str, int]] = []
         self._has_layout = "layout_point" in group.attrs  # asked at every point: kept, not read from the file
-        self._read_layout()
+        self._raw = RawFile(path)  # the time series' writes past HDF5 (.point_blocks)
+        try:
+            self._read_layout()
+        except BaseException:
+            self._raw.close()
+            raise
 
     # -- creating and opening
 
@@ -192,6 +195,7 @@ class SweepFile:
                 self._write_waiting()
             finally:
                 self.h5.close()
+                self._raw.close()
 
     def flush(self) -> None:
         """Write the points' waiting blocks, messages and statuses, and flush the file."""
@@ -237,6 +241,7 @@ class SweepFile:
                     self._open[(gname, key)] = _PointBlock(ds, len(self.shape))
                     if entries[key][1] == "data" and self._open[(gname, key)].nbytes >= _IN_FILE_BYTES:
                         self._large.append(((gname, key), self._open[(gname, key)]))
+                        self._open[(gname, key)].write_raw(self._raw)
             self._layout[gname] = entries
         sweep = self.h5[SWEEP]
         self._status, self._message = _PointBlock(sweep["status"], len(self.shape)), _PointBlock(sweep["message"], len(self.shape))
@@ -398,72 +403,6 @@ class SweepFile:
             self._message.write_run(run[0][0], [message for _, _, message, _ in run])
         for run in runs:
             self._status.write_run(run[0][0], [status for _, _, _, status in run])
-
-
-class _PointBlock:
-    """Writes one point's block (``dataset[index]``, the swept axes first) of a contiguous
-    dataset with one raw HDF5 write: the file dataspace and the memory dataspace of a block are
-    made once, and each point only moves the selection. Values are converted as h5py converts
-    them on ``dataset[index] = value`` (numpy's cast to the dataset's dtype); text is cut to the
-    dataset's fixed length at a character boundary."""
-
-    def __init__(self, dataset: h5py.Dataset, swept: int) -> None:
-        self.dataset = dataset
-        self.shape = tuple(dataset.shape[swept:])  # one point's block
-        self.dtype = dataset.dtype
-        self.nbytes = int(np.prod(self.shape, dtype=np.int64)) * dataset.dtype.itemsize
-        text = dataset.dtype.kind in "SOU" or h5py.check_string_dtype(dataset.dtype) is not None
-        self.text_bytes = (dataset.dtype.itemsize or _TEXT_BYTES) if text else None
-        self._count = (1,) * swept + self.shape
-        self._tail = (0,) * len(self.shape)
-        self._id = dataset.id
-        self._file_space = self._id.get_space()
-        self._memory_space = h5py.h5s.create_simple(self._count)
-        # text goes with the file's own string type (the bytes are stored as they are), numbers
-        # with the type of the dataset's dtype (no conversion)
-        self._memory_type = self._id.get_type() if self.text_bytes is not None else h5py.h5t.py_create(self.dtype)
-        self._fill = dataset.fillvalue
-
-    def fill(self) -> Any:
-        """The block written where a point has no value: the dataset's fill value (text: empty)."""
-        if self.text_bytes is not None:
-            empty = str(_decode(self._fill))
-            return empty if not self.shape else np.full(self.shape, empty, dtype=object)
-        return np.full(self.shape, self._fill, dtype=self.dtype)
-
-    def _block(self, value: Any) -> np.ndarray:
-        """One point's value as the block that is written (the conversions of ``dataset[index] = value``)."""
-        if self.text_bytes is not None:
-            size = self.text_bytes
-            if np.ndim(value) == 0:
-                value = _fixed_text(value, size)
-            else:
-                value = [_fixed_text(v, size) for v in np.ravel(value)]
-            return np.array(value, dtype=f"S{size}").reshape(self.shape)
-        return np.asarray(value, dtype=self.dtype).reshape(self.shape)
-
-    def write(self, index: tuple[int, ...], value: Any) -> None:
-        block = np.ascontiguousarray(self._block(value).reshape(self._count))
-        self._file_space.select_hyperslab(index + self._tail, self._count)
-        self._id.write(self._memory_space, self._file_space, block, mtype=self._memory_type)
-
-    def write_fill(self, index: tuple[int, ...]) -> None:
-        """The fill value over one point's block."""
-        self.write(index, self.fill())
-
-    def write_run(self, index: tuple[int, ...], values: list[Any]) -> None:
-        """The blocks of consecutive points from ``index`` on along the last swept axis, in one write."""
-        if len(values) == 1:
-            self.write(index, values[0])
-            return
-        count = self._count[: len(index) - 1] + (len(values),) + self.shape
-        if self.text_bytes is None:  # numbers: one conversion of them all, as of each one
-            blocks = np.asarray(values, dtype=self.dtype)
-        else:
-            blocks = np.stack([self._block(v) for v in values])
-        blocks = np.ascontiguousarray(blocks.reshape(count))
-        self._file_space.select_hyperslab(index + self._tail, count)
-        self._id.write(h5py.h5s.create_simple(count), self._file_space, blocks, mtype=self._memory_type)
 
 
 def _swept_coords(group: h5py.Group, dims: Sequence[tuple[str, np.ndarray, str]]) -> dict[str, h5py.Dataset]:
