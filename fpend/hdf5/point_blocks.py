@@ -34,6 +34,7 @@ from .values import _decode
 
 TEXT_BYTES = 64  # length of a text dataset whose dtype gives none
 _RESERVE_BYTES = 16 << 20  # of each dataset written raw: the run of points allocated at once
+_RESERVE_MIN_BYTES = 64 << 10  # a point's block at least this large: its dataset is allocated ahead
 _KEEP_SIZE = 0x01  # FALLOC_FL_KEEP_SIZE (linux/falloc.h)
 
 
@@ -121,9 +122,13 @@ class PointBlock:
         those of the array (see the notes above); returns whether it does."""
         offset = self._id.get_offset()
         plist = self._id.get_create_plist()
-        if (self.text_bytes is not None or self.dtype.kind not in "iuf" or not self.dtype.isnative or offset is None
-                or plist.get_layout() != h5py.h5d.CONTIGUOUS or plist.get_nfilters()
-                or not self._id.get_type().equal(self._memory_type) or not hasattr(os, "pwrite")):
+        if self.text_bytes is not None:  # fixed-length text goes with the file's own type: as it is
+            same_bytes = self.dtype.kind == "S" and self.dtype.itemsize == self.text_bytes
+        else:  # numbers: when the file's type is the array's (no conversion)
+            same_bytes = (self.dtype.kind in "iuf" and self.dtype.isnative
+                          and self._id.get_type().equal(self._memory_type))
+        if (not same_bytes or offset is None or plist.get_layout() != h5py.h5d.CONTIGUOUS or plist.get_nfilters()
+                or not hasattr(os, "pwrite")):
             return False
         self._raw, self._offset = raw, int(offset)
         return True
@@ -154,15 +159,18 @@ class PointBlock:
         self._file_space.select_hyperslab(index + self._tail, self._count)
         self._id.write(self._memory_space, self._file_space, block, mtype=self._memory_type)
 
-    def _write_raw(self, index: tuple[int, ...], block: np.ndarray) -> None:
+    def _write_raw(self, index: tuple[int, ...], blocks: np.ndarray) -> None:
+        """``blocks``: those of consecutive points from ``index`` on (C order), contiguous."""
         point = sum(i * s for i, s in zip(index, self._strides, strict=True))
-        per_run = max(1, _RESERVE_BYTES // max(self.nbytes, 1))
-        run = point // per_run
-        if run not in self._reserved:
-            self._reserved.add(run)
-            first = run * per_run
-            self._raw.reserve(self._offset + first * self.nbytes, (min(first + per_run, self._points) - first) * self.nbytes)
-        self._raw.write(block, self._offset + point * self.nbytes)
+        if self.nbytes >= _RESERVE_MIN_BYTES:
+            per_run = max(1, _RESERVE_BYTES // self.nbytes)
+            for run in range(point // per_run, (point + blocks.nbytes // self.nbytes - 1) // per_run + 1):
+                if run not in self._reserved:
+                    self._reserved.add(run)
+                    first = run * per_run
+                    self._raw.reserve(self._offset + first * self.nbytes,
+                                      (min(first + per_run, self._points) - first) * self.nbytes)
+        self._raw.write(blocks, self._offset + point * self.nbytes)
 
     def write_fill(self, index: tuple[int, ...]) -> None:
         """The fill value over one point's block."""
@@ -170,9 +178,8 @@ class PointBlock:
 
     def write_run(self, index: tuple[int, ...], values: list[Any]) -> None:
         """The blocks of consecutive points from ``index`` on along the last swept axis, in one write."""
-        if len(values) == 1 or self._raw is not None:
-            for k, value in enumerate(values):
-                self.write(index[:-1] + (index[-1] + k,), value)
+        if len(values) == 1:
+            self.write(index, values[0])
             return
         count = self._count[: len(index) - 1] + (len(values),) + self.shape
         if self.text_bytes is None:  # numbers: one conversion of them all, as of each one
@@ -180,5 +187,8 @@ class PointBlock:
         else:
             blocks = np.stack([self._block(v) for v in values])
         blocks = np.ascontiguousarray(blocks.reshape(count))
+        if self._raw is not None:  # consecutive points along the last swept axis: consecutive in the file
+            self._write_raw(index, blocks)
+            return
         self._file_space.select_hyperslab(index + self._tail, count)
         self._id.write(h5py.h5s.create_simple(count), self._file_space, blocks, mtype=self._memory_type)

@@ -238,10 +238,11 @@ class SweepFile:
                 elif gname != SWEEP or key not in ("status", "message"):
                     entries[key] = (str(_decode(ds.attrs.get("fpend_source", key))),
                                     str(_decode(ds.attrs.get("fpend_kind", "data"))))
-                    self._open[(gname, key)] = _PointBlock(ds, len(self.shape))
-                    if entries[key][1] == "data" and self._open[(gname, key)].nbytes >= _IN_FILE_BYTES:
-                        self._large.append(((gname, key), self._open[(gname, key)]))
-                        self._open[(gname, key)].write_raw(self._raw)
+                    block = self._open[(gname, key)] = _PointBlock(ds, len(self.shape))
+                    # written past HDF5 (.point_blocks): never read back through HDF5 by this process
+                    block.write_raw(self._raw)
+                    if entries[key][1] == "data" and block.nbytes >= _IN_FILE_BYTES:
+                        self._large.append(((gname, key), block))
             self._layout[gname] = entries
         sweep = self.h5[SWEEP]
         self._status, self._message = _PointBlock(sweep["status"], len(self.shape)), _PointBlock(sweep["message"], len(self.shape))
