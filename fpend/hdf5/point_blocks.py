@@ -151,20 +151,30 @@ class PointBlock:
             return np.array(value, dtype=f"S{size}").reshape(self.shape)
         return np.asarray(value, dtype=self.dtype).reshape(self.shape)
 
+    def _text(self, value: Any) -> bytes:
+        """The bytes of :meth:`_block` of a text value (each item cut, then padded with NULs to
+        the fixed length, as numpy's ``S`` arrays hold them), without the array."""
+        size = self.text_bytes
+        items = [value] if np.ndim(value) == 0 else np.ravel(value)
+        if len(items) != self.nbytes // size:
+            raise ValueError(f"{len(items)} text values for a block of shape {self.shape}")
+        return b"".join(fixed_text(v, size).ljust(size, b"\0") for v in items)
+
     def write(self, index: tuple[int, ...], value: Any) -> None:
-        block = np.ascontiguousarray(self._block(value).reshape(self._count))
         if self._raw is not None:
-            self._write_raw(index, block)
+            self._write_raw(index, self._text(value) if self.text_bytes is not None
+                            else np.ascontiguousarray(self._block(value)))
             return
+        block = np.ascontiguousarray(self._block(value).reshape(self._count))
         self._file_space.select_hyperslab(index + self._tail, self._count)
         self._id.write(self._memory_space, self._file_space, block, mtype=self._memory_type)
 
-    def _write_raw(self, index: tuple[int, ...], blocks: np.ndarray) -> None:
-        """``blocks``: those of consecutive points from ``index`` on (C order), contiguous."""
+    def _write_raw(self, index: tuple[int, ...], blocks: np.ndarray | bytes) -> None:
+        """``blocks``: the bytes of consecutive points' blocks from ``index`` on (C order)."""
         point = sum(i * s for i, s in zip(index, self._strides, strict=True))
         if self.nbytes >= _RESERVE_MIN_BYTES:
             per_run = max(1, _RESERVE_BYTES // self.nbytes)
-            for run in range(point // per_run, (point + blocks.nbytes // self.nbytes - 1) // per_run + 1):
+            for run in range(point // per_run, (point + len(memoryview(blocks).cast("B")) // self.nbytes - 1) // per_run + 1):
                 if run not in self._reserved:
                     self._reserved.add(run)
                     first = run * per_run
@@ -180,6 +190,9 @@ class PointBlock:
         """The blocks of consecutive points from ``index`` on along the last swept axis, in one write."""
         if len(values) == 1:
             self.write(index, values[0])
+            return
+        if self._raw is not None and self.text_bytes is not None:
+            self._write_raw(index, b"".join(self._text(v) for v in values))
             return
         count = self._count[: len(index) - 1] + (len(values),) + self.shape
         if self.text_bytes is None:  # numbers: one conversion of them all, as of each one

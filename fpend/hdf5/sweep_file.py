@@ -118,6 +118,7 @@ class SweepFile:
         group = h5[SWEEP]
         self.dims = tuple(_decode(group.attrs["dims"]))
         self.shape = tuple(group["status"].shape)
+        self._points = int(np.prod(self.shape, dtype=np.int64))
         self._coords = {name: group[name][()] for name in self.dims}
         self._layout: dict[str, dict[str, tuple[str, str]]] = {}  # group -> dataset -> (source, kind)
         self._own_coords: dict[str, dict[str, np.ndarray]] = {}
@@ -244,6 +245,14 @@ class SweepFile:
                     if entries[key][1] == "data" and block.nbytes >= _IN_FILE_BYTES:
                         self._large.append(((gname, key), block))
             self._layout[gname] = entries
+        # what each point's writes and checks go through, in the layout's order (write_point, mismatch)
+        self._plan = [(gname, vname, source, kind, self._open[(gname, vname)],
+                       self._open[(gname, vname)].nbytes <= _SMALL_BLOCK_BYTES)
+                      for gname, entries in self._layout.items() for vname, (source, kind) in entries.items()]
+        self._data_shapes = {gname: [(vname, self._open[(gname, vname)].shape) for vname, (_, kind) in entries.items()
+                                     if kind == "data"] for gname, entries in self._layout.items()}
+        self._coord_bytes = {(gname, cname): _plain_bytes(values) for gname, coords in self._own_coords.items()
+                             for cname, values in coords.items()}
         sweep = self.h5[SWEEP]
         self._status, self._message = _PointBlock(sweep["status"], len(self.shape)), _PointBlock(sweep["message"], len(self.shape))
 
@@ -317,22 +326,33 @@ class SweepFile:
                 continue
             for cname, values in coords.items():
                 mine = group.coords.get(cname)
-                if mine is not None and not (mine.values.shape == values.shape and np.array_equal(mine.values, values)):
+                if mine is not None and not _same_coordinate(mine.values, values, self._coord_bytes[(gname, cname)]):
                     return (f"its /{gname}/{cname} ({mine.values.size} values) differs from the sweep's"
                             f" ({values.size} values, from the first successful point): a key that changes the"
                             " output grid cannot be swept into one file")
-            for vname, (_source, kind) in self._layout.get(gname, {}).items():
-                var = group.variables.get(vname) if kind == "data" else None
-                if var is not None and var.values.shape != self._open[(gname, vname)].shape:
+            variables = group.variables
+            for vname, shape in self._data_shapes.get(gname, ()):
+                var = variables.get(vname)
+                if var is not None and var.values.shape != shape:
                     return f"its /{gname}/{vname} has shape {var.values.shape}, unlike the sweep's"
         return None
+
+    def _index(self, point: int) -> tuple[int, ...]:
+        """The swept index of flat point ``point`` (C order)."""
+        if not 0 <= point < self._points:
+            raise ValueError(f"point {point} is not one of the sweep's {self._points}")
+        index = []
+        for size in reversed(self.shape):
+            point, i = divmod(point, size)
+            index.append(i)
+        return tuple(reversed(index))
 
     def write_time_series(self, point: int, snapshot: Snapshot) -> tuple[tuple[str, str], ...]:
         """Write a successful point's blocks of at least ``_IN_FILE_BYTES`` (its time series) now,
         each in one raw write that reaches the operating system before this returns, so that a
         process killed afterwards leaves them in the file; returns their (group, dataset), for
         :meth:`write_point`'s ``written``. The point is not done until its status is written."""
-        index = tuple(int(i) for i in np.unravel_index(point, self.shape))
+        index = self._index(point)
         written = []
         for key, block in self._large:
             group = snapshot.groups.get(key[0])
@@ -348,34 +368,32 @@ class SweepFile:
         the next :meth:`flush` (see the notes above). Every dataset of the layout gets the point's
         block: its value, or the fill value where the point has none (a failure: all of them),
         except those ``written`` already (:meth:`write_time_series`)."""
-        index = tuple(int(i) for i in np.unravel_index(point, self.shape))
+        index = self._index(point)
         small: dict[_PointBlock, Any] = {}
         success = snapshot is not None and status == 0
-        for gname, entries in self._layout.items():
-            group = snapshot.groups.get(gname) if success else None
-            for vname, (source, kind) in entries.items():
-                if written and (gname, vname) in written:
-                    continue
-                if not success:
-                    value = None
-                elif kind == "root_attr":
-                    value = snapshot.attrs.get(source)
-                elif group is None:
-                    value = None
-                elif kind == "attr":
-                    value = group.attrs.get(source)
-                else:
-                    var = group.variables.get(vname)
-                    value = None if var is None else var.values
-                block = self._open[(gname, vname)]
-                if block.nbytes <= _SMALL_BLOCK_BYTES:
-                    # it waits for the next flush: a copy of its own, for an array may view a body
-                    # that the caller reuses once this returns (a shared slot of the local pool)
-                    small[block] = block.fill() if value is None else (value.copy() if isinstance(value, np.ndarray) else value)
-                elif value is None:  # not in this point's output: the fill value
-                    block.write_fill(index)
-                else:
-                    block.write(index, value)
+        groups = snapshot.groups if success else {}
+        for gname, vname, source, kind, block, waits in self._plan:
+            if written and (gname, vname) in written:
+                continue
+            if not success:
+                value = None
+            elif kind == "root_attr":
+                value = snapshot.attrs.get(source)
+            elif (group := groups.get(gname)) is None:
+                value = None
+            elif kind == "attr":
+                value = group.attrs.get(source)
+            else:
+                var = group.variables.get(vname)
+                value = None if var is None else var.values
+            if waits:
+                # it waits for the next flush: a copy of its own, for an array may view a body
+                # that the caller reuses once this returns (a shared slot of the local pool)
+                small[block] = block.fill() if value is None else (value.copy() if isinstance(value, np.ndarray) else value)
+            elif value is None:  # not in this point's output: the fill value
+                block.write_fill(index)
+            else:
+                block.write(index, value)
         self._waiting.append((index, small, message, int(status)))
         if len(self._waiting) >= _BATCH_POINTS:
             self._write_waiting()
@@ -404,6 +422,24 @@ class SweepFile:
             self._message.write_run(run[0][0], [message for _, _, message, _ in run])
         for run in runs:
             self._status.write_run(run[0][0], [status for _, _, _, status in run])
+
+
+def _plain_bytes(values: np.ndarray) -> bytes | None:
+    """The bytes of a numeric coordinate without NaN (equal bytes then mean equal values), else None."""
+    values = np.asarray(values)
+    if values.dtype.kind not in "biuf" or (values.dtype.kind == "f" and np.isnan(values).any()):
+        return None
+    return np.ascontiguousarray(values).tobytes()
+
+
+def _same_coordinate(mine: np.ndarray, values: np.ndarray, stored: bytes | None) -> bool:
+    """``mine`` has the shape and values of the layout's coordinate ``values`` (``np.array_equal``;
+    ``stored``: its bytes, :func:`_plain_bytes`, which settle the common case of the same bytes)."""
+    if mine.shape != values.shape:
+        return False
+    if stored is not None and mine.dtype == values.dtype and mine.tobytes() == stored:
+        return True
+    return bool(np.array_equal(mine, values))
 
 
 def _swept_coords(group: h5py.Group, dims: Sequence[tuple[str, np.ndarray, str]]) -> dict[str, h5py.Dataset]:

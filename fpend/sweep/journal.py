@@ -166,14 +166,18 @@ class Journal:
             lead = struct.pack("<I", len(names)) + names
             pieces = [memoryview(lead + bytes(-len(lead) % 8)), *pieces]  # the body stays aligned to 8
             magic = _IN_FILE_MAGIC
-        check = zlib.crc32(b"".join(bytes(p[: _CHECKED_BYTES - i]) for p, i in _starts(pieces) if i < _CHECKED_BYTES))
-        head = _RECORD.pack(magic, outcome.point, sum(p.nbytes for p in pieces) + _RECORD.size, check)
+        length = sum(p.nbytes for p in pieces)
+        if pieces and pieces[0].nbytes >= _CHECKED_BYTES:
+            check = zlib.crc32(pieces[0][:_CHECKED_BYTES])
+        else:  # the checked bytes run on into the next pieces
+            check = zlib.crc32(b"".join(p[: _CHECKED_BYTES - i] for p, i in _starts(pieces) if i < _CHECKED_BYTES))
+        head = _RECORD.pack(magic, outcome.point, length + _RECORD.size, check)
         record = [head, *pieces, head]
         assert self._fd is not None
         # one system call (no copy of the body to join it to its head): the kernel keeps the
         # record even if this process is killed right after
         written = os.writev(self._fd, record)
-        if written != sum(memoryview(part).nbytes for part in record):  # a full disk: nothing may follow a torn record
+        if written != length + 2 * _RECORD.size:  # a full disk: nothing may follow a torn record
             os.close(self._fd)
             self._fd = None
             raise OSError(errno.ENOSPC, f"{self.path}: the journal's record was cut short (disk full?)")

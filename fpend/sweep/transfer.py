@@ -38,12 +38,22 @@ def _padding(length: int) -> int:
     return -length % _ALIGN
 
 
+_DTYPES: dict[str, Any] = {}  # dtype strings of the bodies read -> numpy dtypes (a few: at most _DTYPES_KEPT)
+_DTYPES_KEPT = 64
+
+
 def _array(data: Any, dtype: str, shape: tuple[int, ...]) -> Any:
     """A numeric array of ``dtype`` and ``shape``: a view into ``data`` (its out-of-band buffer
-    in the body), no copy."""
+    in the body), no copy. (The array over the buffer is made in one call, its dtype parsed once
+    per dtype string: a point's two dozen arrays are read at every point.)"""
     import numpy as np
 
-    return np.frombuffer(data, dtype=dtype).reshape(shape)
+    kind = _DTYPES.get(dtype)
+    if kind is None:
+        kind = np.dtype(dtype)
+        if len(_DTYPES) < _DTYPES_KEPT:
+            _DTYPES[dtype] = kind
+    return np.ndarray(shape, kind, data)
 
 
 class _Pickler(pickle.Pickler):
@@ -87,21 +97,26 @@ _LEFT_OUT = 1 << 63  # a buffer's length with this bit: the buffer is left out o
 
 def _spans(view: memoryview) -> tuple[memoryview, list[tuple[int, int, bool]]]:
     """The meta pickle of a body and (offset, length, left out) of each of its buffers."""
+    meta, spans, _ = _layout(view)
+    return meta, spans
+
+
+def _layout(view: memoryview) -> tuple[memoryview, list[tuple[int, int, bool]], int]:
+    """:func:`_spans` and the end of the body (past its last buffer's padding)."""
     meta_length, count = _HEAD.unpack_from(view, 0)
     lengths = struct.unpack_from(f"<{count}Q", view, _HEAD.size)
     pos = _HEAD.size + 8 * count
     meta = view[pos : pos + meta_length]
     pos += meta_length
-    pos += _padding(pos)
+    pos += -pos % _ALIGN
     spans = []
     for length in lengths:
         if length & _LEFT_OUT:
             spans.append((pos, length & ~_LEFT_OUT, True))
-            continue
-        spans.append((pos, length, False))
-        pos += length
-        pos += _padding(pos)
-    return meta, spans
+        else:
+            spans.append((pos, length, False))
+            pos += length + (-length % _ALIGN)  # (pos is aligned)
+    return meta, spans, pos
 
 
 def decode(body: bytes | memoryview) -> Any:
@@ -119,7 +134,7 @@ def leave_out(body: bytes | memoryview, arrays: list[Any]) -> list[Any] | None:
     ``_LEFT_OUT``, and :func:`decode` gives zeros in its place. None when an array is not one of
     the body's buffers."""
     view = memoryview(body).cast("B")
-    meta, spans = _spans(view)
+    meta, spans, end = _layout(view)
     start = _address(view)
     offsets = {pos: index for index, (pos, _, left_out) in enumerate(spans) if not left_out}
     drop = set()
@@ -131,18 +146,18 @@ def leave_out(body: bytes | memoryview, arrays: list[Any]) -> list[Any] | None:
     lengths = [length | _LEFT_OUT if left_out or index in drop else length
                for index, (_, length, left_out) in enumerate(spans)]
     head = _HEAD.pack(len(meta), len(spans)) + struct.pack(f"<{len(spans)}Q", *lengths)
-    pieces: list[Any] = [head, meta]
-    length = len(head) + len(meta)
-    for index, (pos, size, left_out) in enumerate([(None, 0, False), *spans]):
-        if index and (left_out or index - 1 in drop):
-            continue
-        if index:
-            pieces.append(view[pos : pos + size])
-            length += size
-        pad = _padding(length)
-        if pad:
-            pieces.append(bytes(pad))
-            length += pad
+    # the rest of the body as it lies, in the runs between the buffers left out: every buffer
+    # starts aligned and is padded with zeros to the alignment, so without one (and its padding)
+    # the next one is as aligned as before, and its padding the same
+    pieces: list[Any] = [head]
+    cursor = len(head)
+    for index in sorted(drop):
+        pos, size, _ = spans[index]
+        if pos > cursor:
+            pieces.append(view[cursor:pos])
+        cursor = pos + size + (-size % _ALIGN)
+    if end > cursor:
+        pieces.append(view[cursor:end])
     return pieces
 
 
