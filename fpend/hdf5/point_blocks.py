@@ -40,7 +40,8 @@ _KEEP_SIZE = 0x01  # FALLOC_FL_KEEP_SIZE (linux/falloc.h)
 
 def fixed_text(value: Any, length: int) -> bytes:
     """UTF-8 bytes of ``value`` cut to ``length`` bytes at a character boundary."""
-    return str(value).encode("utf-8")[:length].decode("utf-8", "ignore").encode("utf-8")
+    text = str(value).encode("utf-8")
+    return text if len(text) <= length else text[:length].decode("utf-8", "ignore").encode("utf-8")
 
 
 class RawFile:
@@ -185,6 +186,28 @@ class PointBlock:
     def write_fill(self, index: tuple[int, ...]) -> None:
         """The fill value over one point's block."""
         self.write(index, self.fill())
+
+    def stage(self, value: Any) -> Any:
+        """``value`` kept for a later :meth:`write_staged`, in a form of its own (an array may view
+        memory that its owner reuses): on the raw route the bytes of its block (converted now, as
+        :meth:`write` converts), else a copy of it."""
+        if self._raw is None:
+            return value.copy() if isinstance(value, np.ndarray) else value
+        if self.text_bytes is not None:
+            if type(value) is str and not self.shape:  # (the common case, without numpy)
+                return fixed_text(value, self.text_bytes).ljust(self.text_bytes, b"\0")
+            return self._text(value)
+        if type(value) is np.ndarray and value.dtype == self.dtype and value.shape == self.shape:
+            return value.tobytes()  # (nothing to convert: its bytes in C order)
+        return np.ascontiguousarray(self._block(value)).tobytes()
+
+    def write_staged(self, index: tuple[int, ...], staged: list[Any]) -> None:
+        """The staged values (:meth:`stage`) of consecutive points from ``index`` on along the
+        last swept axis, in one write."""
+        if self._raw is not None:
+            self._write_raw(index, staged[0] if len(staged) == 1 else b"".join(staged))
+        else:
+            self.write_run(index, staged)
 
     def write_run(self, index: tuple[int, ...], values: list[Any]) -> None:
         """The blocks of consecutive points from ``index`` on along the last swept axis, in one write."""

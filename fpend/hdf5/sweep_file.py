@@ -389,7 +389,7 @@ class SweepFile:
             if waits:
                 # it waits for the next flush: a copy of its own, for an array may view a body
                 # that the caller reuses once this returns (a shared slot of the local pool)
-                small[block] = block.fill() if value is None else (value.copy() if isinstance(value, np.ndarray) else value)
+                small[block] = block.stage(block.fill() if value is None else value)
             elif value is None:  # not in this point's output: the fill value
                 block.write_fill(index)
             else:
@@ -413,11 +413,11 @@ class SweepFile:
         for block in blocks:
             for run in runs:
                 if all(block in small for _, small, _, _ in run):
-                    block.write_run(run[0][0], [small[block] for _, small, _, _ in run])
+                    block.write_staged(run[0][0], [small[block] for _, small, _, _ in run])
                 else:  # some points lack it (their fill value stays): the others one by one
                     for index, small, _, _ in run:
                         if block in small:
-                            block.write(index, small[block])
+                            block.write_staged(index, [small[block]])
         for run in runs:
             self._message.write_run(run[0][0], [message for _, _, message, _ in run])
         for run in runs:
