@@ -10,7 +10,11 @@ conversion) goes by ``os.pwrite`` of the array at its offset in the file, throug
 of the sweep file's own (:class:`RawFile`). HDF5 then never touches those datasets' raw data (no
 write of them goes through its sieve buffer, which could hold a stale copy), and writes the same
 bytes it would have written; what HDF5 added on top of the system call (the selection, the
-type path, the vector of its I/O) is gone.
+type path, the vector of its I/O) is gone. The sweep file writes every per-point dataset but
+``/sweep/status`` and ``/sweep/message`` this way and reads none of them back: a dataset written
+past HDF5 must not be read or written through the same open file (nor through a second
+``h5py.File`` of it in the same process, which shares HDF5's state), whose sieve buffer could
+hold a copy of it from before; other processes read the operating system's pages, up to date.
 
 Before the first block of a run of points is written, :class:`RawFile` asks the file system to
 allocate that run's extent of the dataset (``fallocate`` with ``FALLOC_FL_KEEP_SIZE``, Linux
