@@ -9,7 +9,8 @@ One idea per module: :mod:`.values` (what may be stored, group names), :mod:`.tr
 (``/trajectory`` rows), :mod:`.groups` (the result groups), :mod:`.output_file` (the single-run
 file, temp-then-rename), :mod:`.reading` (reading and checking files, input tables),
 :mod:`.snapshot` (a run's output as plain arrays), :mod:`.memory` (a single-run output held in
-memory, no file: what a sweep point writes into) and :mod:`.sweep_file` (the sweep file). Every name is
+memory, no file: what a sweep point writes into), :mod:`.sweep_file` (the sweep file) and
+:mod:`.point_blocks` (writing one point's block of a sweep file's dataset). Every name is
 re-exported here; no module outside this package knows the layout.
 """
 

@@ -21,7 +21,13 @@ and its status wait in memory for the next :meth:`SweepFile.flush` (or at most
 ``_BATCH_POINTS`` points), which writes each of them for a run of consecutive points at once:
 one raw write per dataset and run instead of one per dataset and point. The points waiting are
 not done in the file until then (status -1), as a point not yet flushed never was; the journal
-holds them.
+holds them. A small block waits as the bytes it will be written as (converted when the point is
+written, so no array of the caller's is kept).
+
+Every per-point dataset but ``/sweep/status`` and ``/sweep/message`` is written past HDF5, by
+``os.pwrite`` of the block's bytes at its place in the file (:mod:`.point_blocks`: the same
+bytes HDF5 writes, none of its per-call work), and this object reads none of them back; status
+and message go through HDF5 as before (``status()`` reads them).
 """
 
 from __future__ import annotations

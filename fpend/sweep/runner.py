@@ -13,10 +13,9 @@ from __future__ import annotations
 import copy
 import os
 import re
-import signal
 import time
 from collections.abc import Callable, Sequence
-from contextlib import ExitStack, contextmanager
+from contextlib import ExitStack
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -28,6 +27,7 @@ from . import spec
 from .commands import POINT_COMMANDS
 from .executors import batched, points_per_task
 from .journal import Journal, fingerprint, journal_path
+from .signals import Signals as _Signals
 from .transfer import leave_out
 from .worker import CheckTask, PackedOutcome, PointOutcome, PointTask, check_points, run_points_packed
 
@@ -164,46 +164,6 @@ def validate_points(text: str, source: str, overrides: Sequence[str], grid: spec
         point, message, file, line, key = errors[0]
         raise spec.point_error(ConfigError(message, file=file, line=line, key=key), grid, point)
     return sum(o.estimate for o in outcomes)
-
-
-class _Signals:
-    """Ctrl-C and SIGTERM stop the sweep, but never inside a write to the file: a signal that
-    arrives while a point (or the layout) is being written takes effect right after it."""
-
-    def __init__(self) -> None:
-        self.depth = 0
-        self.pending: str | None = None
-        self._previous: dict[int, object] = {}
-
-    def _handler(self, signum, frame) -> None:
-        name = "SIGTERM" if signum == signal.SIGTERM else "Ctrl-C"
-        if self.depth:
-            self.pending = name
-        else:
-            raise KeyboardInterrupt(name)
-
-    def __enter__(self) -> _Signals:
-        try:
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._previous[sig] = signal.signal(sig, self._handler)
-        except ValueError:  # not the main thread: leave signals alone
-            pass
-        return self
-
-    def __exit__(self, *exc) -> bool:
-        for sig, previous in self._previous.items():
-            signal.signal(sig, previous)
-        return False
-
-    @contextmanager
-    def critical(self):
-        self.depth += 1
-        try:
-            yield
-        finally:
-            self.depth -= 1
-            if not self.depth and self.pending:
-                raise KeyboardInterrupt(self.pending)
 
 
 class _Collector:
