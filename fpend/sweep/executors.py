@@ -99,17 +99,21 @@ class LocalExecutor:
         self.slots.offer(body_bytes, count)
 
     def run(self, tasks: Iterable[PointTask], window: int, function=run_point) -> Iterator[PointOutcome]:
-        from concurrent.futures import FIRST_COMPLETED, wait
+        import queue
 
-        pending: set = set()
+        # each future puts itself on ``finished`` when it is done (in the pool's thread): taking
+        # the next one is a single blocking get, not a wait over every pending future
+        finished: queue.SimpleQueue = queue.SimpleQueue()
+        pending = 0
         for task in tasks:
-            while len(pending) >= window:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                yield from (f.result() for f in done)
-            pending.add(self._pool.submit(function, task))
+            while pending >= window:
+                pending -= 1
+                yield finished.get().result()
+            self._pool.submit(function, task).add_done_callback(finished.put)
+            pending += 1
         while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            yield from (f.result() for f in done)
+            pending -= 1
+            yield finished.get().result()
 
 
 class DaskExecutor:
