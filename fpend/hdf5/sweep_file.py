@@ -252,9 +252,10 @@ class SweepFile:
                         self._large.append(((gname, key), block))
             self._layout[gname] = entries
         # what each point's writes and checks go through, in the layout's order (write_point, mismatch)
-        self._plan = [(gname, vname, source, kind, self._open[(gname, vname)],
-                       self._open[(gname, vname)].nbytes <= _SMALL_BLOCK_BYTES)
-                      for gname, entries in self._layout.items() for vname, (source, kind) in entries.items()]
+        self._plan = [(gname, [(vname, source, kind, self._open[(gname, vname)],
+                                self._open[(gname, vname)].nbytes <= _SMALL_BLOCK_BYTES)
+                               for vname, (source, kind) in entries.items()])
+                      for gname, entries in self._layout.items()]
         self._data_shapes = {gname: [(vname, self._open[(gname, vname)].shape) for vname, (_, kind) in entries.items()
                                      if kind == "data"] for gname, entries in self._layout.items()}
         self._coord_bytes = {(gname, cname): _plain_bytes(values) for gname, coords in self._own_coords.items()
@@ -377,29 +378,28 @@ class SweepFile:
         index = self._index(point)
         small: dict[_PointBlock, Any] = {}
         success = snapshot is not None and status == 0
-        groups = snapshot.groups if success else {}
-        for gname, vname, source, kind, block, waits in self._plan:
-            if written and (gname, vname) in written:
-                continue
-            if not success:
-                value = None
-            elif kind == "root_attr":
-                value = snapshot.attrs.get(source)
-            elif (group := groups.get(gname)) is None:
-                value = None
-            elif kind == "attr":
-                value = group.attrs.get(source)
-            else:
-                var = group.variables.get(vname)
-                value = None if var is None else var.values
-            if waits:
-                # it waits for the next flush: a copy of its own, for an array may view a body
-                # that the caller reuses once this returns (a shared slot of the local pool)
-                small[block] = block.stage(block.fill() if value is None else value)
-            elif value is None:  # not in this point's output: the fill value
-                block.write_fill(index)
-            else:
-                block.write(index, value)
+        root = snapshot.attrs if success else {}
+        for gname, entries in self._plan:
+            group = snapshot.groups.get(gname) if success else None
+            variables, attrs = (group.variables, group.attrs) if group is not None else ({}, {})
+            for vname, source, kind, block, waits in entries:
+                if written and (gname, vname) in written:
+                    continue
+                if kind == "root_attr":
+                    value = root.get(source)
+                elif kind == "attr":
+                    value = attrs.get(source)
+                else:
+                    var = variables.get(vname)
+                    value = None if var is None else var.values
+                if waits:
+                    # it waits for the next flush: its bytes of its own, for an array may view a
+                    # body that the caller reuses once this returns (a shared slot of the local pool)
+                    small[block] = block.stage(block.fill() if value is None else value)
+                elif value is None:  # not in this point's output: the fill value
+                    block.write_fill(index)
+                else:
+                    block.write(index, value)
         self._waiting.append((index, small, message, int(status)))
         if len(self._waiting) >= _BATCH_POINTS:
             self._write_waiting()
