@@ -19,7 +19,7 @@ from fpend.hdf5 import SweepFile
 from fpend.hdf5 import point_blocks
 from fpend.hdf5.point_blocks import PointBlock, RawFile, fixed_text
 from fpend.hdf5.sweep_file import _preallocated, _same_coordinate, _plain_bytes, _text_dtype
-from fpend.sweep import spec, transfer
+from fpend.sweep import transfer
 from fpend.sweep.journal import Journal
 from fpend.sweep.worker import PointTask, run_point
 
@@ -293,102 +293,3 @@ def test_decoded_arrays_are_the_encoded_ones_with_every_dtype():
             assert back[name].dtype == value.dtype and back[name].shape == value.shape, name
             assert back[name].tobytes() == value.tobytes(), name
             assert not back[name].flags.writeable, name
-
-
-# ---------------------------------------------------------------------------- time series written by the workers
-
-
-def test_pieces_without_some_buffers_are_the_body_without_them():
-    outcome = _outcomes()[0]
-    pieces, length = transfer.encode(outcome)
-    body = b"".join(pieces)
-    again = transfer.decode(body)
-    groups, mine = again.snapshot.groups, outcome.snapshot.groups
-    for names in ([("trajectory", "angle"), ("trajectory", "angular_velocity")], [("trajectory", "angular_velocity")],
-                  [("system", "mass"), ("trajectory", "angle")], []):
-        kept, size = transfer.leave_out_pieces(pieces, [mine[g].variables[v].values for g, v in names])
-        joined = b"".join(bytes(memoryview(p).cast("B")) for p in kept)
-        expected = transfer.leave_out(body, [groups[g].variables[v].values for g, v in names])
-        assert joined == b"".join(bytes(memoryview(p).cast("B")) for p in expected) and size == len(joined), names
-    assert transfer.leave_out_pieces(pieces, [mine["trajectory"].variables["angle"].values.copy()]) is None
-
-
-def test_the_series_plan_goes_through_shared_memory_and_is_read_again_only_when_it_changes():
-    import multiprocessing
-
-    from fpend.sweep.series_plan import SeriesPlan
-
-    context = multiprocessing.get_context("spawn")
-    plan = SeriesPlan(context)
-    assert plan.current() is None
-    blocks = [["trajectory", "angle", 4096, 320, "<f8", [20, 2], 6]]
-    assert plan.publish("/some/file.h5", blocks)
-    seen = plan.current()
-    assert seen == {"path": "/some/file.h5", "blocks": blocks} and plan.current() is seen  # parsed once
-    assert not plan.publish("/x", [["g", "v" * 20000, 0, 8, "<f8", [1], 1]])  # too large: not published
-    assert plan.current() is seen
-    plan.publish("/other.h5", [])
-    assert plan.current() == {"path": "/other.h5", "blocks": []}
-    # a spawned process (as a pool's worker) sees what is published after it started
-    queue = context.Queue()
-    child = context.Process(target=_read_plan, args=(plan, queue))
-    child.start()
-    assert queue.get(timeout=60) == {"path": "/other.h5", "blocks": []}
-    plan.publish("/late.h5", blocks)
-    queue.put("again")
-    assert queue.get(timeout=60) == {"path": "/late.h5", "blocks": blocks}
-    child.join(60)
-    assert child.exitcode == 0
-
-
-def _read_plan(plan, queue) -> None:
-    queue.put(plan.current())
-    while queue.get() != "again":
-        pass
-    queue.put(plan.current())
-
-
-# 16385 and 32769 rows of 2 pendula: time series of 256 KiB and more
-SERIES = CHAIN.replace("t_end = 0.25", "t_end = 16.384").replace("dt = 0.01", "dt = 1e-3").replace(
-    "output_dt = 0.05", "output_dt = 1e-3")
-
-
-def _sweep_with_misfits(folder, name):
-    from fpend.sweep.runner import SweepRequest, run_sweep
-
-    (folder / "series.toml").write_text(SERIES)
-    # points 0 and 1 fit (0 makes the layout); 2-5 have other shapes; 6 and 7 have the shape of 0
-    # but other times: 2-7 fail against the layout
-    dims = [spec.values_dim("solve.t_end=16.384,32.768"), spec.values_dim("solve.output_dt=1e-3,2e-3"),
-            spec.values_dim("element.0.stiffness=1.0,2.0")]
-    summary = run_sweep(SweepRequest(folder / "series.toml", dims, workers=1, output=folder / name))
-    return summary
-
-
-def test_time_series_written_by_the_workers_give_the_file_the_parent_writes(tmp_path, monkeypatch):
-    from test_sweep import assert_same_bits, datasets
-
-    from fpend.sweep import runner
-
-    taken = {}  # point -> its time series came written by its worker
-    add = runner._Collector._add
-
-    def spy(self, outcome, journalled, packed, slots):
-        taken[outcome.point] = bool(packed is not None and packed.in_file)
-        return add(self, outcome, journalled, packed, slots)
-
-    with monkeypatch.context() as m:
-        m.setattr(runner._Collector, "_add", spy)
-        by_workers = _sweep_with_misfits(tmp_path, "workers.h5")
-    # the points after the layout was published whose series fit it were written by the worker,
-    # those of 6 and 7 too, which the parent then failed against the layout
-    assert taken[6] and taken[7] and not any(taken[p] for p in range(2, 6)), taken
-    with monkeypatch.context() as m:
-        m.setattr(SweepFile, "series_plan", lambda self: [])  # nothing published: the parent writes them all
-        by_parent = _sweep_with_misfits(tmp_path, "parent.h5")
-    assert by_workers.failures == by_parent.failures == {2: 6}
-    with h5py.File(tmp_path / "workers.h5", "r") as f:
-        assert f["sweep/status"][()].reshape(-1).tolist() == [0, 0, 2, 2, 2, 2, 2, 2]
-        assert np.isnan(f["trajectory/angle"][1, 1]).all()  # same shape, other times: their series are the fill
-        assert np.isfinite(f["trajectory/angle"][0, 0]).all()
-    assert_same_bits(datasets(tmp_path / "workers.h5"), datasets(tmp_path / "parent.h5"))

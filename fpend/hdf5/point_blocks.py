@@ -22,8 +22,7 @@ only; refused or unknown: nothing happens): writing into allocated blocks then c
 writer less than filling holes of a sparse file, where the file system reserves each block as
 the page cache takes it (some 0.08 ms a megabyte here). The allocation neither changes the
 file's size nor a byte of it (allocated blocks read as zeros, as holes do); the disk space of at
-most ``_RESERVE_BYTES`` of each time series beyond what is written is taken early (twice that
-when a pool's workers write the time series: fpend/sweep/series_plan.py).
+most ``_RESERVE_BYTES`` of each time series beyond what is written is taken early.
 """
 
 from __future__ import annotations
@@ -178,30 +177,15 @@ class PointBlock:
     def _write_raw(self, index: tuple[int, ...], blocks: np.ndarray | bytes) -> None:
         """``blocks``: the bytes of consecutive points' blocks from ``index`` on (C order)."""
         point = sum(i * s for i, s in zip(index, self._strides, strict=True))
-        self.reserve(point, point + len(memoryview(blocks).cast("B")) // self.nbytes)
+        if self.nbytes >= _RESERVE_MIN_BYTES:
+            per_run = max(1, _RESERVE_BYTES // self.nbytes)
+            for run in range(point // per_run, (point + len(memoryview(blocks).cast("B")) // self.nbytes - 1) // per_run + 1):
+                if run not in self._reserved:
+                    self._reserved.add(run)
+                    first = run * per_run
+                    self._raw.reserve(self._offset + first * self.nbytes,
+                                      (min(first + per_run, self._points) - first) * self.nbytes)
         self._raw.write(blocks, self._offset + point * self.nbytes)
-
-    def reserve(self, first: int, stop: int) -> None:
-        """Allocate the runs of ``_RESERVE_BYTES`` that hold the blocks of points ``first`` to
-        ``stop - 1`` (flat), those not yet allocated (raw route, blocks of at least
-        ``_RESERVE_MIN_BYTES`` only)."""
-        if self._raw is None or self.nbytes < _RESERVE_MIN_BYTES:
-            return
-        per_run = max(1, _RESERVE_BYTES // self.nbytes)
-        for run in range(first // per_run, min(stop, self._points) // per_run + (min(stop, self._points) % per_run > 0)):
-            if run not in self._reserved:
-                self._reserved.add(run)
-                start = run * per_run
-                self._raw.reserve(self._offset + start * self.nbytes, (min(start + per_run, self._points) - start) * self.nbytes)
-
-    def reserve_ahead(self, point: int) -> None:
-        """:meth:`reserve` the run of ``point`` and the next one (for blocks written by others)."""
-        if self._raw is not None and self.nbytes >= _RESERVE_MIN_BYTES:
-            self.reserve(point, point + max(1, _RESERVE_BYTES // self.nbytes) + 1)
-
-    def place(self) -> tuple[int, int, int] | None:
-        """(offset in the file, bytes a point, points) of a block written past HDF5, else None."""
-        return (self._offset, self.nbytes, self._points) if self._raw is not None else None
 
     def write_fill(self, index: tuple[int, ...]) -> None:
         """The fill value over one point's block."""

@@ -344,26 +344,6 @@ class SweepFile:
                     return f"its /{gname}/{vname} has shape {var.values.shape}, unlike the sweep's"
         return None
 
-    def series_plan(self) -> list[list[Any]]:
-        """Where a point's time series go, for a local pool's workers to write them themselves
-        (fpend/sweep/series_plan.py): [group, dataset, offset, bytes a point, dtype, shape,
-        points] of each, in the order of :meth:`write_time_series`; empty when one of them is not
-        written past HDF5 (then the parent writes them all)."""
-        plan = []
-        for (gname, vname), block in self._large:
-            place = block.place()
-            if place is None:
-                return []
-            offset, nbytes, points = place
-            plan.append([gname, vname, offset, nbytes, block.dtype.str, list(block.shape), points])
-        return plan
-
-    def reserve_ahead(self, point: int) -> None:
-        """Allocate the time series' blocks of the run of points after ``point``'s (its writer is a
-        worker, which allocates nothing: .point_blocks)."""
-        for _, block in self._large:
-            block.reserve_ahead(point)
-
     def _index(self, point: int) -> tuple[int, ...]:
         """The swept index of flat point ``point`` (C order)."""
         if not 0 <= point < self._points:

@@ -179,7 +179,6 @@ class _Collector:
         self.done = status >= 0
         self.failures: dict[int, int] = _failures(status)  # by exit status, earlier runs included
         self.held: dict[int, PointOutcome] = {}
-        self.series = None  # the local pool's .series_plan.SeriesPlan, when its workers may write time series
         self.scan = 0
         self._flushed = time.monotonic()
         # seconds: in workers (first points apart: they carry start-up; pickling the outcome
@@ -240,38 +239,29 @@ class _Collector:
         if self.done[outcome.point]:
             return
         in_file = outcome.in_file
-        checked = False  # its output was checked against the layout here
         if not journalled:
             body = packed.body(slots) if packed is not None else None
             left_out = None
-            if packed is not None and packed.in_file:
-                # its worker wrote its time series into the file itself and left them out of the
-                # body (fpend/sweep/series_plan.py): the body is the record's, as it is
-                in_file = packed.in_file
-                self.journal.append(outcome, body, in_file=in_file)
-                self.file.reserve_ahead(outcome.point)
+            if (body is not None and self.file.has_layout and self.file.has_time_series and outcome.status == 0
+                    and self.file.mismatch(outcome.snapshot) is None):
+                # its time series go into the file first, and the journal keeps the rest of the
+                # worker's bytes: the megabytes are written once (fpend/sweep/journal.py)
+                in_file = self.file.write_time_series(outcome.point, outcome.snapshot)
+                groups = outcome.snapshot.groups
+                left_out = leave_out(body, [groups[g].variables[v].values for g, v in in_file]) if in_file else None
+            if left_out is not None:
+                self.journal.append(outcome, left_out, in_file=in_file)
+            elif body is not None:  # (written already or not: the whole body, replayed as it is)
+                self.journal.append(outcome, body)
             else:
-                if (body is not None and self.file.has_layout and self.file.has_time_series and outcome.status == 0
-                        and self.file.mismatch(outcome.snapshot) is None):
-                    # its time series go into the file first, and the journal keeps the rest of the
-                    # worker's bytes: the megabytes are written once (fpend/sweep/journal.py)
-                    checked = True
-                    in_file = self.file.write_time_series(outcome.point, outcome.snapshot)
-                    groups = outcome.snapshot.groups
-                    left_out = leave_out(body, [groups[g].variables[v].values for g, v in in_file]) if in_file else None
-                if left_out is not None:
-                    self.journal.append(outcome, left_out, in_file=in_file)
-                elif body is not None:  # (written already or not: the whole body, replayed as it is)
-                    self.journal.append(outcome, body)
-                else:
-                    self.journal.append(outcome)
+                self.journal.append(outcome)
         if not self.file.has_layout:
             # held until the layout is made: its own copy of the arrays (they may view a slot)
             self.held[outcome.point] = copy.deepcopy(outcome) if packed is not None and packed.slot >= 0 else outcome
             self.done[outcome.point] = True
             self._try_layout()
             return
-        self._write(outcome, in_file, checked)
+        self._write(outcome, in_file)
 
     def _try_layout(self) -> None:
         while self.scan < self.done.size and self.done[self.scan]:
@@ -279,7 +269,6 @@ class _Collector:
             if outcome is not None and outcome.status == 0:
                 began, cpu = time.perf_counter(), time.thread_time()
                 self.file.create_layout(outcome.snapshot, outcome.point)
-                self.publish_series()
                 self.timing["layout_seconds"] += time.perf_counter() - began
                 self.timing["layout_cpu_seconds"] += time.thread_time() - cpu
                 for held in sorted(self.held.values(), key=lambda o: o.point):
@@ -291,29 +280,19 @@ class _Collector:
         for point in [p for p, o in self.held.items() if o.status != 0]:
             self._write(self.held.pop(point))
 
-    def _write(self, outcome: PointOutcome, in_file: tuple[tuple[str, str], ...] = (), checked: bool = False) -> None:
-        """Write one outcome (``in_file``: its datasets already in the file; ``checked``: its output
-        was checked against the layout already). A point that does not fit the layout fails, every
-        block its fill value (its time series in the file too, wherever they came from)."""
+    def _write(self, outcome: PointOutcome, in_file: tuple[tuple[str, str], ...] = ()) -> None:
+        """Write one outcome (``in_file``: its datasets already in the file, checked against the layout)."""
         status, message, snapshot = outcome.status, outcome.message, outcome.snapshot
-        if status == 0 and not checked:
+        if status == 0 and not in_file:
             reason = self.file.mismatch(snapshot)
             if reason is not None:
                 status, message, snapshot = 2, f"sweep point {outcome.point + 1} ({self.grid.describe(outcome.point)}): {reason}", None
-        self.file.write_point(outcome.point, status, message, snapshot, in_file if status == 0 else ())
+        self.file.write_point(outcome.point, status, message, snapshot, in_file)
         self.done[outcome.point] = True
         if status != 0:
             self.failures[status] = self.failures.get(status, 0) + 1
         if time.monotonic() - self._flushed > _FLUSH_SECONDS:
             self.flush()
-
-    def publish_series(self) -> None:
-        """Tell the local pool's workers where a point's time series go, once the file has its
-        layout (fpend/sweep/series_plan.py; nothing on other executors)."""
-        if self.series is not None and self.file.has_layout and self.file.has_time_series:
-            plan = self.file.series_plan()
-            if plan:
-                self.series.publish(self.file.path, plan)
 
     def flush(self) -> None:
         with self.signals.critical():
@@ -412,9 +391,6 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
                     if hasattr(executor, "offer_slots"):  # a point's bytes come back through shared memory
                         executor.offer_slots(point_bytes, min(todo, (window * per_task + 1) * executor.workers))
                     slots = getattr(executor, "slots", None)
-                    if slots is not None and slots.count:  # the workers may write the time series themselves
-                        collector.series = slots.series
-                        collector.publish_series()
                     results = executor.run(batched(tasks, per_task), window=window * executor.workers,
                                            function=run_points_packed)
                     for packed in (packed for batch in results for packed in batch):

@@ -121,27 +121,11 @@ def _layout(view: memoryview) -> tuple[memoryview, list[tuple[int, int, bool]], 
 
 def decode(body: bytes | memoryview) -> Any:
     """The object of a record body (:func:`encode`); its arrays are views into ``body`` (those
-    left out of it, :func:`leave_out`, are read-only zeros of their size)."""
+    left out of it, :func:`leave_out`, are zeros of their size)."""
     view = memoryview(body)
     meta, spans = _spans(view)
-    buffers = [_zeros(length) if left_out else view[pos : pos + length] for pos, length, left_out in spans]
+    buffers = [bytearray(length) if left_out else view[pos : pos + length] for pos, length, left_out in spans]
     return pickle.loads(meta, buffers=buffers)
-
-
-_ZEROS: dict[int, memoryview] = {}  # length -> read-only zeros of that length (at most _ZEROS_KEPT lengths)
-_ZEROS_KEPT = 16
-
-
-def _zeros(length: int) -> memoryview:
-    """Read-only zero bytes of ``length`` for a buffer left out of a body: made once per length
-    (a sweep's points leave out buffers of the same few lengths, some 0.5 MB each, which a fresh
-    zeroed buffer per point would cost more than the rest of the decoding)."""
-    zeros = _ZEROS.get(length)
-    if zeros is None:
-        zeros = memoryview(bytes(length))
-        if len(_ZEROS) < _ZEROS_KEPT:
-            _ZEROS[length] = zeros
-    return zeros
 
 
 def leave_out(body: bytes | memoryview, arrays: list[Any]) -> list[Any] | None:
@@ -177,61 +161,6 @@ def leave_out(body: bytes | memoryview, arrays: list[Any]) -> list[Any] | None:
     return pieces
 
 
-def leave_out_pieces(pieces: list[Any], arrays: list[Any]) -> tuple[list[Any], int] | None:
-    """:func:`leave_out` of the body that ``pieces`` (:func:`encode`) lay end to end, without
-    joining them: the pieces of the same bytes (slices of the given ones, no copy) and their
-    length; None when an array is not one of the body's buffers."""
-    import numpy as np
-
-    views = [memoryview(piece).cast("B") for piece in pieces]
-    starts, offset = [], 0
-    for view in views:
-        starts.append(offset)
-        offset += view.nbytes
-    end_of_body = offset
-
-    def gather(start: int, stop: int) -> list[memoryview]:
-        """Slices of the pieces covering bytes ``start:stop`` of the body."""
-        out = []
-        for view, first in zip(views, starts, strict=True):
-            lo, hi = max(start, first), min(stop, first + view.nbytes)
-            if lo < hi:
-                out.append(view[lo - first : hi - first])
-        return out
-
-    head = b"".join(gather(0, _HEAD.size))
-    meta_length, count = _HEAD.unpack_from(head, 0)
-    head = b"".join(gather(0, _HEAD.size + 8 * count))
-    meta, spans, end = _layout(memoryview(head + bytes(meta_length)))  # (the meta's bytes are not read)
-    if end != end_of_body:
-        return None
-    wanted = {}
-    for array in arrays:
-        wanted.setdefault(array.nbytes, []).append(array.ctypes.data)
-    drop = set()
-    for index, (pos, size, left_out) in enumerate(spans):
-        if left_out or size not in wanted or not size:
-            continue
-        piece = next((k for k, first in enumerate(starts) if first <= pos < first + views[k].nbytes), None)
-        if piece is None or pos + size > starts[piece] + views[piece].nbytes:
-            continue
-        address = np.frombuffer(views[piece], dtype=np.uint8).ctypes.data + pos - starts[piece]
-        if address in wanted[size]:
-            drop.add(index)
-    if len(drop) != len(arrays):
-        return None
-    lengths = [length | _LEFT_OUT if left_out or index in drop else length
-               for index, (_, length, left_out) in enumerate(spans)]
-    kept: list[Any] = [_HEAD.pack(len(meta), len(spans)) + struct.pack(f"<{len(spans)}Q", *lengths)]
-    cursor = len(kept[0])
-    for index in sorted(drop):
-        pos, size, _ = spans[index]
-        kept += gather(cursor, pos)
-        cursor = pos + size + (-size % _ALIGN)
-    kept += gather(cursor, end)
-    return kept, sum(memoryview(piece).nbytes for piece in kept)
-
-
 def _address(view: memoryview) -> int:
     import numpy as np
 
@@ -258,9 +187,6 @@ class SharedSlots:
             self._file = tempfile.TemporaryFile()  # noqa: SIM115  (open as long as the slots)
             self.fd = self._file.fileno()
         self.free = _FreeSlots(context)
-        from .series_plan import SeriesPlan
-
-        self.series = SeriesPlan(context)  # the time series a worker writes into the sweep file itself
         self.slot_bytes = 0
         self.count = 0
         self._map: mmap.mmap | None = None
@@ -270,7 +196,7 @@ class SharedSlots:
     def __reduce__(self):
         from multiprocessing.reduction import DupFd
 
-        return _rebuild_slots, (DupFd(self.fd), self.free, self.series)
+        return _rebuild_slots, (DupFd(self.fd), self.free)
 
     def _mapped(self) -> mmap.mmap:
         size = os.fstat(self.fd).st_size
@@ -311,13 +237,6 @@ class SharedSlots:
             os.close(self.fd)
 
     # -- a worker
-
-    def write_series(self, outcome: Any, pieces: list[Any], length: int) -> tuple[list[Any], int, tuple]:
-        """:func:`.series_plan.write_series` with this pool's plan: the outcome's time series into
-        the sweep file when they fit it; the body's pieces and length without them, their names."""
-        from .series_plan import write_series
-
-        return write_series(self.series, outcome, pieces, length)
 
     def take(self, length: int) -> int | None:
         """A free slot for a body of ``length`` bytes, or None (then the body goes inline)."""
@@ -399,11 +318,10 @@ class _FreeSlots:
         self._view = None
 
 
-def _rebuild_slots(duplicated: Any, free: Any, series: Any) -> SharedSlots:
+def _rebuild_slots(duplicated: Any, free: Any) -> SharedSlots:
     slots = SharedSlots.__new__(SharedSlots)
     slots.fd = duplicated.detach()
     slots.free = free
-    slots.series = series
     slots.slot_bytes = slots.count = 0
     slots._map = None
     return slots

@@ -221,9 +221,6 @@ class PackedOutcome:
     cpu_end: float = 0.0
     slot: int = -1
     length: int = 0
-    # (group, dataset) of the time series this worker wrote into the sweep file itself, left out
-    # of the body (.series_plan)
-    in_file: tuple[tuple[str, str], ...] = ()
 
     def body(self, slots=None) -> bytes | memoryview:
         """The encoded outcome (a view into ``slots`` when it came in a slot)."""
@@ -242,9 +239,6 @@ def run_point_packed(task: PointTask) -> PackedOutcome:
     outcome = run_point(task)
     start = time.perf_counter()
     pieces, length = encode(outcome)
-    in_file = ()
-    if _slots is not None:  # its time series straight into the sweep file, when they fit (.series_plan)
-        pieces, length, in_file = _slots.write_series(outcome, pieces, length)
     slot = _slots.take(length) if _slots is not None else None
     if slot is None:
         payload, slot = b"".join(pieces), -1
@@ -252,7 +246,7 @@ def run_point_packed(task: PointTask) -> PackedOutcome:
         _slots.write(slot, pieces)
         payload = None
     return PackedOutcome(outcome.point, payload, time.perf_counter() - start, os.getpid(), outcome.cpu_start,
-                         time.process_time(), slot, length, in_file)
+                         time.process_time(), slot, length)
 
 
 def run_points_packed(tasks: tuple[PointTask, ...]) -> list[PackedOutcome]:
