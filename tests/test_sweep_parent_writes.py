@@ -31,6 +31,11 @@ CASES = [
     ("i8", (3, 2), 2, np.float64(7.0)),  # a float scalar into an int64 per-point dataset
     ("i8", (5,), 1, True),
     ("i2", (6,), 1, 5),
+    ("f8", (5,), 1, 2.5),  # Python numbers into their own kinds
+    ("f8", (5,), 1, float("nan")),
+    ("i8", (5,), 1, 12345678901),
+    ("i8", (5,), 1, -(2**63)),
+    ("f8", (5,), 1, 3),  # an int into doubles
     ("text", (2, 2, 2), 1, np.array([["é" * 40, "b"], ["", "ü" * 3]])),  # cut inside a 2-byte character
     ("text", (4,), 1, "x" * 100),
     ("text", (3, 2), 2, "ab"),

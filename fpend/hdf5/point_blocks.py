@@ -28,6 +28,7 @@ most ``_RESERVE_BYTES`` of each time series beyond what is written is taken earl
 from __future__ import annotations
 
 import os
+import struct
 import sys
 from typing import Any
 
@@ -40,6 +41,10 @@ TEXT_BYTES = 64  # length of a text dataset whose dtype gives none
 _RESERVE_BYTES = 16 << 20  # of each dataset written raw: the run of points allocated at once
 _RESERVE_MIN_BYTES = 64 << 10  # a point's block at least this large: its dataset is allocated ahead
 _KEEP_SIZE = 0x01  # FALLOC_FL_KEEP_SIZE (linux/falloc.h)
+
+
+# (Python type, dtype string) -> the struct that packs such a value as numpy casts it to that dtype
+_SCALARS = {(float, "<f8"): struct.Struct("<d"), (int, "<i8"): struct.Struct("<q"), (bool, "<i8"): struct.Struct("<q")}
 
 
 def fixed_text(value: Any, length: int) -> bytes:
@@ -203,6 +208,12 @@ class PointBlock:
             return self._text(value)
         if type(value) is np.ndarray and value.dtype == self.dtype and value.shape == self.shape:
             return value.tobytes()  # (nothing to convert: its bytes in C order)
+        scalar = _SCALARS.get((type(value), self.dtype.str)) if not self.shape else None
+        if scalar is not None:  # a Python number into its own kind (numpy's cast of it is its bytes)
+            try:
+                return scalar.pack(value)
+            except struct.error:  # out of range: numpy says what it says
+                pass
         return np.ascontiguousarray(self._block(value)).tobytes()
 
     def write_staged(self, index: tuple[int, ...], staged: list[Any]) -> None:

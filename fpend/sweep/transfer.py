@@ -46,14 +46,25 @@ def _array(data: Any, dtype: str, shape: tuple[int, ...]) -> Any:
     """A numeric array of ``dtype`` and ``shape``: a view into ``data`` (its out-of-band buffer
     in the body), no copy. (The array over the buffer is made in one call, its dtype parsed once
     per dtype string: a point's two dozen arrays are read at every point.)"""
-    import numpy as np
-
     kind = _DTYPES.get(dtype)
     if kind is None:
-        kind = np.dtype(dtype)
-        if len(_DTYPES) < _DTYPES_KEPT:
-            _DTYPES[dtype] = kind
-    return np.ndarray(shape, kind, data)
+        kind = _dtype(dtype)
+    return _NDARRAY(shape, kind, data)
+
+
+_NDARRAY: Any = None  # numpy.ndarray, once the first dtype is made (numpy is not imported with this module)
+
+
+def _dtype(text: str) -> Any:
+    """The numpy dtype of ``text``, kept in ``_DTYPES`` while there is room."""
+    global _NDARRAY
+    import numpy as np
+
+    _NDARRAY = np.ndarray
+    kind = np.dtype(text)
+    if len(_DTYPES) < _DTYPES_KEPT:
+        _DTYPES[text] = kind
+    return kind
 
 
 class _Pickler(pickle.Pickler):
