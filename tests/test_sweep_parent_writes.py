@@ -15,10 +15,14 @@ import numpy as np
 import pytest
 from test_sweep import CHAIN
 
-from fpend.hdf5 import SweepFile
-from fpend.hdf5 import point_blocks
+from fpend.hdf5 import SweepFile, point_blocks
 from fpend.hdf5.point_blocks import PointBlock, RawFile, fixed_text
-from fpend.hdf5.sweep_file import _preallocated, _same_coordinate, _plain_bytes, _text_dtype
+from fpend.hdf5.sweep_file import (
+    _plain_bytes,
+    _preallocated,
+    _same_coordinate,
+    _text_dtype,
+)
 from fpend.sweep import transfer
 from fpend.sweep.journal import Journal
 from fpend.sweep.worker import PointTask, run_point
@@ -193,7 +197,7 @@ def test_space_is_reserved_ahead_without_changing_the_file(tmp_path, monkeypatch
     monkeypatch.setattr(point_blocks, "_RESERVE_BYTES", 1 << 20)
     path = tmp_path / "r.h5"
     with h5py.File(path, "w") as f:
-        ds = _preallocated(f, "series", (16, 65536), "f8", np.nan, filled=False)  # 512 KiB a point
+        _preallocated(f, "series", (16, 65536), "f8", np.nan, filled=False)  # 512 KiB a point
     size = path.stat().st_size
     with h5py.File(path, "r+") as f:
         raw = RawFile(path)
@@ -215,8 +219,7 @@ def test_space_is_reserved_ahead_without_changing_the_file(tmp_path, monkeypatch
 
 def test_a_body_without_its_time_series_is_the_documented_bytes():
     outcome = _outcomes()[0]
-    pieces, length = transfer.encode(outcome)
-    body = b"".join(pieces)
+    body = b"".join(transfer.encode(outcome)[0])
     whole = transfer.decode(body)
     series = [whole.snapshot.groups["trajectory"].variables[v].values for v in ("angle", "angular_velocity")]
     kept = b"".join(bytes(memoryview(p).cast("B")) for p in transfer.leave_out(body, series))
