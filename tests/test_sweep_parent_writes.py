@@ -23,7 +23,7 @@ from fpend.hdf5.sweep_file import (
     _same_coordinate,
     _text_dtype,
 )
-from fpend.sweep import transfer
+from fpend.sweep import spec, transfer
 from fpend.sweep.journal import Journal
 from fpend.sweep.worker import PointTask, run_point
 
@@ -301,3 +301,20 @@ def test_decoded_arrays_are_the_encoded_ones_with_every_dtype():
             assert back[name].dtype == value.dtype and back[name].shape == value.shape, name
             assert back[name].tobytes() == value.tobytes(), name
             assert not back[name].flags.writeable, name
+
+
+def test_progress_counts_every_point_once_as_it_is_done(tmp_path):
+    from test_sweep import DIVERGENT
+
+    from fpend.sweep.runner import SweepRequest, run_sweep
+
+    (tmp_path / "div.toml").write_text(DIVERGENT)
+    seen = []
+    dims = [spec.values_dim("element.0.cubic=0.0,-1.0,0.5,0.25")]  # the second one diverges (exit 3)
+    summary = run_sweep(SweepRequest(tmp_path / "div.toml", dims, workers=1, output=tmp_path / "d.h5"),
+                        progress=lambda done, failed, total: seen.append((done, failed, total)))
+    assert summary.failures == {3: 1}
+    assert seen[0] == (0, 0, 4) and seen[-1] == (4, 1, 4)
+    assert [done for done, _, _ in seen] == list(range(5))  # one worker: one more at each call
+    with h5py.File(tmp_path / "d.h5", "r") as f:
+        assert (f["sweep/status"][()] >= 0).sum() == 4

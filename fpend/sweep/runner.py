@@ -177,6 +177,7 @@ class _Collector:
         self.grid = grid
         status = sweep_file.status()
         self.done = status >= 0
+        self.done_count = int(self.done.sum())  # kept as points are done (progress asks at every point)
         self.failures: dict[int, int] = _failures(status)  # by exit status, earlier runs included
         self.held: dict[int, PointOutcome] = {}
         self.scan = 0
@@ -258,7 +259,7 @@ class _Collector:
         if not self.file.has_layout:
             # held until the layout is made: its own copy of the arrays (they may view a slot)
             self.held[outcome.point] = copy.deepcopy(outcome) if packed is not None and packed.slot >= 0 else outcome
-            self.done[outcome.point] = True
+            self._mark_done(outcome.point)
             self._try_layout()
             return
         self._write(outcome, in_file)
@@ -288,11 +289,16 @@ class _Collector:
             if reason is not None:
                 status, message, snapshot = 2, f"sweep point {outcome.point + 1} ({self.grid.describe(outcome.point)}): {reason}", None
         self.file.write_point(outcome.point, status, message, snapshot, in_file)
-        self.done[outcome.point] = True
+        self._mark_done(outcome.point)
         if status != 0:
             self.failures[status] = self.failures.get(status, 0) + 1
         if time.monotonic() - self._flushed > _FLUSH_SECONDS:
             self.flush()
+
+    def _mark_done(self, point: int) -> None:
+        if not self.done[point]:
+            self.done[point] = True
+            self.done_count += 1
 
     def flush(self) -> None:
         with self.signals.critical():
@@ -405,7 +411,7 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
                             collector.timing["shared_points"] += 1
                         ran += 1
                         if progress:
-                            progress(int(collector.done.sum()), sum(collector.failures.values()), grid.size)
+                            progress(collector.done_count, sum(collector.failures.values()), grid.size)
                 collector.flush()
             except KeyboardInterrupt as err:
                 signals.depth += 1  # a second signal must not cut the closing flush
