@@ -21,7 +21,13 @@ and its status wait in memory for the next :meth:`SweepFile.flush` (or at most
 ``_BATCH_POINTS`` points), which writes each of them for a run of consecutive points at once:
 one raw write per dataset and run instead of one per dataset and point. The points waiting are
 not done in the file until then (status -1), as a point not yet flushed never was; the journal
-holds them.
+holds them. A small block waits as the bytes it will be written as (converted when the point is
+written, so no array of the caller's is kept).
+
+Every per-point dataset but ``/sweep/status`` and ``/sweep/message`` is written past HDF5, by
+``os.pwrite`` of the block's bytes at its place in the file (:mod:`.point_blocks`: the same
+bytes HDF5 writes, none of its per-call work), and this object reads none of them back; status
+and message go through HDF5 as before (``status()`` reads them).
 """
 
 from __future__ import annotations
@@ -40,6 +46,10 @@ import fpend
 from fpend import outputs
 from fpend.errors import UsageError
 
+from .point_blocks import TEXT_BYTES as _TEXT_BYTES
+from .point_blocks import PointBlock as _PointBlock
+from .point_blocks import RawFile
+from .point_blocks import fixed_text as _fixed_text  # noqa: F401 (the name tests use)
 from .snapshot import Snapshot, _plain_attrs
 from .values import SWEEP, _attr_value, _data_array, _decode, _set_attrs
 
@@ -50,7 +60,6 @@ _SMALL_BLOCK_BYTES = 4096  # a point's block of at most this size waits for the 
 _IN_FILE_BYTES = 256 << 10
 _BATCH_POINTS = 256  # points whose small blocks may wait
 _MESSAGE_BYTES = 240
-_TEXT_BYTES = 64
 _LONG_TEXT_ATTRS = {"warnings": 4 * _MESSAGE_BYTES}  # root attributes kept longer per point
 _PROVENANCE = ("fpend_version", "config", "config_resolved", "created")  # kept once, in the root
 _SWEEP_LIBVER = ("v108", "v108")  # superblock v2: no write-in-progress flag to clear after a crash
@@ -66,11 +75,6 @@ _ATTR_UNITS = {
 
 def _text_dtype(length: int) -> np.dtype:
     return h5py.string_dtype("utf-8", length)
-
-
-def _fixed_text(value: Any, length: int) -> bytes:
-    """UTF-8 bytes of ``value`` cut to ``length`` bytes at a character boundary."""
-    return str(value).encode("utf-8")[:length].decode("utf-8", "ignore").encode("utf-8")
 
 
 def _preallocated(group: h5py.Group, name: str, shape: tuple[int, ...], dtype: Any, fill: Any,
@@ -120,6 +124,7 @@ class SweepFile:
         group = h5[SWEEP]
         self.dims = tuple(_decode(group.attrs["dims"]))
         self.shape = tuple(group["status"].shape)
+        self._points = int(np.prod(self.shape, dtype=np.int64))
         self._coords = {name: group[name][()] for name in self.dims}
         self._layout: dict[str, dict[str, tuple[str, str]]] = {}  # group -> dataset -> (source, kind)
         self._own_coords: dict[str, dict[str, np.ndarray]] = {}
@@ -130,7 +135,12 @@ class SweepFile:
         # points written but for their small blocks, message and status: (index, {block: value}, message, status)
         self._waiting: list[tuple[tuple[int, ...], dict, str, int]] = []
         self._has_layout = "layout_point" in group.attrs  # asked at every point: kept, not read from the file
-        self._read_layout()
+        self._raw = RawFile(path)  # the time series' writes past HDF5 (.point_blocks)
+        try:
+            self._read_layout()
+        except BaseException:
+            self._raw.close()
+            raise
 
     # -- creating and opening
 
@@ -192,6 +202,7 @@ class SweepFile:
                 self._write_waiting()
             finally:
                 self.h5.close()
+                self._raw.close()
 
     def flush(self) -> None:
         """Write the points' waiting blocks, messages and statuses, and flush the file."""
@@ -234,10 +245,21 @@ class SweepFile:
                 elif gname != SWEEP or key not in ("status", "message"):
                     entries[key] = (str(_decode(ds.attrs.get("fpend_source", key))),
                                     str(_decode(ds.attrs.get("fpend_kind", "data"))))
-                    self._open[(gname, key)] = _PointBlock(ds, len(self.shape))
-                    if entries[key][1] == "data" and self._open[(gname, key)].nbytes >= _IN_FILE_BYTES:
-                        self._large.append(((gname, key), self._open[(gname, key)]))
+                    block = self._open[(gname, key)] = _PointBlock(ds, len(self.shape))
+                    # written past HDF5 (.point_blocks): never read back through HDF5 by this process
+                    block.write_raw(self._raw)
+                    if entries[key][1] == "data" and block.nbytes >= _IN_FILE_BYTES:
+                        self._large.append(((gname, key), block))
             self._layout[gname] = entries
+        # what each point's writes and checks go through, in the layout's order (write_point, mismatch)
+        self._plan = [(gname, [(vname, source, kind, self._open[(gname, vname)],
+                                self._open[(gname, vname)].nbytes <= _SMALL_BLOCK_BYTES)
+                               for vname, (source, kind) in entries.items()])
+                      for gname, entries in self._layout.items()]
+        self._data_shapes = {gname: [(vname, self._open[(gname, vname)].shape) for vname, (_, kind) in entries.items()
+                                     if kind == "data"] for gname, entries in self._layout.items()}
+        self._coord_bytes = {(gname, cname): _plain_bytes(values) for gname, coords in self._own_coords.items()
+                             for cname, values in coords.items()}
         sweep = self.h5[SWEEP]
         self._status, self._message = _PointBlock(sweep["status"], len(self.shape)), _PointBlock(sweep["message"], len(self.shape))
 
@@ -311,22 +333,33 @@ class SweepFile:
                 continue
             for cname, values in coords.items():
                 mine = group.coords.get(cname)
-                if mine is not None and not (mine.values.shape == values.shape and np.array_equal(mine.values, values)):
+                if mine is not None and not _same_coordinate(mine.values, values, self._coord_bytes[(gname, cname)]):
                     return (f"its /{gname}/{cname} ({mine.values.size} values) differs from the sweep's"
                             f" ({values.size} values, from the first successful point): a key that changes the"
                             " output grid cannot be swept into one file")
-            for vname, (_source, kind) in self._layout.get(gname, {}).items():
-                var = group.variables.get(vname) if kind == "data" else None
-                if var is not None and var.values.shape != self._open[(gname, vname)].shape:
+            variables = group.variables
+            for vname, shape in self._data_shapes.get(gname, ()):
+                var = variables.get(vname)
+                if var is not None and var.values.shape != shape:
                     return f"its /{gname}/{vname} has shape {var.values.shape}, unlike the sweep's"
         return None
+
+    def _index(self, point: int) -> tuple[int, ...]:
+        """The swept index of flat point ``point`` (C order)."""
+        if not 0 <= point < self._points:
+            raise ValueError(f"point {point} is not one of the sweep's {self._points}")
+        index = []
+        for size in reversed(self.shape):
+            point, i = divmod(point, size)
+            index.append(i)
+        return tuple(reversed(index))
 
     def write_time_series(self, point: int, snapshot: Snapshot) -> tuple[tuple[str, str], ...]:
         """Write a successful point's blocks of at least ``_IN_FILE_BYTES`` (its time series) now,
         each in one raw write that reaches the operating system before this returns, so that a
         process killed afterwards leaves them in the file; returns their (group, dataset), for
         :meth:`write_point`'s ``written``. The point is not done until its status is written."""
-        index = tuple(int(i) for i in np.unravel_index(point, self.shape))
+        index = self._index(point)
         written = []
         for key, block in self._large:
             group = snapshot.groups.get(key[0])
@@ -342,30 +375,27 @@ class SweepFile:
         the next :meth:`flush` (see the notes above). Every dataset of the layout gets the point's
         block: its value, or the fill value where the point has none (a failure: all of them),
         except those ``written`` already (:meth:`write_time_series`)."""
-        index = tuple(int(i) for i in np.unravel_index(point, self.shape))
+        index = self._index(point)
         small: dict[_PointBlock, Any] = {}
         success = snapshot is not None and status == 0
-        for gname, entries in self._layout.items():
+        root = snapshot.attrs if success else {}
+        for gname, entries in self._plan:
             group = snapshot.groups.get(gname) if success else None
-            for vname, (source, kind) in entries.items():
+            variables, attrs = (group.variables, group.attrs) if group is not None else ({}, {})
+            for vname, source, kind, block, waits in entries:
                 if written and (gname, vname) in written:
                     continue
-                if not success:
-                    value = None
-                elif kind == "root_attr":
-                    value = snapshot.attrs.get(source)
-                elif group is None:
-                    value = None
+                if kind == "root_attr":
+                    value = root.get(source)
                 elif kind == "attr":
-                    value = group.attrs.get(source)
+                    value = attrs.get(source)
                 else:
-                    var = group.variables.get(vname)
+                    var = variables.get(vname)
                     value = None if var is None else var.values
-                block = self._open[(gname, vname)]
-                if block.nbytes <= _SMALL_BLOCK_BYTES:
-                    # it waits for the next flush: a copy of its own, for an array may view a body
-                    # that the caller reuses once this returns (a shared slot of the local pool)
-                    small[block] = block.fill() if value is None else (value.copy() if isinstance(value, np.ndarray) else value)
+                if waits:
+                    # it waits for the next flush: its bytes of its own, for an array may view a
+                    # body that the caller reuses once this returns (a shared slot of the local pool)
+                    small[block] = block.stage(block.fill() if value is None else value)
                 elif value is None:  # not in this point's output: the fill value
                     block.write_fill(index)
                 else:
@@ -389,81 +419,33 @@ class SweepFile:
         for block in blocks:
             for run in runs:
                 if all(block in small for _, small, _, _ in run):
-                    block.write_run(run[0][0], [small[block] for _, small, _, _ in run])
+                    block.write_staged(run[0][0], [small[block] for _, small, _, _ in run])
                 else:  # some points lack it (their fill value stays): the others one by one
                     for index, small, _, _ in run:
                         if block in small:
-                            block.write(index, small[block])
+                            block.write_staged(index, [small[block]])
         for run in runs:
             self._message.write_run(run[0][0], [message for _, _, message, _ in run])
         for run in runs:
             self._status.write_run(run[0][0], [status for _, _, _, status in run])
 
 
-class _PointBlock:
-    """Writes one point's block (``dataset[index]``, the swept axes first) of a contiguous
-    dataset with one raw HDF5 write: the file dataspace and the memory dataspace of a block are
-    made once, and each point only moves the selection. Values are converted as h5py converts
-    them on ``dataset[index] = value`` (numpy's cast to the dataset's dtype); text is cut to the
-    dataset's fixed length at a character boundary."""
+def _plain_bytes(values: np.ndarray) -> bytes | None:
+    """The bytes of a numeric coordinate without NaN (equal bytes then mean equal values), else None."""
+    values = np.asarray(values)
+    if values.dtype.kind not in "biuf" or (values.dtype.kind == "f" and np.isnan(values).any()):
+        return None
+    return np.ascontiguousarray(values).tobytes()
 
-    def __init__(self, dataset: h5py.Dataset, swept: int) -> None:
-        self.dataset = dataset
-        self.shape = tuple(dataset.shape[swept:])  # one point's block
-        self.dtype = dataset.dtype
-        self.nbytes = int(np.prod(self.shape, dtype=np.int64)) * dataset.dtype.itemsize
-        text = dataset.dtype.kind in "SOU" or h5py.check_string_dtype(dataset.dtype) is not None
-        self.text_bytes = (dataset.dtype.itemsize or _TEXT_BYTES) if text else None
-        self._count = (1,) * swept + self.shape
-        self._tail = (0,) * len(self.shape)
-        self._id = dataset.id
-        self._file_space = self._id.get_space()
-        self._memory_space = h5py.h5s.create_simple(self._count)
-        # text goes with the file's own string type (the bytes are stored as they are), numbers
-        # with the type of the dataset's dtype (no conversion)
-        self._memory_type = self._id.get_type() if self.text_bytes is not None else h5py.h5t.py_create(self.dtype)
-        self._fill = dataset.fillvalue
 
-    def fill(self) -> Any:
-        """The block written where a point has no value: the dataset's fill value (text: empty)."""
-        if self.text_bytes is not None:
-            empty = str(_decode(self._fill))
-            return empty if not self.shape else np.full(self.shape, empty, dtype=object)
-        return np.full(self.shape, self._fill, dtype=self.dtype)
-
-    def _block(self, value: Any) -> np.ndarray:
-        """One point's value as the block that is written (the conversions of ``dataset[index] = value``)."""
-        if self.text_bytes is not None:
-            size = self.text_bytes
-            if np.ndim(value) == 0:
-                value = _fixed_text(value, size)
-            else:
-                value = [_fixed_text(v, size) for v in np.ravel(value)]
-            return np.array(value, dtype=f"S{size}").reshape(self.shape)
-        return np.asarray(value, dtype=self.dtype).reshape(self.shape)
-
-    def write(self, index: tuple[int, ...], value: Any) -> None:
-        block = np.ascontiguousarray(self._block(value).reshape(self._count))
-        self._file_space.select_hyperslab(index + self._tail, self._count)
-        self._id.write(self._memory_space, self._file_space, block, mtype=self._memory_type)
-
-    def write_fill(self, index: tuple[int, ...]) -> None:
-        """The fill value over one point's block."""
-        self.write(index, self.fill())
-
-    def write_run(self, index: tuple[int, ...], values: list[Any]) -> None:
-        """The blocks of consecutive points from ``index`` on along the last swept axis, in one write."""
-        if len(values) == 1:
-            self.write(index, values[0])
-            return
-        count = self._count[: len(index) - 1] + (len(values),) + self.shape
-        if self.text_bytes is None:  # numbers: one conversion of them all, as of each one
-            blocks = np.asarray(values, dtype=self.dtype)
-        else:
-            blocks = np.stack([self._block(v) for v in values])
-        blocks = np.ascontiguousarray(blocks.reshape(count))
-        self._file_space.select_hyperslab(index + self._tail, count)
-        self._id.write(h5py.h5s.create_simple(count), self._file_space, blocks, mtype=self._memory_type)
+def _same_coordinate(mine: np.ndarray, values: np.ndarray, stored: bytes | None) -> bool:
+    """``mine`` has the shape and values of the layout's coordinate ``values`` (``np.array_equal``;
+    ``stored``: its bytes, :func:`_plain_bytes`, which settle the common case of the same bytes)."""
+    if mine.shape != values.shape:
+        return False
+    if stored is not None and mine.dtype == values.dtype and mine.tobytes() == stored:
+        return True
+    return bool(np.array_equal(mine, values))
 
 
 def _swept_coords(group: h5py.Group, dims: Sequence[tuple[str, np.ndarray, str]]) -> dict[str, h5py.Dataset]:

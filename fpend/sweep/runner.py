@@ -13,10 +13,9 @@ from __future__ import annotations
 import copy
 import os
 import re
-import signal
 import time
 from collections.abc import Callable, Sequence
-from contextlib import ExitStack, contextmanager
+from contextlib import ExitStack
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -28,6 +27,7 @@ from . import spec
 from .commands import POINT_COMMANDS
 from .executors import batched, points_per_task
 from .journal import Journal, fingerprint, journal_path
+from .signals import Signals as _Signals
 from .transfer import leave_out
 from .worker import CheckTask, PackedOutcome, PointOutcome, PointTask, check_points, run_points_packed
 
@@ -166,46 +166,6 @@ def validate_points(text: str, source: str, overrides: Sequence[str], grid: spec
     return sum(o.estimate for o in outcomes)
 
 
-class _Signals:
-    """Ctrl-C and SIGTERM stop the sweep, but never inside a write to the file: a signal that
-    arrives while a point (or the layout) is being written takes effect right after it."""
-
-    def __init__(self) -> None:
-        self.depth = 0
-        self.pending: str | None = None
-        self._previous: dict[int, object] = {}
-
-    def _handler(self, signum, frame) -> None:
-        name = "SIGTERM" if signum == signal.SIGTERM else "Ctrl-C"
-        if self.depth:
-            self.pending = name
-        else:
-            raise KeyboardInterrupt(name)
-
-    def __enter__(self) -> _Signals:
-        try:
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._previous[sig] = signal.signal(sig, self._handler)
-        except ValueError:  # not the main thread: leave signals alone
-            pass
-        return self
-
-    def __exit__(self, *exc) -> bool:
-        for sig, previous in self._previous.items():
-            signal.signal(sig, previous)
-        return False
-
-    @contextmanager
-    def critical(self):
-        self.depth += 1
-        try:
-            yield
-        finally:
-            self.depth -= 1
-            if not self.depth and self.pending:
-                raise KeyboardInterrupt(self.pending)
-
-
 class _Collector:
     """Writes outcomes into the file; holds them back until the layout is fixed, so that the
     layout comes from the lowest-numbered successful point whatever order points finish in."""
@@ -217,6 +177,7 @@ class _Collector:
         self.grid = grid
         status = sweep_file.status()
         self.done = status >= 0
+        self.done_count = int(self.done.sum())  # kept as points are done (progress asks at every point)
         self.failures: dict[int, int] = _failures(status)  # by exit status, earlier runs included
         self.held: dict[int, PointOutcome] = {}
         self.scan = 0
@@ -298,7 +259,7 @@ class _Collector:
         if not self.file.has_layout:
             # held until the layout is made: its own copy of the arrays (they may view a slot)
             self.held[outcome.point] = copy.deepcopy(outcome) if packed is not None and packed.slot >= 0 else outcome
-            self.done[outcome.point] = True
+            self._mark_done(outcome.point)
             self._try_layout()
             return
         self._write(outcome, in_file)
@@ -328,11 +289,16 @@ class _Collector:
             if reason is not None:
                 status, message, snapshot = 2, f"sweep point {outcome.point + 1} ({self.grid.describe(outcome.point)}): {reason}", None
         self.file.write_point(outcome.point, status, message, snapshot, in_file)
-        self.done[outcome.point] = True
+        self._mark_done(outcome.point)
         if status != 0:
             self.failures[status] = self.failures.get(status, 0) + 1
         if time.monotonic() - self._flushed > _FLUSH_SECONDS:
             self.flush()
+
+    def _mark_done(self, point: int) -> None:
+        if not self.done[point]:
+            self.done[point] = True
+            self.done_count += 1
 
     def flush(self) -> None:
         with self.signals.critical():
@@ -445,7 +411,7 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
                             collector.timing["shared_points"] += 1
                         ran += 1
                         if progress:
-                            progress(int(collector.done.sum()), sum(collector.failures.values()), grid.size)
+                            progress(collector.done_count, sum(collector.failures.values()), grid.size)
                 collector.flush()
             except KeyboardInterrupt as err:
                 signals.depth += 1  # a second signal must not cut the closing flush
