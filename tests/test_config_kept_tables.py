@@ -210,25 +210,9 @@ def test_kept_overrides_are_scalars_and_errors_are_raised_every_time():
         assert template.load(("initial.angle=[0.1, 0.2, 0.3]",)).config.initial.angle == [0.1, 0.2, 0.3]
 
 
-def test_a_constructed_config_is_what_model_construct_makes():
+def test_the_schema_constants_are_configs():
     from fpend.config.root import Config
-    from fpend.config.tablewise import (
-        _FIELDS,
-        _PLAIN_MODEL,
-        _REQUIRED,
-        _constructed,
-        _with_kept_defaults,
-    )
+    from fpend.config.tablewise import _FIELDS, _REQUIRED
 
     assert _REQUIRED == {name for name, f in Config.model_fields.items() if f.is_required()}
     assert _FIELDS == set(Config.model_fields)
-    assert _PLAIN_MODEL  # the construction below is the one a load takes
-    template = parse_config_template(CHAIN, "chain.toml")
-    loaded = template.load(("element.0.stiffness=3.0",)).config
-    values = {name: getattr(loaded, name) for name in loaded.model_fields_set}
-    mine = _constructed(_with_kept_defaults(values, template._kept), set(values))
-    theirs = Config.model_construct(_fields_set=set(values), **_with_kept_defaults(values, template._kept))
-    assert list(vars(mine).items()) == list(vars(theirs).items())  # the same fields, in the same order
-    for name in ("__pydantic_fields_set__", "__pydantic_extra__", "__pydantic_private__"):
-        assert getattr(mine, name) == getattr(theirs, name), name
-    assert mine == theirs and list(mine) == list(theirs) and mine.model_dump() == theirs.model_dump()

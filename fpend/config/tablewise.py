@@ -120,7 +120,7 @@ def validate_by_table(data: dict[str, Any], kept: KeptTables | None = None) -> C
         if kept is None:
             config = Config.model_construct(_fields_set=set(values), **_defaults(values.keys()), **values)
         else:
-            config = _constructed(_with_kept_defaults(values, kept), set(values))
+            config = Config.model_construct(_fields_set=set(values), **_with_kept_defaults(values, kept))
         config._check_against_pendula()
     except (_NotPlain, ValidationError, PydanticCustomError, ValueError, AssertionError):
         return None  # the errors a validator raises, which pydantic reports: the whole schema reports them
@@ -153,28 +153,6 @@ def _with_kept_defaults(values: dict[str, Any], kept: KeptTables) -> dict[str, A
         else:
             fields[name] = field.default_factory()
     return fields
-
-
-# Config.model_construct of every field at once is pydantic's instance with __dict__ (the fields
-# in Config's order), the fields set, no extra and no private values: what _constructed makes
-# without model_construct's walk over aliases and defaults, as long as Config has none of what
-# that walk handles (checked here once; tests/test_config_kept_tables.py compares the two).
-_PLAIN_MODEL = (not Config.__private_attributes__ and Config.__pydantic_post_init__ is None
-                and not Config.__pydantic_root_model__ and Config.model_config.get("extra") != "allow"
-                and all(f.alias is None and f.validation_alias is None for _, f in _FIELD_ITEMS))
-
-
-def _constructed(fields: dict[str, Any], fields_set: set[str]) -> Config:
-    """``Config.model_construct(_fields_set=fields_set, **fields)`` for ``fields`` holding every
-    field in Config's order (:func:`_with_kept_defaults`)."""
-    if not _PLAIN_MODEL:
-        return Config.model_construct(_fields_set=fields_set, **fields)
-    config = Config.__new__(Config)
-    object.__setattr__(config, "__dict__", fields)
-    object.__setattr__(config, "__pydantic_fields_set__", fields_set)
-    object.__setattr__(config, "__pydantic_extra__", None)
-    object.__setattr__(config, "__pydantic_private__", None)
-    return config
 
 
 def _copied(default: Any) -> Any:
