@@ -158,26 +158,27 @@ class Journal:
         """One record; ``payload``: the outcome already encoded (by the worker, :func:`.transfer.encode`),
         written as it is, or as pieces; ``in_file``: the datasets whose buffers the payload left out
         (:func:`.transfer.leave_out`: they are in the sweep file)."""
-        pieces = payload if isinstance(payload, list) else [payload if payload is not None else b"".join(encode(outcome)[0])]
-        pieces = [memoryview(piece).cast("B") for piece in pieces]
-        magic = _RECORD_MAGIC
-        if in_file:
-            names = "\n".join(f"{g}/{v}" for g, v in in_file).encode("utf-8")
-            lead = struct.pack("<I", len(names)) + names
-            pieces = [memoryview(lead + bytes(-len(lead) % 8)), *pieces]  # the body stays aligned to 8
-            magic = _IN_FILE_MAGIC
-        length = sum(p.nbytes for p in pieces)
-        if pieces and pieces[0].nbytes >= _CHECKED_BYTES:
-            check = zlib.crc32(pieces[0][:_CHECKED_BYTES])
-        else:  # the checked bytes run on into the next pieces
-            check = zlib.crc32(b"".join(p[: _CHECKED_BYTES - i] for p, i in _starts(pieces) if i < _CHECKED_BYTES))
-        head = _RECORD.pack(magic, outcome.point, length + _RECORD.size, check)
-        record = [head, *pieces, head]
+        self.append_many([(outcome, payload, in_file)])
+
+    def append_many(self, items: list[tuple[PointOutcome, bytes | memoryview | list | None,
+                                            tuple[tuple[str, str], ...]]]) -> None:
+        """The records of several points (each ``(outcome, payload, in_file)`` as :meth:`append`
+        takes them), laid end to end in one system call: the same bytes as one :meth:`append`
+        after the other. A write cut short by a kill leaves a prefix of them: the records before
+        the torn one are intact, the torn one is dropped on reading (see the notes above)."""
+        record: list = []
+        total = 0
+        for outcome, payload, in_file in items:
+            pieces, length = _record(outcome, payload, in_file)
+            record += pieces
+            total += length
+        if not record:
+            return
         assert self._fd is not None
-        # one system call (no copy of the body to join it to its head): the kernel keeps the
-        # record even if this process is killed right after
-        written = os.writev(self._fd, record)
-        if written != length + 2 * _RECORD.size:  # a full disk: nothing may follow a torn record
+        # one system call (no copy of the bodies to join them to their heads): the kernel keeps
+        # the records even if this process is killed right after
+        written = os.writev(self._fd, record) if len(record) <= _IOV_MAX else os.write(self._fd, b"".join(record))
+        if written != total:  # a full disk: nothing may follow a torn record
             os.close(self._fd)
             self._fd = None
             raise OSError(errno.ENOSPC, f"{self.path}: the journal's record was cut short (disk full?)")
@@ -190,3 +191,26 @@ class Journal:
     def remove(self) -> None:
         self.close()
         self.path.unlink(missing_ok=True)
+
+
+_IOV_MAX = 1024  # pieces one writev takes (Linux's IOV_MAX); more are joined first
+
+
+def _record(outcome: PointOutcome, payload: bytes | memoryview | list | None,
+            in_file: tuple[tuple[str, str], ...]) -> tuple[list, int]:
+    """The pieces of one point's record (head, payload, head again) and its length in bytes."""
+    pieces = payload if isinstance(payload, list) else [payload if payload is not None else b"".join(encode(outcome)[0])]
+    pieces = [memoryview(piece).cast("B") for piece in pieces]
+    magic = _RECORD_MAGIC
+    if in_file:
+        names = "\n".join(f"{g}/{v}" for g, v in in_file).encode("utf-8")
+        lead = struct.pack("<I", len(names)) + names
+        pieces = [memoryview(lead + bytes(-len(lead) % 8)), *pieces]  # the body stays aligned to 8
+        magic = _IN_FILE_MAGIC
+    length = sum(p.nbytes for p in pieces)
+    if pieces and pieces[0].nbytes >= _CHECKED_BYTES:
+        check = zlib.crc32(pieces[0][:_CHECKED_BYTES])
+    else:  # the checked bytes run on into the next pieces
+        check = zlib.crc32(b"".join(p[: _CHECKED_BYTES - i] for p, i in _starts(pieces) if i < _CHECKED_BYTES))
+    head = _RECORD.pack(magic, outcome.point, length + _RECORD.size, check)
+    return [head, *pieces, head], length + 2 * _RECORD.size

@@ -207,22 +207,69 @@ class _Collector:
         local pool's shared slots, when it came in one: then nothing of it is kept after this call)."""
         start, cpu = time.perf_counter(), time.thread_time()
         if not journalled:
-            kind = "worker_first_seconds" if outcome.first_in_worker else "worker_seconds"
-            packing = packed.pack_seconds if packed is not None else 0.0
-            self.timing[kind] += outcome.seconds + packing
-            self.timing["worker_cpu_seconds"] += getattr(outcome, "cpu_seconds", 0.0) + packing
-            if not outcome.first_in_worker:  # its CPU besides the solve's: worker_seconds' part as CPU time
-                point_cpu = (packed.cpu_end - packed.cpu_start if packed is not None and packed.process
-                             else getattr(outcome, "cpu_seconds", 0.0) + packing)
-                self.timing["worker_overhead_cpu_seconds"] += point_cpu - getattr(outcome, "solve_cpu_seconds", 0.0)
-                self.timing["worker_solve_cpu_seconds"] += getattr(outcome, "solve_cpu_seconds", 0.0)
-            self.timing["first_points"] += outcome.first_in_worker
-            if packed is not None and packed.process:
-                last = self._worker_cpu.get(packed.process)
-                if last is not None and packed.cpu_start >= last:
-                    self.timing["worker_between_seconds"] += packed.cpu_start - last
-                    self.timing["worker_between_points"] += 1
-                self._worker_cpu[packed.process] = packed.cpu_end
+            self._account(outcome, packed)
+        with self.signals.critical():
+            self._add(outcome, journalled, packed, slots)
+        self.timing["write_seconds"] += time.perf_counter() - start
+        self.timing["write_cpu_seconds"] += time.thread_time() - cpu
+
+    def add_task(self, batch: Sequence[PackedOutcome], slots=None) -> None:
+        """Decode, journal and write the outcomes of one executor task (a few points, in the order
+        they came): as :meth:`add` of each one after the other, but step by step over all of
+        them once the file has its layout (every point's time series first, then all of their
+        records in one journal write, then each point into the file), so that each step's code
+        runs a few times in a row. The journal's guarantee is the same: a point's record is
+        written after its time series, and before its status."""
+        start, cpu = time.perf_counter(), time.thread_time()
+        outcomes = [packed.unpack(slots) for packed in batch]
+        if not (self.file.has_layout and self.file.has_time_series):
+            self.timing["write_seconds"] += time.perf_counter() - start
+            self.timing["write_cpu_seconds"] += time.thread_time() - cpu
+            for outcome, packed in zip(outcomes, batch, strict=True):
+                self.add(outcome, packed=packed, slots=slots)
+            return
+        for outcome, packed in zip(outcomes, batch, strict=True):
+            self._account(outcome, packed)
+        with self.signals.critical():
+            records, written = [], []
+            for outcome, packed in zip(outcomes, batch, strict=True):
+                if self.done[outcome.point]:
+                    written.append(None)
+                    continue
+                body = packed.body(slots)
+                in_file: tuple[tuple[str, str], ...] = ()
+                left_out = None
+                if outcome.status == 0 and self.file.mismatch(outcome.snapshot) is None:
+                    in_file = self.file.write_time_series(outcome.point, outcome.snapshot)
+                    groups = outcome.snapshot.groups
+                    left_out = leave_out(body, [groups[g].variables[v].values for g, v in in_file]) if in_file else None
+                records.append((outcome, left_out, in_file) if left_out is not None else (outcome, body, ()))
+                written.append(in_file)
+            self.journal.append_many(records)
+            for outcome, in_file in zip(outcomes, written, strict=True):
+                if in_file is not None:
+                    self._write(outcome, in_file)
+        self.timing["write_seconds"] += time.perf_counter() - start
+        self.timing["write_cpu_seconds"] += time.thread_time() - cpu
+
+    def _account(self, outcome: PointOutcome, packed: PackedOutcome | None) -> None:
+        """The worker's timers and the point's warnings into the sweep's totals (a point that ran)."""
+        kind = "worker_first_seconds" if outcome.first_in_worker else "worker_seconds"
+        packing = packed.pack_seconds if packed is not None else 0.0
+        self.timing[kind] += outcome.seconds + packing
+        self.timing["worker_cpu_seconds"] += getattr(outcome, "cpu_seconds", 0.0) + packing
+        if not outcome.first_in_worker:  # its CPU besides the solve's: worker_seconds' part as CPU time
+            point_cpu = (packed.cpu_end - packed.cpu_start if packed is not None and packed.process
+                         else getattr(outcome, "cpu_seconds", 0.0) + packing)
+            self.timing["worker_overhead_cpu_seconds"] += point_cpu - getattr(outcome, "solve_cpu_seconds", 0.0)
+            self.timing["worker_solve_cpu_seconds"] += getattr(outcome, "solve_cpu_seconds", 0.0)
+        self.timing["first_points"] += outcome.first_in_worker
+        if packed is not None and packed.process:
+            last = self._worker_cpu.get(packed.process)
+            if last is not None and packed.cpu_start >= last:
+                self.timing["worker_between_seconds"] += packed.cpu_start - last
+                self.timing["worker_between_points"] += 1
+            self._worker_cpu[packed.process] = packed.cpu_end
         if outcome.status == 0 and outcome.warnings and not self.done[outcome.point]:
             self.warned_points += 1
             where = f"sweep point {outcome.point + 1} of {self.grid.size} ({self.grid.describe(outcome.point)})"
@@ -231,10 +278,6 @@ class _Collector:
                     self.warnings.append(f"{where}: {text}")
                 else:
                     self.warnings_dropped += 1
-        with self.signals.critical():
-            self._add(outcome, journalled, packed, slots)
-        self.timing["write_seconds"] += time.perf_counter() - start
-        self.timing["write_cpu_seconds"] += time.thread_time() - cpu
 
     def _add(self, outcome: PointOutcome, journalled: bool, packed: PackedOutcome | None, slots) -> None:
         if self.done[outcome.point]:
@@ -399,19 +442,15 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
                     slots = getattr(executor, "slots", None)
                     results = executor.run(batched(tasks, per_task), window=window * executor.workers,
                                            function=run_points_packed)
-                    for packed in (packed for batch in results for packed in batch):
-                        began, cpu = time.perf_counter(), time.thread_time()
-                        outcome = packed.unpack(slots)
-                        collector.timing["write_seconds"] += time.perf_counter() - began
-                        collector.timing["write_cpu_seconds"] += time.thread_time() - cpu
-                        collector.add(outcome, packed=packed, slots=slots)
-                        if packed.slot >= 0:  # the point is in the journal and the file: its slot is free again
-                            del outcome
-                            slots.release(packed.slot)
-                            collector.timing["shared_points"] += 1
-                        ran += 1
-                        if progress:
-                            progress(collector.done_count, sum(collector.failures.values()), grid.size)
+                    for batch in results:
+                        collector.add_task(batch, slots)
+                        for packed in batch:
+                            if packed.slot >= 0:  # the point is in the journal and the file: its slot is free again
+                                slots.release(packed.slot)
+                                collector.timing["shared_points"] += 1
+                            ran += 1
+                            if progress:
+                                progress(collector.done_count, sum(collector.failures.values()), grid.size)
                 collector.flush()
             except KeyboardInterrupt as err:
                 signals.depth += 1  # a second signal must not cut the closing flush
