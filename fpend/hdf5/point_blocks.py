@@ -126,6 +126,8 @@ class PointBlock:
         self._strides = tuple(int(np.prod(dataset.shape[k + 1 : swept], dtype=np.int64)) for k in range(swept))
         self._points = int(np.prod(dataset.shape[:swept], dtype=np.int64))
         self._reserved: set[int] = set()  # runs of _RESERVE_BYTES allocated
+        # Python number type -> its packing into this dtype (:data:`_SCALARS`), looked up once
+        self._scalars = {kind: packer for (kind, dtype), packer in _SCALARS.items() if dtype == self.dtype.str}
 
     def write_raw(self, raw: RawFile) -> bool:
         """Write this block past HDF5 from now on, through ``raw``, when its bytes in the file are
@@ -206,9 +208,9 @@ class PointBlock:
             if type(value) is str and not self.shape:  # (the common case, without numpy)
                 return fixed_text(value, self.text_bytes).ljust(self.text_bytes, b"\0")
             return self._text(value)
-        if type(value) is np.ndarray and value.dtype == self.dtype and value.shape == self.shape:
+        if type(value) is np.ndarray and value.shape == self.shape and value.dtype == self.dtype:
             return value.tobytes()  # (nothing to convert: its bytes in C order)
-        scalar = _SCALARS.get((type(value), self.dtype.str)) if not self.shape else None
+        scalar = self._scalars.get(type(value)) if not self.shape else None
         if scalar is not None:  # a Python number into its own kind (numpy's cast of it is its bytes)
             try:
                 return scalar.pack(value)

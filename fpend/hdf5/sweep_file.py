@@ -252,7 +252,7 @@ class SweepFile:
                         self._large.append(((gname, key), block))
             self._layout[gname] = entries
         # what each point's writes and checks go through, in the layout's order (write_point, mismatch)
-        self._plan = [(gname, [(vname, source, kind, self._open[(gname, vname)],
+        self._plan = [(gname, [((gname, vname), vname, source, kind, self._open[(gname, vname)],
                                 self._open[(gname, vname)].nbytes <= _SMALL_BLOCK_BYTES)
                                for vname, (source, kind) in entries.items()])
                       for gname, entries in self._layout.items()]
@@ -263,8 +263,10 @@ class SweepFile:
         sweep = self.h5[SWEEP]
         self._status, self._message = _PointBlock(sweep["status"], len(self.shape)), _PointBlock(sweep["message"], len(self.shape))
 
-    def create_layout(self, snapshot: Snapshot, point: int) -> None:
-        """Create every dataset of the single-run output of ``snapshot`` with the swept dims first."""
+    def create_layout(self, snapshot: Snapshot, point: int, filled: Sequence[int] = ()) -> None:
+        """Create every dataset of the single-run output of ``snapshot`` with the swept dims first;
+        ``filled``: points written before the layout existed (failures), whose blocks get the
+        fill values (every done point has every block written: see the notes above)."""
         dims_meta = [(name, self._coords[name], str(_decode(self.h5[SWEEP][name].attrs.get("units", "1"))))
                      for name in self.dims]
         for gname, group in snapshot.groups.items():
@@ -306,14 +308,21 @@ class SweepFile:
             if aname in _LONG_TEXT_ATTRS and isinstance(value, str):
                 kind = (_text_dtype(_LONG_TEXT_ATTRS[aname]), b"")
             self._per_point_dataset(sweep, aname, aname, kind, sweep_scales, source_root=True)
-        sweep.attrs["layout_point"] = int(point)
-        self._has_layout = True
-        self.h5.flush()
         self._layout.clear()
         self._own_coords.clear()
         self._open.clear()
         self._large.clear()
         self._read_layout()
+        # points done before there was a layout (failures: they need none) get their fill values
+        # now, before the layout counts as made: a kill before then makes the file anew on --resume
+        for done in filled:
+            index = self._index(done)
+            for _, entries in self._plan:
+                for _, _, _, _, block, _ in entries:
+                    block.write_fill(index)
+        sweep.attrs["layout_point"] = int(point)
+        self._has_layout = True
+        self.h5.flush()
 
     def _per_point_dataset(self, group: h5py.Group, name: str, attr: str, kind: tuple, scales: dict,
                            source_root: bool = False) -> None:
@@ -379,11 +388,12 @@ class SweepFile:
         small: dict[_PointBlock, Any] = {}
         success = snapshot is not None and status == 0
         root = snapshot.attrs if success else {}
+        skip = set(written)
         for gname, entries in self._plan:
             group = snapshot.groups.get(gname) if success else None
             variables, attrs = (group.variables, group.attrs) if group is not None else ({}, {})
-            for vname, source, kind, block, waits in entries:
-                if written and (gname, vname) in written:
+            for key, vname, source, kind, block, waits in entries:
+                if key in skip:
                     continue
                 if kind == "root_attr":
                     value = root.get(source)

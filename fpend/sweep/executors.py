@@ -104,16 +104,29 @@ class LocalExecutor:
         # each future puts itself on ``finished`` when it is done (in the pool's thread): taking
         # the next one is a single blocking get, not a wait over every pending future
         finished: queue.SimpleQueue = queue.SimpleQueue()
-        pending = 0
-        for task in tasks:
-            while pending >= window:
-                pending -= 1
-                yield finished.get().result()
-            self._pool.submit(function, task).add_done_callback(finished.put)
-            pending += 1
+        # the next tasks are handed over ``burst`` at a time, as soon as fewer than ``window``
+        # are out (before the result is yielded, so that the workers have work meanwhile): one
+        # wake-up of the pool's manager thread and its feeder for all of them; at most
+        # ``window + burst - 1`` are out at once
+        burst = max(1, window // self.workers)
+        upcoming = iter(tasks)
+        pending = self._submit(upcoming, window, function, finished)
         while pending:
+            done = finished.get()
             pending -= 1
-            yield finished.get().result()
+            if pending < window:
+                pending += self._submit(upcoming, burst, function, finished)
+            yield done.result()
+
+    def _submit(self, tasks: Iterator[PointTask], count: int, function, finished) -> int:
+        """Submit up to ``count`` of ``tasks``, each future put on ``finished`` when done; how many."""
+        submitted = 0
+        for task in tasks:
+            self._pool.submit(function, task).add_done_callback(finished.put)
+            submitted += 1
+            if submitted == count:
+                break
+        return submitted
 
 
 class DaskExecutor:

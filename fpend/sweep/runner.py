@@ -28,7 +28,7 @@ from .commands import POINT_COMMANDS
 from .executors import batched, points_per_task
 from .journal import Journal, fingerprint, journal_path
 from .signals import Signals as _Signals
-from .transfer import leave_out
+from .transfer import decode_laid_out, leave_out
 from .worker import CheckTask, PackedOutcome, PointOutcome, PointTask, check_points, run_points_packed
 
 DEFAULT_MAX_OUTPUT = 4 << 30  # bytes: a sweep estimated larger is refused unless --max-output says more
@@ -221,7 +221,8 @@ class _Collector:
         runs a few times in a row. The journal's guarantee is the same: a point's record is
         written after its time series, and before its status."""
         start, cpu = time.perf_counter(), time.thread_time()
-        outcomes = [packed.unpack(slots) for packed in batch]
+        decoded = [decode_laid_out(packed.body(slots)) for packed in batch]
+        outcomes = [outcome for outcome, _ in decoded]
         if not (self.file.has_layout and self.file.has_time_series):
             self.timing["write_seconds"] += time.perf_counter() - start
             self.timing["write_cpu_seconds"] += time.thread_time() - cpu
@@ -232,7 +233,7 @@ class _Collector:
             self._account(outcome, packed)
         with self.signals.critical():
             records, written = [], []
-            for outcome, packed in zip(outcomes, batch, strict=True):
+            for (outcome, laid_out), packed in zip(decoded, batch, strict=True):
                 if self.done[outcome.point]:
                     written.append(None)
                     continue
@@ -242,7 +243,8 @@ class _Collector:
                 if outcome.status == 0 and self.file.mismatch(outcome.snapshot) is None:
                     in_file = self.file.write_time_series(outcome.point, outcome.snapshot)
                     groups = outcome.snapshot.groups
-                    left_out = leave_out(body, [groups[g].variables[v].values for g, v in in_file]) if in_file else None
+                    left_out = (leave_out(body, [groups[g].variables[v].values for g, v in in_file], laid_out)
+                                if in_file else None)
                 records.append((outcome, left_out, in_file) if left_out is not None else (outcome, body, ()))
                 written.append(in_file)
             self.journal.append_many(records)
@@ -312,7 +314,9 @@ class _Collector:
             outcome = self.held.get(self.scan)
             if outcome is not None and outcome.status == 0:
                 began, cpu = time.perf_counter(), time.thread_time()
-                self.file.create_layout(outcome.snapshot, outcome.point)
+                # the failures written before it (done, not held) get their blocks' fill values
+                early = [int(p) for p in np.flatnonzero(self.done) if int(p) not in self.held]
+                self.file.create_layout(outcome.snapshot, outcome.point, early)
                 self.timing["layout_seconds"] += time.perf_counter() - began
                 self.timing["layout_cpu_seconds"] += time.thread_time() - cpu
                 for held in sorted(self.held.values(), key=lambda o: o.point):
@@ -438,7 +442,8 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
                     per_task = points_per_task(todo, executor.workers)
                     window = max(2, 4 // per_task)  # tasks in flight per worker: 4 points, at least 2 tasks
                     if hasattr(executor, "offer_slots"):  # a point's bytes come back through shared memory
-                        executor.offer_slots(point_bytes, min(todo, (window * per_task + 1) * executor.workers))
+                        # (LocalExecutor.run keeps up to 2 x window - 1 tasks a worker out)
+                        executor.offer_slots(point_bytes, min(todo, ((2 * window - 1) * per_task + 1) * executor.workers))
                     slots = getattr(executor, "slots", None)
                     results = executor.run(batched(tasks, per_task), window=window * executor.workers,
                                            function=run_points_packed)

@@ -158,19 +158,26 @@ def _layout(view: memoryview) -> tuple[memoryview, list[tuple[int, int, bool]], 
 def decode(body: bytes | memoryview) -> Any:
     """The object of a record body (:func:`encode`); its arrays are views into ``body`` (those
     left out of it, :func:`leave_out`, are zeros of their size)."""
+    return decode_laid_out(body)[0]
+
+
+def decode_laid_out(body: bytes | memoryview) -> tuple[Any, tuple]:
+    """:func:`decode`, and the body's layout as read on the way (its meta pickle, the (offset,
+    length, left out) of each buffer, its end), for :func:`leave_out` of the same body."""
     view = memoryview(body)
-    meta, spans = _spans(view)
-    buffers = [bytearray(length) if left_out else view[pos : pos + length] for pos, length, left_out in spans]
-    return pickle.loads(meta, buffers=buffers)
+    laid_out = _layout(view)
+    buffers = [bytearray(length) if left_out else view[pos : pos + length] for pos, length, left_out in laid_out[1]]
+    return pickle.loads(laid_out[0], buffers=buffers), laid_out
 
 
-def leave_out(body: bytes | memoryview, arrays: list[Any]) -> list[Any] | None:
+def leave_out(body: bytes | memoryview, arrays: list[Any], laid_out: tuple | None = None) -> list[Any] | None:
     """The pieces of ``body`` without the buffers of ``arrays`` (arrays :func:`decode` gave as
     views into it), each marked as left out: its length stays in the header, with the bit
     ``_LEFT_OUT``, and :func:`decode` gives zeros in its place. None when an array is not one of
-    the body's buffers."""
+    the body's buffers. ``laid_out``: the body's layout as :func:`decode_laid_out` read it
+    (else it is read again)."""
     view = memoryview(body).cast("B")
-    meta, spans, end = _layout(view)
+    meta, spans, end = laid_out if laid_out is not None else _layout(view)
     start = _address(view)
     offsets = {pos: index for index, (pos, _, left_out) in enumerate(spans) if not left_out}
     drop = set()
