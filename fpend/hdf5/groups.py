@@ -86,38 +86,7 @@ class GroupWriters:
         """Write ``/system``: pendula (dim ``pendulum``), the config's elements (dim ``element``,
         0-based as in ``element.K``), their link instances (dims ``link``, ``end``) and Prony
         terms (dim ``term``); NaN or "" where a key does not apply to an element's kind."""
-        n = len(table.mass)
-        k = len(table.element_kind)
-        coords = {
-            "pendulum": (np.arange(1, n + 1, dtype=np.int64), "1", {"long_name": "pendulum index (1 = first of the chain)"}),
-            "element": (np.arange(k, dtype=np.int64), "1", {"long_name": "index of the [[element]] table (as in --set element.K)"}),
-            "link": (np.arange(1, len(table.link_element) + 1, dtype=np.int64), "1", {"long_name": "link instance"}),
-            "end": (np.array([1, 2], dtype=np.int64), "1", {"long_name": "end of a link"}),
-            "term": (np.arange(1, len(table.term_element) + 1, dtype=np.int64), "1", {"long_name": "Prony term"}),
-        }
-        data_vars: dict[str, tuple] = {
-            "mass": (("pendulum",), table.mass, "kg", {"long_name": "point mass m_k"}),
-            "length": (("pendulum",), table.length, "m", {"long_name": "rod length l_k"}),
-            "initial_angle": (("pendulum",), table.initial_angle, "rad", {"long_name": "angle at t = 0"}),
-            "initial_velocity": (("pendulum",), table.initial_velocity, "rad/s", {"long_name": "angular velocity at t = 0"}),
-            "gravity": ((), np.float64(table.gravity), "m/s^2", {"long_name": "gravitational acceleration g"}),
-            "kind": (("element",), np.array(table.element_kind, dtype=str).reshape(k), "1", {"long_name": "element kind"}),
-            "arm": (("element",), table.element_arm, "m", {"long_name": "lever arm h on both rods"}),
-        }
-        for name, (values, units) in table.element_parameters.items():
-            data_vars[name] = (("element",), values, units, {"long_name": f"element key {name} (NaN: not of this kind)"})
-        for name, values in table.element_labels.items():
-            data_vars[name] = (("element",), np.array(values, dtype=str).reshape(k), "1",
-                               {"long_name": f"element key {name} (empty: not of this kind)"})
-        data_vars["link_ends"] = (("link", "end"), table.link_ends.reshape(-1, 2), "1",
-                                  {"long_name": "pendula joined by the link (0 = the wall, -k = the k-th massless node)"})
-        data_vars["link_element"] = (("link",), table.link_element, "1", {"long_name": "element the link instance belongs to"})
-        data_vars["term_element"] = (("term",), table.term_element, "1", {"long_name": "hereditary element of the Prony term"})
-        data_vars["term_stiffness"] = (("term",), table.term_stiffness, "N/m", {"long_name": "Prony term stiffness c_k"})
-        data_vars["term_relaxation_time"] = (("term",), table.term_relaxation_time, "s",
-                                             {"long_name": "Prony term relaxation time n_k"})
-        self.write_group(SYSTEM, coords, data_vars,
-                         {"pendula": n, "gravity_model": table.gravity_model, "ends": table.ends})
+        self.write_group(SYSTEM, *system_group(table))
 
     def write_stability(self, multipliers: np.ndarray, period: float, growth_rate: float, stable: bool,
                         **attrs: Any) -> None:
@@ -336,3 +305,63 @@ def plan_group(name: str, coords: Mapping[str, tuple], data_vars: Mapping[str, t
                                [np.moveaxis(arr, axis, 0)])
         planned.variables.append(PlannedDataset(vname, dims, arr, attrs))
     return planned
+
+
+def system_values(table: SystemTable) -> dict[str, Any]:
+    """The values of ``/system``'s data variables by name, in the group's order: the numbers as
+    :func:`system_group` gives them, the text ones (``kind``, the element labels) as the lists
+    of the table (:mod:`.system_group` checks the two against each other when it keeps a layout)."""
+    values: dict[str, Any] = {"mass": table.mass, "length": table.length, "initial_angle": table.initial_angle,
+                              "initial_velocity": table.initial_velocity, "gravity": np.float64(table.gravity),
+                              "kind": table.element_kind, "arm": table.element_arm}
+    for name, (column, _) in table.element_parameters.items():
+        values[name] = column
+    for name, labels in table.element_labels.items():
+        values[name] = labels
+    values["link_ends"] = table.link_ends.reshape(-1, 2)
+    values["link_element"] = table.link_element
+    values["term_element"] = table.term_element
+    values["term_stiffness"] = table.term_stiffness
+    values["term_relaxation_time"] = table.term_relaxation_time
+    return values
+
+
+def system_group(table: SystemTable) -> tuple[dict[str, tuple], dict[str, tuple], dict[str, Any]]:
+    """``(coords, data_vars, attrs)`` of ``/system`` (:meth:`GroupWriters.write_system`), in the
+    form of :meth:`GroupWriters.write_group`."""
+    n = len(table.mass)
+    k = len(table.element_kind)
+    coords = {
+        "pendulum": (np.arange(1, n + 1, dtype=np.int64), "1", {"long_name": "pendulum index (1 = first of the chain)"}),
+        "element": (np.arange(k, dtype=np.int64), "1", {"long_name": "index of the [[element]] table (as in --set element.K)"}),
+        "link": (np.arange(1, len(table.link_element) + 1, dtype=np.int64), "1", {"long_name": "link instance"}),
+        "end": (np.array([1, 2], dtype=np.int64), "1", {"long_name": "end of a link"}),
+        "term": (np.arange(1, len(table.term_element) + 1, dtype=np.int64), "1", {"long_name": "Prony term"}),
+    }
+    data_vars: dict[str, tuple] = {
+        "mass": (("pendulum",), table.mass, "kg", {"long_name": "point mass m_k"}),
+        "length": (("pendulum",), table.length, "m", {"long_name": "rod length l_k"}),
+        "initial_angle": (("pendulum",), table.initial_angle, "rad", {"long_name": "angle at t = 0"}),
+        "initial_velocity": (("pendulum",), table.initial_velocity, "rad/s", {"long_name": "angular velocity at t = 0"}),
+        "gravity": ((), np.float64(table.gravity), "m/s^2", {"long_name": "gravitational acceleration g"}),
+        "kind": (("element",), np.array(table.element_kind, dtype=str).reshape(k), "1", {"long_name": "element kind"}),
+        "arm": (("element",), table.element_arm, "m", {"long_name": "lever arm h on both rods"}),
+    }
+    for name, (values, units) in table.element_parameters.items():
+        data_vars[name] = (("element",), values, units, {"long_name": f"element key {name} (NaN: not of this kind)"})
+    for name, values in table.element_labels.items():
+        data_vars[name] = (("element",), np.array(values, dtype=str).reshape(k), "1",
+                           {"long_name": f"element key {name} (empty: not of this kind)"})
+    data_vars["link_ends"] = (("link", "end"), table.link_ends.reshape(-1, 2), "1",
+                              {"long_name": "pendula joined by the link (0 = the wall, -k = the k-th massless node)"})
+    data_vars["link_element"] = (("link",), table.link_element, "1", {"long_name": "element the link instance belongs to"})
+    data_vars["term_element"] = (("term",), table.term_element, "1", {"long_name": "hereditary element of the Prony term"})
+    data_vars["term_stiffness"] = (("term",), table.term_stiffness, "N/m", {"long_name": "Prony term stiffness c_k"})
+    data_vars["term_relaxation_time"] = (("term",), table.term_relaxation_time, "s",
+                                         {"long_name": "Prony term relaxation time n_k"})
+    return coords, data_vars, system_attrs(table)
+
+
+def system_attrs(table: SystemTable) -> dict[str, Any]:
+    """The attributes of the group ``/system``."""
+    return {"pendula": len(table.mass), "gravity_model": table.gravity_model, "ends": table.ends}
