@@ -355,15 +355,17 @@ def _counters(attempt: Attempt, steps: float, probe_steps: float, attempts: int,
 # ---- fixed dt: a-priori estimate and warning --------------------------------------------------
 
 
-def _estimate_eigenproblem(model: Model) -> tuple[np.ndarray, np.ndarray]:
+def _estimate_eigenproblem(model: Model, inertia: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(omega^2, M-orthonormal shapes) of the elastic modes for an estimate: numpy's dense
     eigensolver for small models without nodes (no scipy.linalg to import at start-up), else
-    :func:`.modal.elastic_eigenproblem`."""
+    :func:`.modal.elastic_eigenproblem`. ``inertia``: the model's, as a float array, when the
+    caller has it."""
     if model.nodes or model.n > SMALL_EIGENPROBLEM:
         from .modal import elastic_eigenproblem
 
         return elastic_eigenproblem(model)
-    inertia = np.asarray(model.inertia, dtype=float)
+    if inertia is None:
+        inertia = np.asarray(model.inertia, dtype=float)
     stiffness = model.momentary_stiffness_matrix(dense=True)
     key = (inertia.shape, inertia.tobytes(), stiffness.tobytes())
     if _last_eigenproblem[0] != key:
@@ -386,24 +388,29 @@ SMALL_EIGENPROBLEM = 64  # pendula: the a-priori estimate takes numpy's dense ei
 
 def a_priori_error(model: Model, dt: float, t_end: float) -> dict[str, float]:
     """The plain scheme's phase error ``omega^3 dt^2 t / 12`` times the amplitude, summed over the
-    elastic modes (docs/NUMERICS.md, "Accuracy to expect"), and omega_max dt."""
-    values, vectors = _estimate_eigenproblem(model)
+    elastic modes (docs/NUMERICS.md, "Accuracy to expect"), and omega_max dt.
+
+    (A sweep's worker estimates every point: the reductions are the arrays' own methods, the
+    same ufunc reductions as numpy's functions without their dispatch, and the inertia and the
+    largest rate are formed once; every number is the one the functions give.)"""
+    m = np.asarray(model.inertia, dtype=float)
+    values, vectors = _estimate_eigenproblem(model, m)
     omega = np.sqrt(np.abs(values))  # unstable equilibria: |omega^2| is the growth rate squared
     q0 = np.asarray(model.initial_angle, dtype=float)
     v0 = np.asarray(model.initial_velocity, dtype=float)
     # modal amplitudes in the inertia inner product (vectors are M-orthonormal columns or plain)
-    m = np.asarray(model.inertia, dtype=float)
     norms = np.sqrt(np.einsum("ik,i,ik->k", vectors, m, vectors))
     shapes = vectors / np.where(norms > 0, norms, 1.0)
     a = shapes.T @ (m * q0)
     b = shapes.T @ (m * v0)
     amplitude_modes = np.sqrt(a**2 + (b / np.where(omega > 0, omega, 1.0)) ** 2)
-    shape_max = np.max(np.abs(shapes), axis=0)
+    shape_max = np.abs(shapes).max(axis=0)
     phase = omega**3 * dt**2 * t_end / 12.0
-    error = float(np.sum(amplitude_modes * shape_max * np.minimum(phase, 2.0)))
-    amplitude = float(max(np.max(np.abs(q0)) if q0.size else 0.0, np.sum(amplitude_modes * shape_max)))
-    return {"error": error, "amplitude": amplitude, "omega_max": float(np.max(omega)) if omega.size else 0.0,
-            "resolution": float(np.max(omega) * dt) if omega.size else 0.0}
+    error = float((amplitude_modes * shape_max * np.minimum(phase, 2.0)).sum())
+    amplitude = float(max(np.abs(q0).max() if q0.size else 0.0, (amplitude_modes * shape_max).sum()))
+    omega_max = float(omega.max()) if omega.size else 0.0
+    return {"error": error, "amplitude": amplitude, "omega_max": omega_max,
+            "resolution": float(omega_max * dt) if omega.size else 0.0}
 
 
 def fixed_dt_warning(model: Model, dt: float, t_end: float) -> tuple[str | None, dict[str, float]]:

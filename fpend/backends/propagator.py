@@ -32,7 +32,9 @@ Chunk = tuple[np.ndarray, np.ndarray, np.ndarray]
 def propagator_applies(model: Model, options) -> bool:
     """Small (at most MAX_COORDINATES angles), linear, time-invariant, memory-free, planar models
     without massless nodes, loads or energy output: the step is a constant matrix."""
-    if not (model.is_linear and not model.has_memory and not model.has_excitation and not model.nodes
+    # (memory first: the cheapest test, and the one that rules out the models a sweep of creep
+    # chains prepares at every point, before the linearity's look at every spring)
+    if not (not model.has_memory and model.is_linear and not model.has_excitation and not model.nodes
             and model.geometry == "small" and model.motion == "planar" and model.spherical is None
             and not options.energy and not options.elements and 0 < model.n <= MAX_COORDINATES):
         return False
