@@ -106,3 +106,39 @@ def test_a_sweep_points_system_is_the_same_after_another_points(overrides):
     first.coords["pendulum"].attrs["units"] = "changed"
     again = _system(run)
     assert again.variables["mass"].attrs["units"] == "kg" and again.coords["pendulum"].attrs["units"] == "1"
+
+
+def test_a_kept_group_travels_as_the_group_of_the_short_route(monkeypatch):
+    """Pickled as its layout and one buffer (transfer.encode: out of band; copy and plain
+    pickle: in band), it reads back as the plain group of the short route, its arrays views
+    into the body; once its variables are made (and changed), it travels as they are."""
+    import copy
+    import pickle
+
+    from fpend.hdf5.snapshot import GroupSnapshot
+    from fpend.sweep import transfer
+
+    kept.forget_system()
+    for config, overrides in RUNS:
+        run = api.load(config if isinstance(config, str) else str(config), list(overrides))
+        _system(run)  # (keeps the layout)
+        group = _system(run)
+        assert isinstance(group, kept.KeptGroup)
+        general = _system(run, monkeypatch, general=True)
+        pieces, length = transfer.encode(group)
+        body = b"".join(bytes(p) for p in pieces)
+        assert len(body) == length
+        read = transfer.decode(body)
+        assert type(read) is GroupSnapshot
+        for name, var in {**read.coords, **read.variables}.items():
+            assert var.values.base is not None, name  # a view into the body, as every decoded array
+        for other in (read, pickle.loads(pickle.dumps(group)), copy.deepcopy(group), group):
+            theirs = {k: (v.dims, v.attrs, v.values.dtype, v.values.shape, v.values.tobytes())
+                      for k, v in {**general.coords, **general.variables}.items()}
+            mine = {k: (v.dims, v.attrs, v.values.dtype, v.values.shape, v.values.tobytes())
+                    for k, v in {**other.coords, **other.variables}.items()}
+            assert list(mine) == list(theirs) and mine == theirs
+            assert other.attrs == general.attrs
+        group.variables["mass"].attrs["units"] = "changed"  # made: it travels as it is now
+        again = transfer.decode(b"".join(bytes(p) for p in transfer.encode(group)[0]))
+        assert again.variables["mass"].attrs["units"] == "changed"
