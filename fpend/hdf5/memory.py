@@ -34,7 +34,7 @@ from fpend.result import SystemTable
 from .groups import GroupWriters, plan_group
 from .output_file import root_attrs
 from .streamed import StreamedGroup
-from .values import SYSTEM, _decode, _set_attrs
+from .values import _decode, _set_attrs
 
 
 def _stored_attr(value: Any) -> Any:
@@ -477,27 +477,11 @@ class MemoryOutput(GroupWriters):
         return StreamedGroup(name, {})
 
     def write_system(self, table: SystemTable) -> None:
-        """:meth:`GroupWriters.write_system`; on the short route of a group written whole, its
-        snapshot made from the layout of the last ``/system`` when ``table`` fits it, and else
-        its layout kept for the next (:mod:`.system_group`: the same snapshot either way)."""
-        from . import whole_group as route
-        from .groups import system_attrs, system_group
-        from .system_group import keep_system, kept_system
+        """:meth:`GroupWriters.write_system`, on the short route of a group written whole from the
+        layout of the last ``/system`` when ``table`` fits it (:func:`.system_group.write_system`)."""
+        from .system_group import write_system
 
-        if SYSTEM in self.h5:
-            raise ValueError(f"the file already holds /{SYSTEM}")
-        group = MemoryGroup(self.h5._path(SYSTEM), track_order=True)
-        snap = kept_system(table)
-        if snap is not None:
-            self._add_whole(group, snap, system_attrs(table))
-            return
-        coords, data_vars, attrs = system_group(table)
-        snap = route.whole_group(group.name, coords, data_vars)
-        if snap is None:  # the general route
-            self.write_group(SYSTEM, coords, data_vars, attrs)
-            return
-        keep_system(table, data_vars, snap)
-        self._add_whole(group, snap, attrs)
+        write_system(self, table)
 
     def snapshot(self) -> Any:
         """The run's output as a :class:`fpend.hdf5.Snapshot` (after a clean ``with`` block)."""

@@ -27,6 +27,7 @@ from fpend.result import SystemTable
 
 from .groups import system_values
 from .snapshot import GroupSnapshot, Variable
+from .values import SYSTEM
 
 _ALIGN = 8  # each array's bytes start at a multiple of this in the buffer
 
@@ -216,6 +217,30 @@ def group_of(encoded: bytes, data: Any, attrs: dict[str, Any]) -> GroupSnapshot:
     for coord, name, dims, vattrs, dtype, shape, offset in arrays:
         (coords if coord else variables)[name] = Variable(dims, np.ndarray(shape, dtype, data, offset), dict(vattrs))
     return snap
+
+
+def write_system(output: Any, table: SystemTable) -> None:
+    """``/system`` of ``table`` into ``output`` (a :class:`fpend.hdf5.MemoryOutput`): made from
+    the kept layout when ``table`` fits it; else on the short route, its layout kept for the
+    next point; else (an entry the short route does not take) on the general route."""
+    from . import whole_group as route
+    from .groups import system_attrs, system_group
+    from .memory import MemoryGroup
+
+    if SYSTEM in output.h5:
+        raise ValueError(f"the file already holds /{SYSTEM}")
+    group = MemoryGroup(output.h5._path(SYSTEM), track_order=True)
+    snap = kept_system(table)
+    if snap is not None:
+        output._add_whole(group, snap, system_attrs(table))
+        return
+    coords, data_vars, attrs = system_group(table)
+    snap = route.whole_group(group.name, coords, data_vars)
+    if snap is None:  # the general route
+        output.write_group(SYSTEM, coords, data_vars, attrs)
+        return
+    keep_system(table, data_vars, snap)
+    output._add_whole(group, snap, attrs)
 
 
 def forget_system() -> None:
