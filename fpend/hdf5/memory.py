@@ -448,7 +448,7 @@ class MemoryOutput(GroupWriters):
         its group in the tree stays empty (``prebuilt``)."""
         if name in self.h5:
             raise ValueError(f"the file already holds /{name}")
-        from .snapshot import GroupSnapshot, Variable, _memory_attrs, _read_attrs
+        from .snapshot import GroupSnapshot, Variable, _read_attrs
         from .whole_group import whole_group
 
         group = MemoryGroup(self.h5._path(name), track_order=True)
@@ -462,12 +462,26 @@ class MemoryOutput(GroupWriters):
                 for entry in entries:
                     stored = _read_back(_stored_data(f"{group.name}/{entry.name}", entry.array))
                     out[entry.name] = Variable(entry.dims, stored, _read_attrs(entry.attrs))
+        return self._add_whole(group, snap, attrs)
+
+    def _add_whole(self, group: MemoryGroup, snap: Any, attrs: Mapping[str, Any] | None) -> StreamedGroup:
+        """Add ``group`` (empty) with ``snap``, the snapshot of it written whole, and its ``attrs``."""
+        from .snapshot import _memory_attrs
+
         if attrs:
             _set_attrs(group, attrs)
         snap.attrs = _memory_attrs(group.attrs)
         group.prebuilt = snap
+        name = group.name.rsplit("/", 1)[-1]
         self.h5._add(name, group)
         return StreamedGroup(name, {})
+
+    def write_system(self, table: SystemTable) -> None:
+        """:meth:`GroupWriters.write_system`, on the short route of a group written whole from the
+        layout of the last ``/system`` when ``table`` fits it (:func:`.system_group.write_system`)."""
+        from .system_group import write_system
+
+        write_system(self, table)
 
     def snapshot(self) -> Any:
         """The run's output as a :class:`fpend.hdf5.Snapshot` (after a clean ``with`` block)."""
