@@ -225,13 +225,16 @@ def test_rows_with_a_nan_are_refused_in_memory_as_in_a_file(tmp_path, monkeypatc
 
 def test_a_group_written_whole_takes_the_short_route_only_where_it_gives_the_general_routes_values():
     from fpend.hdf5 import whole_group as route
+    from fpend.hdf5.system_group import forget_system
     from fpend.provenance import system_table
 
     for text, overrides in ((CREEP, []), (CREEP, ["element.1.alpha=0.3"])):
         run = api.load(text, overrides)
+        forget_system()  # each route from scratch: not from the layout the run before kept
         short = MemoryOutput(False, False).provenance(None, None, system_table(run.config))
         with short:
             pass
+        forget_system()
         general = MemoryOutput(False, False).provenance(None, None, system_table(run.config))
         saved = route.whole_group
         route.whole_group = lambda *a: None
@@ -240,6 +243,7 @@ def test_a_group_written_whole_takes_the_short_route_only_where_it_gives_the_gen
                 pass
         finally:
             route.whole_group = saved
+            forget_system()
         _same_snapshot(short.snapshot(), general.snapshot())
     ints = np.arange(3, dtype=np.int64)
     assert route.whole_group("/g", {"x": (ints, "1")}, {"v": (("x",), np.ones(3), "m")}) is not None
