@@ -15,8 +15,9 @@ solve, and what each command costs to start (beside `python -c pass`).
    point added (so that what is paid once per sweep drops out): the up-front validation of the
    point in the parent, the point's wall time in the worker minus its solve_seconds, the worker's
    CPU between points (the pool's transfer), the parent's main-thread CPU (decoding, journal,
-   file) and its other threads' CPU (the pool's). From outside: the marginal wall and CPU time of
-   the whole process per point, minus the median solve. Goal: the inside sum below 5 % of the solve.
+   file; not the file's layout, made once per sweep whatever its size) and its other threads'
+   CPU (the pool's). From outside: the marginal wall and CPU time of the whole process per
+   point, minus the median solve. Goal: the inside sum below 5 % of the solve.
    Printed beside (not the goal): the same sum with the worker's part as CPU time (its CPU in a
    point minus the solve's CPU) over the solve's CPU time, which a loaded machine inflates less.
 3. Start-up: wall and CPU time of `fpend CMD` per command (validate, modes, simulate, plot,
@@ -152,6 +153,10 @@ def _totals(run: dict) -> dict[str, float]:
     validation = (timing["validate_cpu_seconds"] - timing["validate_first_cpu_seconds"] if cpu
                   else timing["validate_seconds"] - timing["validate_first_seconds"])
     parent_main = timing["parent_main_cpu_seconds"] - (timing["validate_cpu_seconds"] if cpu else timing["validate_seconds"])
+    # the file's layout is made once per sweep, whatever its size (45-70 ms of CPU for 3, 27 or 75
+    # points alike, printed below for both sweeps): its run-to-run spread of some 25 ms, over 24
+    # points added, would add or take off 1 ms a point at random
+    parent_main -= timing.get("layout_cpu_seconds", 0.0)
     return {
         # parse, validation, model and the command's own checks of every point, in the parent before
         # any runs (its first check, which carries the imports of fpend.api, left out), CPU time
@@ -165,14 +170,20 @@ def _totals(run: dict) -> dict[str, float]:
         # the worker's CPU between two of its points: the executor sending the result back and
         # handing over the next task
         "worker transfer": timing["worker_between_seconds"],
-        # the parent's main thread besides the validation, all of its CPU time: decoding, journal
-        # and file, and handing tasks to the executor and waiting for its results (CPU time: the
+        # the parent's main thread besides the validation and the file's layout, all of its CPU
+        # time: decoding, journal and file, and handing tasks to the executor and waiting for its
+        # results (CPU time: the
         # parent works beside the worker, and a loaded machine that preempts it inflates its
         # wall time, not its cost)
         "parent": parent_main,
         # the parent's other threads (the executor's: sending tasks, receiving results)
         "parent transfer": timing["parent_cpu_seconds"] - timing["parent_main_cpu_seconds"],
     }
+
+
+def _layouts(runs: list[dict]) -> str:
+    """The CPU time of each sweep's file layout, ms."""
+    return ", ".join(f"{1e3 * r['summary']['timing'].get('layout_cpu_seconds', 0.0):.0f}" for r in runs)
 
 
 def _inside(small: dict, large: dict) -> dict[str, float]:
@@ -229,6 +240,7 @@ def overhead(folder: Path, points: int, repeats: int = 3) -> bool:
     print(f"                 marginal CPU (parent and worker) {1e3 * marginal_cpu:.1f} ms a point - solve = overhead"
           f" {1e3 * (marginal_cpu - solve):.1f} ms ({100 * (marginal_cpu - solve) / solve:.1f} %)")
     print(f"   once per sweep: the file's layout {1e3 * statistics.median(r['summary']['timing'].get('layout_seconds', 0.0) for r in runs[large]):.0f} ms"
+          f" (CPU, {small} points: {_layouts(runs[small])} ms; {large} points: {_layouts(runs[large])} ms; left out of the parent's part)"
           f" in the parent, the worker's first point {statistics.median(r['summary']['timing']['worker_first_seconds'] for r in runs[large]):.2f} s"
           f" (its imports and kernels), the first check {1e3 * statistics.median(r['summary']['timing']['validate_first_seconds'] for r in runs[large]):.0f} ms"
           f"; the whole {large}-point sweep {statistics.median(r['wall'] for r in runs[large]):.2f} s")
