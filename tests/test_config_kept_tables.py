@@ -11,6 +11,7 @@ from typing import Any
 
 import pytest
 import tomli_w
+from chain_texts import SPRING_AND_CREEP
 from pydantic import BaseModel
 from test_config_tablewise import CORPUS, _fields_sets, _leaves
 
@@ -124,16 +125,7 @@ def test_the_corpus_gives_many_loads_of_both_outcomes():
 CHAIN = """\
 [system]
 pendula = 3
-[[element]]
-kind = "spring"
-arm = 0.5
-stiffness = 2.0
-[[element]]
-kind = "creep"
-arm = 0.5
-c0 = 0.5
-c_alpha = 1.0
-alpha = 0.5
+""" + SPRING_AND_CREEP + """\
 [temperature.room]
 kind = "constant"
 value = 1.0

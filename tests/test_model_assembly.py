@@ -13,6 +13,7 @@ import model_reference as reference
 import networks_cases as cases
 import numpy as np
 import pytest
+from chain_texts import SPRING_AND_CREEP
 from fuzz_configs import LIMITS, element
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -249,16 +250,7 @@ CHAIN = """\
 [system]
 pendula = 4
 ends = "fixed"
-[[element]]
-kind = "spring"
-arm = 0.5
-stiffness = 2.0
-[[element]]
-kind = "creep"
-arm = 0.5
-c0 = 0.5
-c_alpha = 1.0
-alpha = 0.5
+""" + SPRING_AND_CREEP + """\
 [[element]]
 kind = "hereditary"
 arm = 0.5

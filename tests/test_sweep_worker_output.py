@@ -14,6 +14,7 @@ import time
 
 import numpy as np
 import pytest
+from chain_texts import SPRING_AND_CREEP
 from test_sweep import DIVERGENT
 
 from fpend import api
@@ -31,16 +32,7 @@ pendula = 12
 gravity = 9.81
 gravity_model = "linear"
 ends = "fixed"
-[[element]]
-kind = "spring"
-arm = 0.5
-stiffness = 2.0
-[[element]]
-kind = "creep"
-arm = 0.5
-c0 = 0.5
-c_alpha = 1.0
-alpha = 0.5
+""" + SPRING_AND_CREEP + """\
 [initial]
 angle = [0.1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -0.1]
 [solve]
