@@ -249,7 +249,9 @@ def test_a_time_series_written_into_the_sweep_file_survives_the_process_killed_r
 # out once they are in the file
 SERIES = CHAIN.replace("t_end = 0.25", "t_end = 16.384").replace("dt = 0.01", "dt = 1e-3").replace(
     "output_dt = 0.05", "output_dt = 1e-3")
-SERIES_GRID = ["--grid", "element.0.stiffness=1:4:6"]
+# 12 points: the sweep is killed after its fourth record, so that 8 points (about 1.5 s) are left
+# for the poll below to see it in time on a loaded machine (with 6, a sweep once ended first)
+SERIES_GRID = ["--grid", "element.0.stiffness=1:4:12"]
 
 
 def _killed_sweep(folder: Path) -> list:
