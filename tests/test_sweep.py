@@ -89,6 +89,23 @@ def datasets(path: Path, skip: tuple[str, ...] = ("sweep/solve_seconds",)) -> di
     return {k: v for k, v in out.items() if k not in skip}
 
 
+def datasets_and_attrs(path: Path, skip: tuple[str, ...] = ()) -> dict:
+    """Every dataset (dtype, shape, bytes; text as its list) and every attribute (repr) of a file,
+    the creation time and the dimension scales' references aside, and the datasets whose names
+    end with one of ``skip`` (wall times, which differ run to run)."""
+    out = {}
+    with h5py.File(path, "r") as f:
+        def visit(name, obj):
+            for key, value in obj.attrs.items():
+                if key not in ("DIMENSION_LIST", "REFERENCE_LIST", "created"):
+                    out[f"{name}@{key}"] = repr(value)
+            if isinstance(obj, h5py.Dataset) and not name.endswith(skip):
+                value = obj[()]
+                out[name] = (obj.dtype.str, obj.shape, value.tobytes() if value.dtype != object else repr(value.tolist()))
+        f.visititems(visit)
+    return out
+
+
 def assert_same_bits(a: dict, b: dict) -> None:
     assert a.keys() == b.keys()
     for name in a:

@@ -12,27 +12,12 @@ from concurrent.futures import Future
 
 import h5py
 import numpy as np
-from test_sweep import CHAIN, DIVERGENT
+from test_sweep import CHAIN, DIVERGENT, datasets_and_attrs
 
 from fpend.sweep import executors, runner, spec
 from fpend.sweep.journal import Journal
 from fpend.sweep.runner import SweepRequest, run_sweep
 from fpend.sweep.worker import PointTask, run_point
-
-
-def _everything(path) -> dict:
-    """Every dataset and attribute of a file as bytes (the timings and the creation time aside)."""
-    out = {}
-    with h5py.File(path, "r") as f:
-        def visit(name, obj):
-            for key, value in obj.attrs.items():
-                if key not in ("DIMENSION_LIST", "REFERENCE_LIST", "created"):
-                    out[f"{name}@{key}"] = repr(value)
-            if isinstance(obj, h5py.Dataset) and not name.endswith("solve_seconds"):
-                value = obj[()]
-                out[name] = (obj.dtype.str, obj.shape, value.tobytes() if value.dtype != object else repr(value.tolist()))
-        f.visititems(visit)
-    return out
 
 
 def test_records_of_a_task_are_the_bytes_of_one_append_after_the_other(tmp_path):
@@ -68,7 +53,8 @@ def test_a_task_written_step_by_step_gives_the_file_of_points_written_one_by_one
 
     monkeypatch.setattr(runner._Collector, "add_task", one_by_one)
     run_sweep(SweepRequest(tmp_path / "long.toml", dims, workers=1, output=tmp_path / "points.h5"))
-    assert _everything(tmp_path / "tasks.h5") == _everything(tmp_path / "points.h5")
+    wall_times = ("solve_seconds",)
+    assert datasets_and_attrs(tmp_path / "tasks.h5", wall_times) == datasets_and_attrs(tmp_path / "points.h5", wall_times)
 
 
 def test_a_failure_before_the_layout_gets_the_fill_values(tmp_path):

@@ -13,7 +13,7 @@ import zlib
 import h5py
 import numpy as np
 import pytest
-from test_sweep import CHAIN
+from test_sweep import CHAIN, datasets_and_attrs
 
 from fpend.hdf5 import SweepFile, point_blocks
 from fpend.hdf5.point_blocks import PointBlock, RawFile, fixed_text
@@ -155,20 +155,6 @@ def _write_sweep(path, outcomes, order) -> None:
         sweep.close()
 
 
-def _everything(path) -> dict:
-    out = {}
-    with h5py.File(path, "r") as f:
-        def visit(name, obj):
-            for key, value in obj.attrs.items():
-                if key not in ("DIMENSION_LIST", "REFERENCE_LIST", "created"):
-                    out[f"{name}@{key}"] = repr(value)
-            if isinstance(obj, h5py.Dataset):
-                value = obj[()]
-                out[name] = (obj.dtype.str, obj.shape, value.tobytes() if value.dtype != object else repr(value.tolist()))
-        f.visititems(visit)
-    return out
-
-
 def test_a_sweep_file_written_past_hdf5_reads_back_as_one_written_through_hdf5(tmp_path, monkeypatch):
     outcomes = _outcomes()
     order = [0, 3, 1, 4, 2]  # out of order, a failure, one point never done
@@ -176,7 +162,7 @@ def test_a_sweep_file_written_past_hdf5_reads_back_as_one_written_through_hdf5(t
     with monkeypatch.context() as m:
         m.setattr(PointBlock, "write_raw", lambda self, raw: False)  # every block through HDF5
         _write_sweep(tmp_path / "hdf5.h5", outcomes, order)
-    mine, theirs = _everything(tmp_path / "raw.h5"), _everything(tmp_path / "hdf5.h5")
+    mine, theirs = datasets_and_attrs(tmp_path / "raw.h5"), datasets_and_attrs(tmp_path / "hdf5.h5")
     assert mine.keys() == theirs.keys()
     # the point never done holds undefined values (allocated, not filled): the rest is the same bytes
     undone = {k for k in mine if mine[k] != theirs[k]}
