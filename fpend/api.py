@@ -101,11 +101,16 @@ def load(
         loaded = parse_config_text(config, overrides=overrides)
     else:
         loaded, from_file = load_config(config, overrides), True
+    return Run(loaded, assemble_model(loaded), from_file=from_file)
+
+
+def assemble_model(loaded: LoadedConfig) -> Model:
+    """The model of a validated config (:func:`fpend.model.build_model`); a config it cannot
+    assemble (a ModelError) is refused as a ConfigError at the key to blame, as ``--set`` refuses it."""
     try:
-        model = build_model(loaded.config)
+        return build_model(loaded.config)
     except ModelError as err:
         raise loaded.error(err.key, str(err)) from None
-    return Run(loaded, model, from_file=from_file)
 
 
 def default_output(run: Run, output: str | os.PathLike | None) -> Path:

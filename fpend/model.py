@@ -436,6 +436,22 @@ def build_model(config: Config) -> Model:
     return model
 
 
+def assembly_can_refuse(config: Config) -> bool:
+    """Whether :func:`build_model` can refuse this validated config (a :class:`ModelError`).
+
+    Only the exact geometry and spherical motion evaluate the elements' attachment points (which
+    may coincide at rest, or a wall link lack its anchor); massless nodes solve for their
+    consistent start; time functions (temperatures, loads, thermo elements) are turned into the
+    model's own. Every other validated config (pendula in the plane, small angles, elements
+    placed on links that validation checked against ``system.pendula``) assembles: its model is
+    arrays made from validated numbers. A sweep's validation assembles a point's model only when
+    this says it can fail or a check needs the model (:func:`fpend.sweep.worker.check_points`)."""
+    system = config.system
+    return (system.geometry != "small" or system.motion != "planar" or bool(config.node)
+            or bool(config.temperature) or bool(config.load)
+            or any(isinstance(element, ThermoElement) for element in config.element))
+
+
 class ModelError(ValueError):
     """A config that validates but poses no model; ``key`` is the dotted config path to blame."""
 

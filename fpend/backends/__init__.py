@@ -25,6 +25,9 @@ class Backend(ABC):
     """A solution method for the motion of a model."""
 
     name: str = ""
+    # True for a back end whose refusal is None whatever the model: a caller that only asks
+    # whether it applies (a sweep's validation) need not assemble the model for it
+    takes_every_model: bool = False
 
     def __init__(self, model: Model, options: StepperOptions) -> None:
         self.model = model
@@ -51,6 +54,7 @@ class TimestepBackend(Backend):
     """Implicit second-order stepping of the integrated equation of motion (any model)."""
 
     name = "timestep"
+    takes_every_model = True  # (its refusal below)
 
     @classmethod
     def refusal(cls, model: Model) -> str | None:

@@ -36,22 +36,30 @@ def _output_samples(run) -> int:
     return int(solve.t_end / solve.output_step + 1e-9) + 1
 
 
-def _check_simulate(run) -> None:
-    from fpend.backends import choose_backend
+def _pendula(run) -> int:
+    """The model's pendula (``Model.n``), read off the config: an estimate needs no model."""
+    return run.config.system.pendula
 
-    backend, note = choose_backend(run.config.solve.backend, run.model)
+
+def _check_simulate(run) -> None:
+    from fpend.backends import REGISTRY, choose_backend
+
+    name = run.config.solve.backend
+    if REGISTRY.get(name) is not None and REGISTRY[name].takes_every_model:
+        return  # the stepper integrates every model: nothing to check, and no model to assemble for it
+    backend, note = choose_backend(name, run.model)
     if backend is None:
         raise run.loaded.error("solve.backend", note)
 
 
 def _simulate_bytes(run) -> int:
-    nt, n = _output_samples(run), run.model.n
+    nt, n = _output_samples(run), _pendula(run)
     series = 2 * n * nt if run.config.solve.backend == "series" else 0
     return 8 * (nt + 2 * nt * n + series)
 
 
 def _modes_bytes(run) -> int:
-    n = run.model.n
+    n = _pendula(run)
     return 8 * (n * n + 8 * n)
 
 
@@ -70,7 +78,7 @@ register(PointCommand("surface", "surface", _check_surface, _surface_bytes))
 
 
 def _stability_bytes(run) -> int:
-    return 8 * (3 * 4 * run.model.n + 16)  # 2n multipliers (more with memory states), three datasets
+    return 8 * (3 * 4 * _pendula(run) + 16)  # 2n multipliers (more with memory states), three datasets
 
 
 register(PointCommand("stability", "stability", None, _stability_bytes))

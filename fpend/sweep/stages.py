@@ -70,13 +70,12 @@ class _PointRun:
 
         if self.stages is None:
             from fpend.hdf5 import MemoryOutput
-            from fpend.model import build_model
 
             from .commands import POINT_COMMANDS
 
             task = self.task
             loaded = worker.config_template(task.config_text, task.source).load(task.overrides)
-            run = api.Run(loaded, build_model(loaded.config))
+            run = api.Run(loaded, api.assemble_model(loaded))
             # the sweep file keeps the config and its resolved text once, not per point
             in_place = self.slots is not None and not task.reduce
             self.output = MemoryOutput(keep_config_text=False, keep_config_resolved=False,

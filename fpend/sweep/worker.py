@@ -10,6 +10,7 @@ cached on disk) are loaded by its first point only.
 
 from __future__ import annotations
 
+import functools
 import os
 import time
 from dataclasses import dataclass
@@ -240,16 +241,37 @@ class CheckOutcome:
 _checks_run = 0
 
 
+class PointChecks:
+    """A point's run as its validation sees it: what a command's check and output estimate read
+    of :class:`fpend.api.Run` (``loaded``, ``config``, ``model``), the model assembled on first
+    use (:func:`fpend.api.assemble_model`: a ModelError refused at its key, as ``--set`` refuses
+    it). A point whose assembly cannot fail (:func:`fpend.model.assembly_can_refuse`) and whose
+    checks need no model is validated without one: the worker that runs it assembles it."""
+
+    def __init__(self, loaded) -> None:
+        self.loaded = loaded
+
+    @property
+    def config(self):
+        return self.loaded.config
+
+    @functools.cached_property
+    def model(self):
+        from fpend.api import assemble_model
+
+        return assemble_model(self.loaded)
+
+
 def check_points(task: CheckTask) -> CheckOutcome:
-    """Every point as the run would validate it: config and overrides, the model, the command's
+    """Every point as the run would validate it: config and overrides, the model (assembled when
+    its assembly can refuse the config or a check needs it: :class:`PointChecks`), the command's
     own checks; stops at the first bad point."""
     global _checks_run
     began, began_cpu = time.perf_counter(), time.thread_time()
     first = _checks_run == 0
     _checks_run += 1
-    from fpend.api import Run
     from fpend.errors import ConfigError
-    from fpend.model import build_model
+    from fpend.model import assembly_can_refuse
 
     from .commands import POINT_COMMANDS
 
@@ -268,7 +290,9 @@ def check_points(task: CheckTask) -> CheckOutcome:
         point_overrides = tuple(f"{k}={lit[i]}" for k, lit, i in zip(task.keys, task.literals, index, strict=True))
         try:
             loaded = config_template(task.config_text, task.source).load(task.overrides + point_overrides)
-            run = Run(loaded, build_model(loaded.config))
+            run = PointChecks(loaded)
+            if assembly_can_refuse(loaded.config):
+                run.model  # noqa: B018 (assembled now: its refusal is the point's)
             if entry.check is not None:
                 entry.check(run)
         except ConfigError as err:
@@ -276,7 +300,7 @@ def check_points(task: CheckTask) -> CheckOutcome:
             return CheckOutcome(task.start, total, (point, err.message, err.file, err.line, err.key), seconds,
                                 first_seconds or (seconds if first else 0.0), cpu, first_cpu or (cpu if first else 0.0))
         if task.reduce:
-            total += 64 * run.model.n + 512
+            total += 64 * loaded.config.system.pendula + 512
         elif entry.estimate_bytes is not None:
             total += entry.estimate_bytes(run)
     seconds, cpu = time.perf_counter() - began, time.thread_time() - began_cpu

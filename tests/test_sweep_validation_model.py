@@ -1,0 +1,142 @@
+"""A sweep's validation of its points (fpend/sweep/worker.py ``check_points``) against the ``--set``
+path it stands for: each point parsed with its overrides, its model assembled as ``fpend.api.load``
+assembles it (a ModelError refused as a ConfigError at its key), the command's own check on that
+run and the output estimate from it. The validation assembles a point's model only when the
+assembly can refuse the config (``fpend.model.assembly_can_refuse``) or a check needs it, so
+every point of the corpus below (the shipped configs and the tests' config texts, each with
+overrides at each of its keys: valid values, wrong ones, other types) must give the very outcome
+of that reference: the same error message, or no error and the same estimated bytes."""
+
+from __future__ import annotations
+
+import tomllib
+
+import pytest
+from test_config_kept_tables import TEXTS, _overrides_of
+from test_sweep import fpend_cmd
+
+from fpend.api import Run
+from fpend.backends import REGISTRY
+from fpend.config import parse_config_text
+from fpend.errors import ConfigError
+from fpend.model import ModelError, assembly_can_refuse, build_model
+from fpend.sweep import spec
+from fpend.sweep.commands import POINT_COMMANDS
+from fpend.sweep.runner import validate_points
+from fpend.sweep.worker import CheckTask, check_points
+
+
+def _reference(text: str, items: tuple[str, ...], command: str, reduce: bool) -> tuple:
+    """One point as ``--set`` validates it, the model always assembled: ("error", message) or
+    ("ok", estimated bytes, the check's CPU-free reading of the model's pendula)."""
+    entry = POINT_COMMANDS[command]
+    try:
+        loaded = parse_config_text(text, "c.toml", items)
+        try:  # as fpend.api.load assembled it before assemble_model existed
+            model = build_model(loaded.config)
+        except ModelError as err:
+            raise loaded.error(err.key, str(err)) from None
+        run = Run(loaded, model)
+        if entry.check is not None:
+            entry.check(run)
+    except ConfigError as err:
+        return ("error", err.message, err.file, err.line, err.key)
+    assert model.n == loaded.config.system.pendula  # the estimates read the pendula off the config
+    if reduce:
+        estimate = 64 * model.n + 512
+    else:
+        estimate = entry.estimate_bytes(run) if entry.estimate_bytes is not None else 0
+    return ("ok", estimate + 256)
+
+
+def _checked(text: str, items: tuple[str, ...], command: str, reduce: bool) -> tuple:
+    """The same point through the sweep's validation (one point, no swept dim)."""
+    outcome = check_points(CheckTask(text, "c.toml", items, (), (), command, reduce, 0, 1))
+    if outcome.error is not None:
+        _, message, file, line, key = outcome.error
+        return ("error", message, file, line, key)
+    return ("ok", outcome.estimate)
+
+
+@pytest.mark.parametrize("name, text", TEXTS, ids=[name for name, _ in TEXTS])
+def test_every_point_is_validated_as_set_validates_it(name, text):
+    overrides = _overrides_of(tomllib.loads(text))
+    for items in overrides:
+        for command, reduce in (("simulate", False), ("simulate", True)):
+            assert _checked(text, items, command, reduce) == _reference(text, items, command, reduce), (items, command)
+    for items in overrides[:40]:  # the other commands on the first overrides
+        for command in ("modes", "stability", "surface"):
+            assert _checked(text, items, command, False) == _reference(text, items, command, False), (items, command)
+
+
+def test_the_corpus_skips_the_model_often_and_refuses_at_the_model():
+    """The comparison above covers points validated without a model and points whose model
+    refuses them (exact geometry, nodes), with both outcomes."""
+    skipped = assembled = 0
+    for _, text in TEXTS:
+        try:
+            config = parse_config_text(text, "c.toml").config
+        except ConfigError:
+            continue
+        if assembly_can_refuse(config):
+            assembled += 1
+        else:
+            skipped += 1
+            build_model(config)  # assembles (a failure here would be a refusal the validation misses)
+    assert skipped > 20 and assembled > 10, (skipped, assembled)
+
+
+EXACT_COINCIDING = """\
+[system]
+pendula = 2
+geometry = "exact"
+ends = "free"
+pivot_spacing = 0.0
+length = 1.0
+[[element]]
+kind = "spring"
+arm = 1.0
+stiffness = 2.0
+[solve]
+backend = "timestep"
+t_end = 0.1
+dt = 1e-3
+"""
+
+
+def test_a_point_whose_model_is_refused_is_refused_up_front_as_set_refuses_it(tmp_path):
+    """A ModelError (attachment points that coincide at rest) is the point's one-line ConfigError
+    at the element, before any point runs, with the message ``fpend simulate --set`` gives."""
+    (tmp_path / "ex.toml").write_text(EXACT_COINCIDING.replace("pivot_spacing = 0.0", "pivot_spacing = 1.0"))
+    grid = spec.make_grid([spec.values_dim("system.pivot_spacing=1.0,0.0")])
+    with pytest.raises(ConfigError) as refused:
+        validate_points(EXACT_COINCIDING.replace("pivot_spacing = 0.0", "pivot_spacing = 1.0"), "ex.toml", (),
+                        grid, "simulate", False)
+    assert refused.value.key == "element.0" and "sweep point 2 of 2" in str(refused.value)
+    single = fpend_cmd("simulate", "ex.toml", "--set", "system.pivot_spacing=0.0", "-o", "one.h5", cwd=tmp_path)
+    swept = fpend_cmd("sweep", "ex.toml", "--values", "system.pivot_spacing=1.0,0.0", "--workers", "1", "-o", "s.h5",
+                      cwd=tmp_path)
+    assert single.returncode == swept.returncode == 2
+    one = single.stderr.strip()
+    assert "\n" not in one and "element.0: an element's attachment points coincide" in one
+    line = swept.stderr.strip()
+    assert "\n" not in line and "Traceback" not in swept.stderr and "internal error" not in line
+    assert line.startswith(one.replace("--set system.pivot_spacing", "system.pivot_spacing").split(": an element")[0])
+    assert one.split(": ", 2)[2] in line and "(sweep point 2 of 2: system.pivot_spacing=0.0)" in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ex.toml"]  # nothing written
+
+
+def test_a_back_end_that_takes_every_model_refuses_none():
+    """``Backend.takes_every_model`` lets the validation skip the model for that back end: its
+    refusal must be None for every model of the corpus."""
+    takers = [backend for backend in REGISTRY.values() if backend.takes_every_model]
+    assert [backend.name for backend in takers] == ["timestep"]
+    models = 0
+    for _, text in TEXTS:
+        try:
+            model = build_model(parse_config_text(text, "c.toml").config)
+        except (ConfigError, ModelError):
+            continue
+        models += 1
+        assert all(backend.refusal(model) is None for backend in takers)
+    assert models > 30
