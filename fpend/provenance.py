@@ -92,19 +92,10 @@ def system_table(config: Config) -> SystemTable:
                 np.array([np.nan if v is None else float(v) for v in values], dtype=float),
                 ELEMENT_UNITS.get(name, "1"),
             )
-    links: list[tuple[int, int]] = []
-    link_element: list[int] = []
+    link_ends, link_element = _link_arrays(config)
     term_element: list[int] = []
     terms: list[tuple[float, float]] = []
-    chain = default_links(n, system.ends)
-    # a massless node (docs/MODEL.md §5) is written as -k for the k-th [[node]]
-    node_code = {node.name: -(k + 1) for k, node in enumerate(config.node)}
     for index, element in enumerate(elements):
-        if element.links is None:  # the chain's links: pairs of ints already
-            links.extend(chain)
-        else:
-            links.extend(tuple(node_code[e] if isinstance(e, str) else int(e) for e in pair) for pair in element.links)
-        link_element.extend([index] * (len(links) - len(link_element)))
         if isinstance(element, HereditaryElement):
             for stiffness, relaxation_time in element.prony_terms():
                 term_element.append(index)
@@ -121,9 +112,39 @@ def system_table(config: Config) -> SystemTable:
         element_arm=np.array([e.arm for e in elements], dtype=float),
         element_parameters=numeric,
         element_labels=labels,
-        link_ends=np.array(links, dtype=np.int64).reshape(-1, 2),
-        link_element=np.array(link_element, dtype=np.int64),
+        link_ends=link_ends,
+        link_element=link_element,
         term_element=np.array(term_element, dtype=np.int64),
         term_stiffness=np.array([t[0] for t in terms], dtype=float),
         term_relaxation_time=np.array([t[1] for t in terms], dtype=float),
     )
+
+
+def _link_arrays(config: Config) -> tuple[np.ndarray, np.ndarray]:
+    """``/system``'s link instances: the two ends of each (n_links, 2) and the element each
+    belongs to, in the order of the elements and of each one's links (the chain's links for an
+    element without ``links``; a massless node, docs/MODEL.md §5, written as -k for the k-th
+    ``[[node]]``). A pure function of the pendula, the ends, the node names and each element's
+    links: the last one made is kept (:data:`_last_links`, one entry) and each call gets copies
+    of its own, as a sweep's points usually share their links (docs/ARCHITECTURE.md, "What is kept")."""
+    system = config.system
+    key = (system.pendula, system.ends, tuple(node.name for node in config.node),
+           tuple(None if e.links is None else tuple(tuple(pair) for pair in e.links) for e in config.element))
+    if _last_links[0] != key:
+        links: list[tuple[int, int]] = []
+        link_element: list[int] = []
+        chain = default_links(system.pendula, system.ends)
+        node_code = {node.name: -(k + 1) for k, node in enumerate(config.node)}
+        for index, element in enumerate(config.element):
+            if element.links is None:  # the chain's links: pairs of ints already
+                links.extend(chain)
+            else:
+                links.extend(tuple(node_code[e] if isinstance(e, str) else int(e) for e in pair) for pair in element.links)
+            link_element.extend([index] * (len(links) - len(link_element)))
+        _last_links[:] = [key, (np.array(links, dtype=np.int64).reshape(-1, 2), np.array(link_element, dtype=np.int64))]
+    ends, owners = _last_links[1]
+    return ends.copy(), owners.copy()
+
+
+# the link arrays of the last system table, with what they were made from (_link_arrays)
+_last_links: list = [None, None]

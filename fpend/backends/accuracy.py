@@ -370,7 +370,7 @@ def _estimate_eigenproblem(model: Model, inertia: np.ndarray | None = None) -> t
     key = (inertia.shape, inertia.tobytes(), stiffness.tobytes())
     if _last_eigenproblem[0] != key:
         scale = 1.0 / np.sqrt(inertia)
-        standard = stiffness * np.outer(scale, scale)
+        standard = stiffness * (scale[:, None] * scale)  # (np.outer's products, without its wrapper)
         values, vectors = np.linalg.eigh(0.5 * (standard + standard.T))
         _last_eigenproblem[:] = [key, (values, scale[:, None] * vectors)]
     values, vectors = _last_eigenproblem[1]
@@ -391,8 +391,9 @@ def a_priori_error(model: Model, dt: float, t_end: float) -> dict[str, float]:
     elastic modes (docs/NUMERICS.md, "Accuracy to expect"), and omega_max dt.
 
     (A sweep's worker estimates every point: the reductions are the arrays' own methods, the
-    same ufunc reductions as numpy's functions without their dispatch, and the inertia and the
-    largest rate are formed once; every number is the one the functions give.)"""
+    same ufunc reductions as numpy's functions without their dispatch, and the inertia, the
+    largest rate and each mode's largest angle are formed once; every number is the one the
+    functions give.)"""
     m = np.asarray(model.inertia, dtype=float)
     values, vectors = _estimate_eigenproblem(model, m)
     omega = np.sqrt(np.abs(values))  # unstable equilibria: |omega^2| is the growth rate squared
@@ -406,8 +407,9 @@ def a_priori_error(model: Model, dt: float, t_end: float) -> dict[str, float]:
     amplitude_modes = np.sqrt(a**2 + (b / np.where(omega > 0, omega, 1.0)) ** 2)
     shape_max = np.abs(shapes).max(axis=0)
     phase = omega**3 * dt**2 * t_end / 12.0
-    error = float((amplitude_modes * shape_max * np.minimum(phase, 2.0)).sum())
-    amplitude = float(max(np.abs(q0).max() if q0.size else 0.0, (amplitude_modes * shape_max).sum()))
+    reach = amplitude_modes * shape_max  # each mode's largest angle (formed once: the error and the amplitude)
+    error = float((reach * np.minimum(phase, 2.0)).sum())
+    amplitude = float(max(np.abs(q0).max() if q0.size else 0.0, reach.sum()))
     omega_max = float(omega.max()) if omega.size else 0.0
     return {"error": error, "amplitude": amplitude, "omega_max": omega_max,
             "resolution": float(omega_max * dt) if omega.size else 0.0}
