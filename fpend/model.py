@@ -437,7 +437,8 @@ def build_model(config: Config) -> Model:
 
 
 def assembly_can_refuse(config: Config) -> bool:
-    """Whether :func:`build_model` can refuse this validated config (a :class:`ModelError`).
+    """Whether :func:`build_model` can refuse this validated config (a :class:`ModelError`;
+    docs/MODEL.md §1-3, §5).
 
     Only the exact geometry and spherical motion evaluate the elements' attachment points (which
     may coincide at rest, or a wall link lack its anchor); massless nodes solve for their
