@@ -149,12 +149,14 @@ _KEPT_SETS = 16
 def _kept_element_set(kind: tuple, setting: tuple, placed: list[_Placed], build) -> ElementSet:
     """``build()``, the set of elements ``placed`` of kind ``kind`` under ``setting`` (n, ends,
     nodes, ...), or the one built last from the same elements (:data:`_kept_sets`)."""
+    entry = _kept_sets.get(kind)
+    if entry is not None:  # (compared without forming this call's key: most calls take the kept set)
+        (kept_setting, indices), elements, made = entry
+        if len(elements) == len(placed) and kept_setting == setting and all(
+                p.element is element and p.index == index for p, element, index in zip(placed, elements, indices)):
+            return made
     elements = tuple(p.element for p in placed)
     key = (setting, tuple(p.index for p in placed))
-    entry = _kept_sets.get(kind)
-    if entry is not None and entry[0] == key and len(entry[1]) == len(elements) and all(
-            a is b for a, b in zip(entry[1], elements, strict=True)):
-        return entry[2]
     made = build()
     if len(_kept_sets) >= _KEPT_SETS and kind not in _kept_sets:
         _kept_sets.clear()

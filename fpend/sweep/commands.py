@@ -16,7 +16,9 @@ from dataclasses import dataclass
 class PointCommand:
     """``api_function``: the name of the function in :mod:`fpend.api`; ``check(run)`` raises the
     ConfigError the run would raise before solving (so that bad points are refused up front);
-    ``estimate_bytes(run)`` the size of one point's output (for the up-front size limit)."""
+    ``estimate_bytes(run)`` the size of one point's output (for the up-front size limit). Both
+    get a :class:`.worker.PointChecks` (``loaded``, ``config`` and ``model``, the model assembled
+    when first read: a check that can answer from the config leaves it unassembled)."""
 
     name: str
     api_function: str
