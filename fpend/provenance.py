@@ -130,7 +130,8 @@ def _link_arrays(config: Config) -> tuple[np.ndarray, np.ndarray]:
     system = config.system
     key = (system.pendula, system.ends, tuple(node.name for node in config.node),
            tuple(None if e.links is None else tuple(tuple(pair) for pair in e.links) for e in config.element))
-    if _last_links[0] != key:
+    entry = _last_links[0]  # (key, arrays): read and replaced as one object (a thread sees a whole entry)
+    if entry is None or entry[0] != key:
         links: list[tuple[int, int]] = []
         link_element: list[int] = []
         chain = default_links(system.pendula, system.ends)
@@ -141,10 +142,11 @@ def _link_arrays(config: Config) -> tuple[np.ndarray, np.ndarray]:
             else:
                 links.extend(tuple(node_code[e] if isinstance(e, str) else int(e) for e in pair) for pair in element.links)
             link_element.extend([index] * (len(links) - len(link_element)))
-        _last_links[:] = [key, (np.array(links, dtype=np.int64).reshape(-1, 2), np.array(link_element, dtype=np.int64))]
-    ends, owners = _last_links[1]
+        entry = (key, (np.array(links, dtype=np.int64).reshape(-1, 2), np.array(link_element, dtype=np.int64)))
+        _last_links[0] = entry
+    ends, owners = entry[1]
     return ends.copy(), owners.copy()
 
 
 # the link arrays of the last system table, with what they were made from (_link_arrays)
-_last_links: list = [None, None]
+_last_links: list = [None]
