@@ -1,7 +1,9 @@
 """A sweep's validation of its points (fpend/sweep/worker.py ``check_points``) against the ``--set``
 path it stands for: each point parsed with its overrides, its model assembled as ``fpend.api.load``
 assembles it (a ModelError refused as a ConfigError at its key), the command's own check on that
-run and the output estimate from it. The validation assembles a point's model only when the
+run (for simulate: the back end chosen for the assembled model must apply, as the check did
+before it could leave the model out) and the output estimate from it; the points also set each
+back end by name, so that back ends that refuse the model are among them. The validation assembles a point's model only when the
 assembly can refuse the config (``fpend.model.assembly_can_refuse``) or a check needs it, so
 every point of the corpus below (the shipped configs and the tests' config texts, each with
 overrides at each of its keys: valid values, wrong ones, other types) must give the very outcome
@@ -16,7 +18,7 @@ from test_config_kept_tables import TEXTS, _overrides_of
 from test_sweep import fpend_cmd
 
 from fpend.api import Run
-from fpend.backends import REGISTRY
+from fpend.backends import REGISTRY, choose_backend
 from fpend.config import parse_config_text
 from fpend.errors import ConfigError
 from fpend.model import ModelError, assembly_can_refuse, build_model
@@ -26,9 +28,9 @@ from fpend.sweep.runner import validate_points
 from fpend.sweep.worker import CheckTask, check_points
 
 
-def _reference(text: str, items: tuple[str, ...], command: str, reduce: bool) -> tuple:
-    """One point as ``--set`` validates it, the model always assembled: ("error", message) or
-    ("ok", estimated bytes, the check's CPU-free reading of the model's pendula)."""
+def _reference(text: str, items: tuple[str, ...], command: str) -> tuple:
+    """One point as ``--set`` validates it, the model always assembled: ("error", message, file,
+    line, key), or ("ok", the command's estimated bytes, the model's pendula)."""
     entry = POINT_COMMANDS[command]
     try:
         loaded = parse_config_text(text, "c.toml", items)
@@ -37,16 +39,25 @@ def _reference(text: str, items: tuple[str, ...], command: str, reduce: bool) ->
         except ModelError as err:
             raise loaded.error(err.key, str(err)) from None
         run = Run(loaded, model)
-        if entry.check is not None:
+        if command == "simulate":  # the simulate check as it was, on the assembled model
+            backend, note = choose_backend(loaded.config.solve.backend, model)
+            if backend is None:
+                raise loaded.error("solve.backend", note)
+        elif entry.check is not None:
             entry.check(run)
     except ConfigError as err:
         return ("error", err.message, err.file, err.line, err.key)
     assert model.n == loaded.config.system.pendula  # the estimates read the pendula off the config
-    if reduce:
-        estimate = 64 * model.n + 512
-    else:
-        estimate = entry.estimate_bytes(run) if entry.estimate_bytes is not None else 0
-    return ("ok", estimate + 256)
+    return ("ok", entry.estimate_bytes(run) if entry.estimate_bytes is not None else 0, model.n)
+
+
+def _expected(reference: tuple, reduce: bool) -> tuple:
+    """What the sweep's validation of the point must give (its estimate with the 256 bytes of
+    the point's own entries; ``--reduce``: the scalar summaries' size)."""
+    if reference[0] == "error":
+        return reference
+    _, estimate, pendula = reference
+    return ("ok", (64 * pendula + 512 if reduce else estimate) + 256)
 
 
 def _checked(text: str, items: tuple[str, ...], command: str, reduce: bool) -> tuple:
@@ -61,18 +72,21 @@ def _checked(text: str, items: tuple[str, ...], command: str, reduce: bool) -> t
 @pytest.mark.parametrize("name, text", TEXTS, ids=[name for name, _ in TEXTS])
 def test_every_point_is_validated_as_set_validates_it(name, text):
     overrides = _overrides_of(tomllib.loads(text))
-    for items in overrides:
-        for command, reduce in (("simulate", False), ("simulate", True)):
-            assert _checked(text, items, command, reduce) == _reference(text, items, command, reduce), (items, command)
+    backends = [(f'solve.backend="{name}"',) for name in ("auto", "modal", "series", "timestep")]
+    for items in [*backends, *overrides]:
+        reference = _reference(text, items, "simulate")
+        for reduce in (False, True):
+            assert _checked(text, items, "simulate", reduce) == _expected(reference, reduce), (items, reduce)
     for items in overrides[:40]:  # the other commands on the first overrides
         for command in ("modes", "stability", "surface"):
-            assert _checked(text, items, command, False) == _reference(text, items, command, False), (items, command)
+            expected = _expected(_reference(text, items, command), False)
+            assert _checked(text, items, command, False) == expected, (items, command)
 
 
 def test_the_corpus_skips_the_model_often_and_refuses_at_the_model():
     """The comparison above covers points validated without a model and points whose model
-    refuses them (exact geometry, nodes), with both outcomes."""
-    skipped = assembled = 0
+    refuses them (exact geometry, nodes), and back ends that refuse the model, with both outcomes."""
+    skipped = assembled = refused = 0
     for _, text in TEXTS:
         try:
             config = parse_config_text(text, "c.toml").config
@@ -83,7 +97,8 @@ def test_the_corpus_skips_the_model_often_and_refuses_at_the_model():
         else:
             skipped += 1
             build_model(config)  # assembles (a failure here would be a refusal the validation misses)
-    assert skipped > 20 and assembled > 10, (skipped, assembled)
+        refused += _reference(text, ('solve.backend="modal"',), "simulate")[0] == "error"
+    assert skipped > 20 and assembled > 10 and refused > 10, (skipped, assembled, refused)
 
 
 EXACT_COINCIDING = """\
