@@ -155,3 +155,35 @@ def test_a_back_end_that_takes_every_model_refuses_none():
         models += 1
         assert all(backend.refusal(model) is None for backend in takers)
     assert models > 30
+
+
+# Where fpend raises a ModelError, and why a sweep's validation may skip the model elsewhere:
+# exact geometry and spherical motion (both make assembly_can_refuse true) and the modes of an
+# exact-geometry model (geometry_at_rest, after assembly, in the modal check that needs the model).
+_MODEL_ERROR_SITES = {("fpend/model.py", "_with_exact_geometry"), ("fpend/model.py", "spatial"),
+                      ("fpend/model.py", "geometry_at_rest")}
+
+
+def test_every_model_error_is_raised_where_assembly_can_refuse_says_it_can() -> None:
+    """A tripwire for :func:`fpend.model.assembly_can_refuse`: a new ``raise ModelError`` anywhere
+    in fpend fails this test until that function (and the list above) is revisited, so that a
+    sweep's validation never skips an assembly that can refuse a point."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    sites: set[tuple[str, str]] = set()
+
+    def visit(node: ast.AST, path: str, function: str) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.FunctionDef | ast.AsyncFunctionDef):
+                visit(child, path, child.name)  # the innermost function names the site
+                continue
+            if (isinstance(child, ast.Raise) and isinstance(child.exc, ast.Call)
+                    and getattr(child.exc.func, "id", None) == "ModelError"):
+                sites.add((path, function))
+            visit(child, path, function)
+
+    for path in sorted((root / "fpend").rglob("*.py")):
+        visit(ast.parse(path.read_text()), path.relative_to(root).as_posix(), "<module>")
+    assert sites == _MODEL_ERROR_SITES
