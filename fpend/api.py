@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from .backends import REGISTRY, choose_backend
+from .backends import REGISTRY, Backend, choose_backend
 from .errors import FpendError, NumericalError, UsageError
 from .backends.accuracy import DEFAULT_ACCURACY, fixed_dt_warning, memory_tolerance
 from .backends.timestep import StepperOptions
@@ -227,16 +227,32 @@ def _backend_for(run: Run):
             raise run.loaded.error("output.elements", "the forces of memory elements (and of dampers at nodes) need "
                                    f'backend = "timestep" (or "auto"), not "{name}"')
         return REGISTRY["timestep"], "auto chose timestep because output.elements takes memory-element forces from the steps"
+    named = REGISTRY.get(name)
+    if named is not None and named.takes_every_model:  # what choose_backend says of it, the model left unassembled
+        return named, f"solve.backend = {name}"
     return choose_backend(name, run.model)
+
+
+def simulate_checks(run: Run) -> tuple[type[Backend], str] | None:
+    """Every refusal of :func:`simulate` before it opens its file, as ConfigErrors at their keys:
+    the back end (with what ``output.energy`` and ``output.elements`` need) and the resource
+    limits, or an ensemble's own (:func:`_ensemble_options`; None is returned for it). A sweep's
+    validation runs the same function on every point (fpend/sweep/commands.py), so that a point is
+    refused up front exactly where ``--set`` would refuse its single run."""
+    if run.config.ensemble is not None:
+        _ensemble_options(run)
+        return None
+    backend_class, note = _backend_for(run)
+    if backend_class is None:
+        raise run.loaded.error("solve.backend", note)
+    resources.check(run.loaded, "simulate", backend_class.name)
+    return backend_class, note
 
 
 def preflight(run: Run, output: str | os.PathLike | None = None) -> Path:
     """Every check of :func:`simulate` that needs no solve (back end, resources, output policy),
     so that a caller can refuse before printing notes or a progress bar; returns the output path."""
-    backend_class, note = _backend_for(run)
-    if backend_class is None:
-        raise run.loaded.error("solve.backend", note)
-    resources.check(run.loaded, "simulate", backend_class.name)
+    simulate_checks(run)
     return output_target(run, output)
 
 
@@ -468,10 +484,12 @@ def compute_modes(run: Run) -> Modes:
     return _modes_and_relaxation(run)[0]
 
 
-def _modes_and_relaxation(run: Run) -> tuple[Modes, np.ndarray]:
+def _modes_model(run: Run) -> Model:
+    """The model whose modes are taken: temperatures at their means, loads off, exact geometry
+    linearized about rest; a ConfigError where modes do not apply (spherical motion, an element
+    stretched at rest)."""
     if run.model.motion == "spherical":
         raise run.loaded.error("system.motion", 'modes of spherical pendula are not implemented (use motion = "planar")')
-    from .backends.modal import dissipative_modes, elastic_modes, is_dissipative  # scipy.linalg: not at import
     from .model import frozen, geometry_at_rest
 
     model = frozen(run.model)  # temperatures at their means, loads off
@@ -480,6 +498,22 @@ def _modes_and_relaxation(run: Run) -> tuple[Modes, np.ndarray]:
             model = geometry_at_rest(model)
         except ModelError as err:
             raise run.loaded.error(err.key, str(err)) from None
+    return model
+
+
+def modes_checks(run: Run) -> Model:
+    """Every refusal of :func:`modes` before its eigenproblem (the resource limits, then
+    :func:`_modes_model`'s), run by a sweep's validation too; returns the model to analyse."""
+    resources.check(run.loaded, "modes", "modal")
+    return _modes_model(run)
+
+
+def _modes_and_relaxation(run: Run, model: Model | None = None) -> tuple[Modes, np.ndarray]:
+    """The modes (and real roots) of ``model``, by default :func:`_modes_model` of ``run``."""
+    from .backends.modal import dissipative_modes, elastic_modes, is_dissipative  # scipy.linalg: not at import
+
+    if model is None:
+        model = _modes_model(run)
     try:
         if is_dissipative(model):
             return dissipative_modes(model, run.config.solve.tolerance)
@@ -491,10 +525,10 @@ def _modes_and_relaxation(run: Run) -> tuple[Modes, np.ndarray]:
 
 def modes(run: Run, output: str | os.PathLike | None = None) -> Summary:
     """Modal analysis, written to `/modes` (and `/relaxation` for real roots)."""
-    resources.check(run.loaded, "modes", "modal")
+    model = modes_checks(run)
     path = output_target(run, output)
     start = time.perf_counter()
-    result, relaxation = _modes_and_relaxation(run)
+    result, relaxation = _modes_and_relaxation(run, model)
     solve_seconds = time.perf_counter() - start
     with _output_file(run, path) as out:
         out.write_modes(result)
@@ -508,6 +542,35 @@ def modes(run: Run, output: str | os.PathLike | None = None) -> Summary:
     note = ("elastic frequencies and shapes, principal-sheet roots of the linearized model"
             if "damped_frequency" in result.extra else "elastic frequencies and shapes")
     return Summary("modes", str(path), "modal", solve_seconds, note, {"modes": float(len(result.frequency))})
+
+
+def surface_checks(run: Run) -> tuple[Any, int]:
+    """Every refusal of :func:`surface` before its rows, as ConfigErrors at their keys (no
+    [surface] table, a nonlinear model, the resource limits, a model that does not decouple into
+    creep modes, a mode without creep), run by a sweep's validation too; returns the series'
+    decomposition (:func:`fpend.backends.series.decompose`) and the index of the mode."""
+    from .backends import series
+
+    settings = run.config.surface
+    if settings is None:
+        raise run.loaded.error("surface", "the config has no [surface] table (alpha_count = ..., mode = ...)")
+    if not run.model.is_linear:
+        raise _nonlinear_surface_error(run)
+    resources.check(run.loaded, "surface", "series")
+    try:
+        plan = series.decompose(run.model)
+    except series.SeriesRefusal as err:
+        # the series' own advice names another back end, which does not make surfaces
+        reason = err.message.removeprefix("series back end: ").split("; use backend", 1)[0]
+        raise run.loaded.error("surface", f"the model does not decouple into creep modes: {reason}") from None
+    creeping = [s for s in range(plan.n) if plan.a[s] > 0]
+    if not creeping:
+        raise run.loaded.error("surface", "no mode of this model has a creep term (no creep element stretches)")
+    index = (settings.mode - 1) if settings.mode is not None else creeping[0]
+    if index >= plan.n or plan.a[index] <= 0:
+        raise run.loaded.error("surface.mode", f"mode {index + 1} has no creep term (creeping modes: "
+                                                + ", ".join(str(s + 1) for s in creeping) + ")")
+    return plan, index
 
 
 def surface(run: Run, output: str | os.PathLike | None = None, workers: int | None = None) -> Summary:
@@ -527,27 +590,10 @@ def surface(run: Run, output: str | os.PathLike | None = None, workers: int | No
     from .backends import series
     from .backends.grid import OutputGrid
 
-    settings = run.config.surface
-    if settings is None:
-        raise run.loaded.error("surface", "the config has no [surface] table (alpha_count = ..., mode = ...)")
-    if not run.model.is_linear:
-        raise _nonlinear_surface_error(run)
-    resources.check(run.loaded, "surface", "series")
+    plan, index = surface_checks(run)
     path = output_target(run, output)
-    try:
-        plan = series.decompose(run.model)
-    except series.SeriesRefusal as err:
-        # the series' own advice names another back end, which does not make surfaces
-        reason = err.message.removeprefix("series back end: ").split("; use backend", 1)[0]
-        raise run.loaded.error("surface", f"the model does not decouple into creep modes: {reason}") from None
-    creeping = [s for s in range(plan.n) if plan.a[s] > 0]
-    if not creeping:
-        raise run.loaded.error("surface", "no mode of this model has a creep term (no creep element stretches)")
-    index = (settings.mode - 1) if settings.mode is not None else creeping[0]
-    if index >= plan.n or plan.a[index] <= 0:
-        raise run.loaded.error("surface.mode", f"mode {index + 1} has no creep term (creeping modes: "
-                                                + ", ".join(str(s + 1) for s in creeping) + ")")
     a, b = float(plan.a[index]), float(plan.b[index])
+    settings = run.config.surface
     alphas = settings.alpha_values()
     # streamed (README.md, "Limits"): alpha by alpha, chunk by chunk of the output times
     grid = OutputGrid(run.config.solve.t_end, run.config.solve.output_step, SURFACE_CHUNK_ROWS)
@@ -624,6 +670,27 @@ def _nonlinear_surface_error(run: Run) -> Exception:
             return run.loaded.error(f"element.{index}.cubic", f"{why}: the surfaces need cubic = 0")
     return run.loaded.error("surface", why)
 
+def _stability_refusal(run: Run, err: Exception) -> FpendError:
+    key = "element" if run.model.creep else "temperature"
+    return run.loaded.error(key, f"fpend stability: {err}")
+
+
+def stability_checks(run: Run) -> None:
+    """Every refusal of :func:`stability` before its computation, as ConfigErrors: random
+    temperatures need an ensemble on the time stepper (:func:`_ensemble_options`); Floquet theory
+    a planar small-angle model without creep and with a common period
+    (:func:`fpend.stability.refusal`). Run by a sweep's validation too."""
+    from . import stability as floquet_theory
+
+    if run.model.is_random:
+        _ensemble_options(run)
+        return
+    try:
+        floquet_theory.refusal(run.model)
+    except floquet_theory.StabilityRefusal as err:
+        raise _stability_refusal(run, err) from None
+
+
 def stability(run: Run, output: str | os.PathLike | None = None) -> Summary:
     """Floquet multipliers of the linearized model over the period of its temperatures, written to
     `/stability` (README.md "Stability"; :mod:`fpend.stability`). Random temperatures: see
@@ -632,12 +699,12 @@ def stability(run: Run, output: str | os.PathLike | None = None) -> Summary:
 
     if run.model.is_random:
         return stochastic_stability(run, output)
+    stability_checks(run)
     start = time.perf_counter()
     try:
         result = floquet_theory.floquet(run.model)
     except floquet_theory.StabilityRefusal as err:
-        key = "element" if run.model.creep else "temperature"
-        raise run.loaded.error(key, f"fpend stability: {err}") from None
+        raise _stability_refusal(run, err) from None
     solve_seconds = time.perf_counter() - start
     path = default_output(run, output)
     with _output_file(run, path) as out:

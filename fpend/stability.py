@@ -166,6 +166,14 @@ def monodromy(
     return sol.y[:, -1].reshape(count, d, d)
 
 
+def refusal(model: Model) -> None:
+    """Raise the StabilityRefusal :func:`floquet` would raise before integrating (the model's
+    kind, then its temperatures' period), without forming its matrices."""
+    if model.nodes or model.geometry != "small" or model.motion != "planar" or model.creep:
+        periodic_system(model)  # (raises; its messages kept in one place)
+    period_of(model)
+
+
 def floquet(model: Model, rtol: float = 1e-12) -> Floquet:
     """Floquet multipliers of the linearized model over the common period of its temperatures."""
     system = periodic_system(model)

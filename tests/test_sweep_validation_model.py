@@ -17,8 +17,9 @@ import pytest
 from test_config_kept_tables import TEXTS, _overrides_of
 from test_sweep import fpend_cmd
 
+from fpend import api
 from fpend.api import Run
-from fpend.backends import REGISTRY, choose_backend
+from fpend.backends import REGISTRY
 from fpend.config import parse_config_text
 from fpend.errors import ConfigError
 from fpend.model import ModelError, assembly_can_refuse, build_model
@@ -39,10 +40,11 @@ def _reference(text: str, items: tuple[str, ...], command: str) -> tuple:
         except ModelError as err:
             raise loaded.error(err.key, str(err)) from None
         run = Run(loaded, model)
-        if command == "simulate":  # the simulate check as it was, on the assembled model
-            backend, note = choose_backend(loaded.config.solve.backend, model)
-            if backend is None:
-                raise loaded.error("solve.backend", note)
+        if command == "simulate":  # as fpend simulate refuses before its file, on the assembled model
+            if run.config.ensemble is not None:
+                api._ensemble_options(run)
+            else:
+                api.preflight(run, "reference.h5")  # back end, output.energy/elements, [limits]
         elif entry.check is not None:
             entry.check(run)
     except ConfigError as err:
@@ -187,3 +189,44 @@ def test_every_model_error_is_raised_where_assembly_can_refuse_says_it_can() -> 
     for path in sorted((root / "fpend").rglob("*.py")):
         visit(ast.parse(path.read_text()), path.relative_to(root).as_posix(), "<module>")
     assert sites == _MODEL_ERROR_SITES
+
+
+SPRING_PAIR = """\
+[system]
+pendula = 2
+[[element]]
+kind = "spring"
+arm = 1.0
+stiffness = 2.0
+[[element]]
+kind = "damper"
+arm = 1.0
+coefficient = 0.1
+[initial]
+angle = [0.1, 0.0]
+[solve]
+backend = "auto"
+t_end = 1.0
+dt = 1e-3
+output_dt = 0.01
+"""
+
+
+@pytest.mark.parametrize("key, values, bad, blamed", [
+    ("limits.steps", "1e10,100", "100", "solve.t_end"),  # [limits]: the single run's estimate refuses it
+    ("solve.backend", '"auto","modal"', '"modal"', "output.energy"),  # energy needs the stepper
+])
+def test_a_point_the_single_run_refuses_before_its_file_is_refused_up_front(tmp_path, key, values, bad, blamed):
+    """What ``fpend simulate --set`` refuses before opening its file ([limits], a back end that
+    cannot give ``output.energy``) a sweep refuses up front, with the same one line and nothing
+    written (it used to run such a point and record status 2)."""
+    text = SPRING_PAIR + ("[output]\nenergy = true\n" if blamed == "output.energy" else "")
+    (tmp_path / "c.toml").write_text(text)
+    single = fpend_cmd("simulate", "c.toml", "--set", f"{key}={bad}", "-o", "one.h5", cwd=tmp_path)
+    swept = fpend_cmd("sweep", "c.toml", "--values", f"{key}={values}", "--workers", "1", "-o", "s.h5", cwd=tmp_path)
+    assert single.returncode == swept.returncode == 2, (single.stderr, swept.stderr)
+    one, line = single.stderr.strip(), swept.stderr.strip()
+    assert "\n" not in one and "\n" not in line and "Traceback" not in swept.stderr
+    assert blamed in one and blamed in line
+    assert one.split(f"{blamed}: ", 1)[1] in line and "(sweep point 2 of 2" in line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml"]  # nothing written

@@ -44,14 +44,9 @@ def _pendula(run) -> int:
 
 
 def _check_simulate(run) -> None:
-    from fpend.backends import REGISTRY, choose_backend
+    from fpend.api import simulate_checks  # the single run's own refusals, the same function
 
-    name = run.config.solve.backend
-    if REGISTRY.get(name) is not None and REGISTRY[name].takes_every_model:
-        return  # the stepper integrates every model: nothing to check, and no model to assemble for it
-    backend, note = choose_backend(name, run.model)
-    if backend is None:
-        raise run.loaded.error("solve.backend", note)
+    simulate_checks(run)
 
 
 def _simulate_bytes(run) -> int:
@@ -65,9 +60,22 @@ def _modes_bytes(run) -> int:
     return 8 * (n * n + 8 * n)
 
 
-def _check_surface(run) -> None:  # the full checks run in api.surface before its rows (points) start
-    if run.config.surface is None:
-        raise run.loaded.error("surface", "the config has no [surface] table (alpha_count = ..., mode = ...)")
+def _check_surface(run) -> None:
+    from fpend.api import surface_checks
+
+    surface_checks(run)
+
+
+def _check_modes(run) -> None:
+    from fpend.api import modes_checks
+
+    modes_checks(run)
+
+
+def _check_stability(run) -> None:
+    from fpend.api import stability_checks
+
+    stability_checks(run)
 
 
 def _surface_bytes(run) -> int:
@@ -75,7 +83,7 @@ def _surface_bytes(run) -> int:
 
 
 register(PointCommand("simulate", "simulate", _check_simulate, _simulate_bytes))
-register(PointCommand("modes", "modes", None, _modes_bytes))
+register(PointCommand("modes", "modes", _check_modes, _modes_bytes))
 register(PointCommand("surface", "surface", _check_surface, _surface_bytes))
 
 
@@ -83,4 +91,4 @@ def _stability_bytes(run) -> int:
     return 8 * (3 * 4 * _pendula(run) + 16)  # 2n multipliers (more with memory states), three datasets
 
 
-register(PointCommand("stability", "stability", None, _stability_bytes))
+register(PointCommand("stability", "stability", _check_stability, _stability_bytes))
