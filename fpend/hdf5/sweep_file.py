@@ -410,6 +410,10 @@ class SweepFile:
                     block.write_fill(index)
                 else:
                     block.write(index, value)
+        self._wait(index, small, message, status)
+
+    def _wait(self, index: tuple[int, ...], small: dict, message: str, status: int) -> None:
+        """A point written but for its small blocks (staged), message and status: they wait."""
         self._waiting.append((index, small, message, int(status)))
         if len(self._waiting) >= _BATCH_POINTS:
             self._write_waiting()

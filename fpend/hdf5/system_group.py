@@ -47,6 +47,16 @@ class _Layout:
         self.parts = parts
         self.slots = slots
         self.encoded = pickle.dumps([entry[:7] for entry in arrays], protocol=5)
+        self._fixed: list[tuple[int, int]] | None = None
+
+    def fixed_spans(self) -> list[tuple[int, int]]:
+        """(offset, bytes) in the buffer of each array that is not a number of the table: the
+        coords and the text, which the layout fixes."""
+        if self._fixed is None:
+            self._fixed = [(offset, int(np.prod(shape, dtype=np.int64)) * dtype.itemsize)
+                           for coord, _, _, _, dtype, shape, offset, _ in self.arrays
+                           if coord or dtype.kind not in "biufc"]
+        return self._fixed
 
 
 _kept: list[_Layout] = []  # the last layout kept (at most one)

@@ -27,9 +27,17 @@ from . import spec
 from .commands import POINT_COMMANDS
 from .executors import batched, points_per_task
 from .journal import Journal, fingerprint, journal_path
+from .planned import Plans
 from .signals import Signals as _Signals
-from .transfer import decode_laid_out, leave_out
-from .worker import CheckTask, PackedOutcome, PointOutcome, PointTask, check_points, run_points_packed
+from .transfer import body_layout, decode_laid_out, leave_out, leave_out_buffers
+from .worker import (
+    CheckTask,
+    PackedOutcome,
+    PointOutcome,
+    PointTask,
+    check_points,
+    run_points_packed,
+)
 
 DEFAULT_MAX_OUTPUT = 4 << 30  # bytes: a sweep estimated larger is refused unless --max-output says more
 _WARNINGS_KEPT = 20  # warnings listed in the summary (all are in /sweep/warnings)
@@ -180,6 +188,7 @@ class _Collector:
         self.done_count = int(self.done.sum())  # kept as points are done (progress asks at every point)
         self.failures: dict[int, int] = _failures(status)  # by exit status, earlier runs included
         self.held: dict[int, PointOutcome] = {}
+        self.plans = Plans(sweep_file)  # the layouts of the bodies read, planned (.planned)
         self.scan = 0
         self._flushed = time.monotonic()
         # seconds: in workers (first points apart: they carry start-up; pickling the outcome
@@ -189,12 +198,12 @@ class _Collector:
         # worker_between_seconds: CPU of a worker between two of its points (sending the result,
         # taking the next task), over worker_between_points such gaps; worker_overhead_cpu_seconds:
         # the workers' CPU in their points (first points apart) besides the solves' CPU, which is
-        # worker_solve_cpu_seconds
+        # worker_solve_cpu_seconds; planned_points: points written by the plan of their layout (.planned)
         self.timing = {"worker_seconds": 0.0, "worker_first_seconds": 0.0, "first_points": 0.0, "write_seconds": 0.0,
                        "layout_seconds": 0.0, "worker_cpu_seconds": 0.0, "worker_between_seconds": 0.0,
                        "worker_between_points": 0.0, "shared_points": 0.0, "write_cpu_seconds": 0.0,
                        "layout_cpu_seconds": 0.0, "worker_overhead_cpu_seconds": 0.0,
-                       "worker_solve_cpu_seconds": 0.0}
+                       "worker_solve_cpu_seconds": 0.0, "planned_points": 0.0}
         self._worker_cpu: dict[int, float] = {}  # worker process -> its CPU clock when it packed its last point
         self.warnings: list[str] = []  # the first _WARNINGS_KEPT, in the order points finished
         self.warned_points = 0
@@ -219,28 +228,34 @@ class _Collector:
         them once the file has its layout (every point's time series first, then all of their
         records in one journal write, then each point into the file), so that each step's code
         runs a few times in a row. The journal's guarantee is the same: a point's record is
-        written after its time series, and before its status."""
+        written after its time series, and before its status. A body of a layout already read
+        and checked against the file goes by its plan (:mod:`.planned`): its values read where
+        they lie, not decoded."""
         start, cpu = time.perf_counter(), time.thread_time()
-        decoded = [decode_laid_out(packed.body(slots)) for packed in batch]
-        outcomes = [outcome for outcome, _ in decoded]
-        if not (self.file.has_layout and self.file.has_time_series):
+        if not self.file.has_layout:
+            outcomes = [decode_laid_out(packed.body(slots))[0] for packed in batch]
             self.timing["write_seconds"] += time.perf_counter() - start
             self.timing["write_cpu_seconds"] += time.thread_time() - cpu
             for outcome, packed in zip(outcomes, batch, strict=True):
                 self.add(outcome, packed=packed, slots=slots)
             return
-        for outcome, packed in zip(outcomes, batch, strict=True):
+        read = [self._read(packed.body(slots)) for packed in batch]
+        for (outcome, _, _, _), packed in zip(read, batch, strict=True):
             self._account(outcome, packed)
         with self.signals.critical():
             records, written = [], []
-            for (outcome, laid_out), packed in zip(decoded, batch, strict=True):
+            for (outcome, laid_out, plan, buffers), packed in zip(read, batch, strict=True):
                 if self.done[outcome.point]:
                     written.append(None)
                     continue
                 body = packed.body(slots)
                 in_file: tuple[tuple[str, str], ...] = ()
                 left_out = None
-                if outcome.status == 0 and self.file.mismatch(outcome.snapshot) is None:
+                if plan is not None:
+                    in_file = plan.file.write_time_series(outcome.point, buffers)
+                    drop = plan.file.series_buffers
+                    left_out = leave_out_buffers(body, drop, laid_out) if in_file and drop is not None else None
+                elif outcome.status == 0 and self.file.mismatch(outcome.snapshot) is None:
                     in_file = self.file.write_time_series(outcome.point, outcome.snapshot)
                     groups = outcome.snapshot.groups
                     left_out = (leave_out(body, [groups[g].variables[v].values for g, v in in_file], laid_out)
@@ -248,11 +263,35 @@ class _Collector:
                 records.append((outcome, left_out, in_file) if left_out is not None else (outcome, body, ()))
                 written.append(in_file)
             self.journal.append_many(records)
-            for outcome, in_file in zip(outcomes, written, strict=True):
-                if in_file is not None:
+            for (outcome, _, plan, buffers), in_file in zip(read, written, strict=True):
+                if in_file is None:
+                    continue
+                if plan is None:
                     self._write(outcome, in_file)
+                    continue
+                plan.file.write_point(outcome.point, buffers, in_file)
+                self._mark_done(outcome.point)
+                self.timing["planned_points"] += 1
+                if time.monotonic() - self._flushed > _FLUSH_SECONDS:
+                    self.flush()
         self.timing["write_seconds"] += time.perf_counter() - start
         self.timing["write_cpu_seconds"] += time.thread_time() - cpu
+
+    def _read(self, body: bytes | memoryview) -> tuple[PointOutcome, tuple, object, list | None]:
+        """(outcome, the body's layout, its plan, its buffers): by the plan of its layout when
+        there is one (the outcome without its snapshot, which the plan writes from the buffers),
+        else decoded (and its layout's plan made for the next bodies)."""
+        laid_out = body_layout(body)
+        meta, spans, _ = laid_out
+        plan = self.plans.match(meta, spans)
+        if plan is not None:
+            view = memoryview(body).cast("B")
+            buffers = [view[pos : pos + length] for pos, length, _ in spans]
+            return plan.outcome(buffers[0]), laid_out, plan, buffers
+        outcome, laid_out = decode_laid_out(body, laid_out)
+        if outcome.status == 0:
+            self.plans.learn(meta, spans)
+        return outcome, laid_out, None, None
 
     def _account(self, outcome: PointOutcome, packed: PackedOutcome | None) -> None:
         """The worker's timers and the point's warnings into the sweep's totals (a point that ran)."""

@@ -180,18 +180,19 @@ def run_points(tasks: tuple[PointTask, ...], pack: bool) -> list[tuple[PointOutc
 
 
 def pack_outcome(outcome: PointOutcome, slot: int | None = None, arena: Any = None) -> PackedOutcome:
-    """``outcome`` encoded (:func:`.transfer.encode`), into a shared slot when there is one.
+    """``outcome`` encoded (:func:`.planned.encode_outcome`: a success as its layout and values,
+    else :func:`.transfer.encode`), into a shared slot when there is one.
 
     ``slot``: the slot already taken for the run's rows, whose end is ``arena``
     (:class:`fpend.hdf5.arena.RowArena`). When the body's last arrays are those rows, laid end
     to end there as the body lays them out, the body is put so that they fall where they are:
     only what comes before them is written (``offset`` into the slot); else the body is written
     whole (joined first when it holds rows of the arena, which the writing could overwrite)."""
-    from .transfer import encode
+    from .planned import encode_outcome
 
     slots = worker._slots
     start, cpu = time.perf_counter(), time.process_time()
-    pieces, length = encode(outcome)
+    pieces, length = encode_outcome(outcome)
     offset = 0
     if slot is None:
         slot = slots.take(length) if slots is not None else None

@@ -105,8 +105,12 @@ def encode(obj: Any) -> tuple[list[Any], int]:
     buffers: list[pickle.PickleBuffer] = []
     sink = io.BytesIO()
     _Pickler(sink, protocol=5, buffer_callback=buffers.append).dump(obj)
-    meta = sink.getvalue()
-    raws = [b.raw() for b in buffers]
+    return body_pieces(sink.getvalue(), [b.raw() for b in buffers])
+
+
+def body_pieces(meta: bytes, raws: list[Any]) -> tuple[list[Any], int]:
+    """The record body of a meta pickle and its out-of-band buffers (``raws``, memoryviews of
+    bytes) as pieces, and its length (the layout in the notes above)."""
     sizes = [r.nbytes for r in raws]
     head = _HEAD.pack(len(meta), len(raws)) + struct.pack(f"<{len(raws)}Q", *sizes)
     pieces: list[Any] = [head, meta]
@@ -155,17 +159,25 @@ def _layout(view: memoryview) -> tuple[memoryview, list[tuple[int, int, bool]], 
     return meta, spans, pos
 
 
+def body_layout(body: bytes | memoryview) -> tuple[memoryview, list[tuple[int, int, bool]], int]:
+    """The layout of a record body (its meta pickle, the (offset, length, left out) of each
+    buffer, its end), as :func:`decode_laid_out` reads it."""
+    return _layout(memoryview(body).cast("B"))
+
+
 def decode(body: bytes | memoryview) -> Any:
     """The object of a record body (:func:`encode`); its arrays are views into ``body`` (those
     left out of it, :func:`leave_out`, are zeros of their size)."""
     return decode_laid_out(body)[0]
 
 
-def decode_laid_out(body: bytes | memoryview) -> tuple[Any, tuple]:
+def decode_laid_out(body: bytes | memoryview, laid_out: tuple | None = None) -> tuple[Any, tuple]:
     """:func:`decode`, and the body's layout as read on the way (its meta pickle, the (offset,
-    length, left out) of each buffer, its end), for :func:`leave_out` of the same body."""
+    length, left out) of each buffer, its end), for :func:`leave_out` of the same body
+    (``laid_out``: that layout, read already by :func:`body_layout`)."""
     view = memoryview(body)
-    laid_out = _layout(view)
+    if laid_out is None:
+        laid_out = _layout(view)
     buffers = [bytearray(length) if left_out else view[pos : pos + length] for pos, length, left_out in laid_out[1]]
     return pickle.loads(laid_out[0], buffers=buffers), laid_out
 
@@ -186,6 +198,14 @@ def leave_out(body: bytes | memoryview, arrays: list[Any], laid_out: tuple | Non
         if index is None or spans[index][1] != array.nbytes:
             return None
         drop.add(index)
+    return leave_out_buffers(view, drop, (meta, spans, end))
+
+
+def leave_out_buffers(body: bytes | memoryview, drop: set[int], laid_out: tuple) -> list[Any]:
+    """:func:`leave_out` of the buffers numbered ``drop`` (counted from 0) of ``body``, whose
+    layout is ``laid_out`` (as :func:`decode_laid_out` read it)."""
+    view = memoryview(body).cast("B")
+    meta, spans, end = laid_out
     lengths = [length | _LEFT_OUT if left_out or index in drop else length
                for index, (_, length, left_out) in enumerate(spans)]
     head = _HEAD.pack(len(meta), len(spans)) + struct.pack(f"<{len(spans)}Q", *lengths)
