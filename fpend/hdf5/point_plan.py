@@ -96,6 +96,16 @@ class PointPlan:
             if var is not None:
                 self.series.append((key, block, var.values))
         self.in_file = tuple(key for key, _, _ in self.series)
+        # the small blocks that stage their value's own bytes: the buffers they lie in, and for
+        # each (block, which of those buffers, start, stop); the rest in the order of the file
+        self._own_buffers = sorted({what[0] for _, how, _, what in self.entries if how == _BYTES})
+        where = {buffer: k for k, buffer in enumerate(self._own_buffers)}
+        self._own = [(block, where[what[0]], what[1], what[2]) for _, how, block, what in self.entries if how == _BYTES]
+        self._order = [block for _, how, block, _ in self.entries if how in (_BYTES, _FIXED, _STAGE)]
+        self._fixed = {block: what for _, how, block, what in self.entries if how == _FIXED}
+        self._staged = [(block, what) for _, how, block, what in self.entries if how == _STAGE]
+        self._writes = [(key, how, block, what) for key, how, block, what in self.entries
+                        if how in (_WRITE, _WRITE_FIXED, _FILL)]
         # the buffers of the time series (None: one is not a buffer of its own, or empty)
         places = [value for _, _, value in self.series]
         whole = all(type(v) is InBuffer and v.kind == "array" and v.offset == 0 and v.nbytes for v in places)
@@ -124,22 +134,21 @@ class PointPlan:
         return self.in_file
 
     def write_point(self, point: int, buffers: list[Any], written: tuple[tuple[str, str], ...] = ()) -> None:
-        """:meth:`.SweepFile.write_point` of the successful point whose values are ``buffers``."""
+        """:meth:`.SweepFile.write_point` of the successful point whose values are ``buffers``
+        (its small blocks staged in the same order)."""
         sweep_file = self.file
         index = sweep_file._index(point)
-        small: dict[Any, Any] = {}
+        data = [bytes(buffers[buffer]) for buffer in self._own_buffers]  # (a copy: the slot is reused)
+        parts = {block: data[k][start:stop] for block, k, start, stop in self._own}
+        parts.update(self._fixed)
+        for block, what in self._staged:
+            parts[block] = block.stage(what.value(buffers) if type(what) is InBuffer else what)
+        small = {block: parts[block] for block in self._order}
         skip = set(written)
-        for key, how, block, what in self.entries:
+        for key, how, block, what in self._writes:
             if key in skip:
                 continue
-            if how == _BYTES:
-                buffer, start, stop = what
-                small[block] = bytes(buffers[buffer][start:stop])
-            elif how == _FIXED:
-                small[block] = what
-            elif how == _STAGE:
-                small[block] = block.stage(what.value(buffers) if type(what) is InBuffer else what)
-            elif how == _WRITE:
+            if how == _WRITE:
                 block.write(index, what.value(buffers))
             elif how == _WRITE_FIXED:
                 block.write(index, what)

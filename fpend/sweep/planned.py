@@ -14,12 +14,13 @@ format; then each numeric dataset's bytes (the ``/system`` group of the point be
 resume, a journal written before this module), and it decodes to what :func:`.transfer.encode`
 of the same outcome decodes to.
 
-What is values and what is structure: a number of the outcome's fields (point, timers), a
-Python or numpy ``float``/``int`` of the root's and groups' attributes and a text of the root's
-attributes (the run's creation time, back end and warnings) is a value; every array that is not
-a coord, not text and numeric is a buffer; everything else (dataset attributes, texts of groups,
-coords, the failure fields) is structure, in the layout as it is. A value's place (its struct
-code, the text's length, a buffer's dtype and shape) is structure.
+What is values and what is structure: a number of the outcome's fields (point, timers), each
+text of its warnings, a Python or numpy ``float``/``int`` of the root's and groups' attributes
+and a text of the root's attributes (the run's creation time, back end and warnings) is a value;
+every array that is not a coord, not text and numeric is a buffer; everything else (dataset
+attributes, texts of groups, coords, the number of warnings, the failure fields) is structure,
+in the layout as it is. A value's place (its struct code, a text's length in bytes, a buffer's
+dtype and shape) is structure.
 
 The parent (:class:`Plans`) keeps, for a meta it has decoded and whose outcome fitted the
 file's layout, a plan: where each value lies in the body. A body whose meta pickle and buffer
@@ -39,7 +40,7 @@ import pickle
 import struct
 from typing import Any
 
-from .transfer import _array, body_pieces
+from .transfer import _array, body_pieces, encode
 from .worker import PointOutcome
 
 _TAG = "fpend-outcome"  # the layout's first item, with its version
@@ -47,7 +48,9 @@ _VERSION = 1
 _COORD_BYTES = 64 << 10  # a coord is structure: an outcome with a larger one is encoded as ever
 _INT64 = (-(1 << 63), (1 << 63) - 1)
 _VALUE_FIELDS = ("point", "seconds", "cpu_seconds", "cpu_start", "solve_cpu_seconds")  # numbers of a PointOutcome
-_FIELDS = tuple(f.name for f in dataclasses.fields(PointOutcome))
+# the fields of a PointOutcome but its snapshot, each with whether it is a value (the warnings: texts)
+_FIELD_KINDS = tuple((f.name, f.name in _VALUE_FIELDS) for f in dataclasses.fields(PointOutcome) if f.name != "snapshot")
+_WARNINGS = [name for name, _ in _FIELD_KINDS].index("warnings")
 
 
 class _NotPlanned(Exception):
@@ -65,22 +68,17 @@ class _Encoder:
     def number(self, value: Any, text: bool = False) -> tuple:
         """A value's place: ``("v", index, kind)``, or ``("c", value)`` for what is structure."""
         kind = type(value)
-        if kind is float:
-            code, tag = "d", "f"
-        elif kind is int and _INT64[0] <= value <= _INT64[1]:
-            code, tag = "q", "i"
-        elif kind is _np.float64:
-            code, tag = "d", "F"
-        elif kind is _np.int64:
-            code, tag = "q", "I"
-        elif text and kind is str:
+        code = _CODES.get(kind)
+        if code is None:
+            if not (text and kind is str):
+                return ("c", value)
             value = value.encode("utf-8")
-            code, tag = f"{len(value)}s", "s"
-        else:
+            code = (f"{len(value)}s", "s")
+        elif kind is int and not _INT64[0] <= value <= _INT64[1]:
             return ("c", value)
-        self.codes.append(code)
+        self.codes.append(code[0])
         self.values.append(value)
-        return ("v", len(self.values) - 1, tag)
+        return ("v", len(self.values) - 1, code[1])
 
     def attrs(self, attrs: dict[str, Any], texts: bool) -> tuple:
         return tuple((name, self.number(value, texts)) for name, value in attrs.items())
@@ -104,7 +102,7 @@ class _Encoder:
             fixed = b"".join(data[offset : offset + size] for offset, size in layout.fixed_spans())
             self.buffers.append(group._data)
             return ("k", name, layout.encoded, fixed, self.attrs(group.attrs, False), len(self.buffers))
-        if type(group) is not _GroupSnapshot:
+        if not isinstance(group, _GroupSnapshot):  # (a KeptGroup whose variables were made: as they are)
             raise _NotPlanned
         coords = []
         for cname, var in group.coords.items():
@@ -127,9 +125,15 @@ _Snapshot: Any = None
 _KeptGroup: Any = None
 
 
+# a number's type -> (its struct code, its tag in the layout)
+_CODES: dict[type, tuple[str, str]] = {float: ("d", "f"), int: ("q", "i")}
+
+
 def _imports() -> None:
     global _np, _Variable, _GroupSnapshot, _Snapshot, _KeptGroup
     import numpy as np
+
+    _CODES.update({np.float64: ("d", "F"), np.int64: ("q", "I")})
 
     from fpend.hdf5.snapshot import GroupSnapshot, Snapshot, Variable
     from fpend.hdf5.system_group import KeptGroup
@@ -165,8 +169,6 @@ def encode_outcome(outcome: PointOutcome) -> tuple[list[Any], int]:
     """The record body of ``outcome`` (pieces and length, as :func:`.transfer.encode` gives
     them): a successful outcome as its layout and its values (see the notes above), any other
     as :func:`.transfer.encode` makes it."""
-    from .transfer import encode
-
     if _np is None:
         _imports()
     try:
@@ -188,12 +190,12 @@ def _laid_out(outcome: PointOutcome) -> tuple[tuple, list[Any]]:
             or outcome.in_file):
         raise _NotPlanned
     encoder = _Encoder()
-    fields = []
-    for name in _FIELDS:
-        if name == "snapshot":
-            continue
-        value = getattr(outcome, name)
-        fields.append((name, encoder.number(value) if name in _VALUE_FIELDS else ("c", value)))
+    number = encoder.number
+    fields = [(name, number(getattr(outcome, name)) if value else ("c", getattr(outcome, name)))
+              for name, value in _FIELD_KINDS]
+    warnings = outcome.warnings
+    if type(warnings) is tuple and all(type(text) is str for text in warnings):  # texts that vary with the point
+        fields[_WARNINGS] = ("warnings", ("t", tuple(number(text, True) for text in warnings)))
     root = encoder.attrs(snapshot.attrs, True)
     groups = tuple(encoder.group(name, group) for name, group in snapshot.groups.items())
     values = struct.pack("".join(encoder.codes), *encoder.values)
@@ -204,6 +206,8 @@ def _laid_out(outcome: PointOutcome) -> tuple[tuple, list[Any]]:
 def _value(place: tuple, numbers: tuple) -> Any:
     if place[0] == "c":
         return place[1]
+    if place[0] == "t":  # a tuple of texts
+        return tuple(_value(text, numbers) for text in place[1])
     _, index, tag = place
     value = numbers[index]
     if tag == "f" or tag == "i":
@@ -291,24 +295,29 @@ class Plans:
         """The plan of a body whose meta pickle and buffers are ``meta`` and ``spans`` (as
         :func:`.transfer.body_layout` reads them), or None."""
         size = meta.nbytes
+        mine = None
         for kept, kept_spans, plan in self._plans:
-            if len(kept) == size and kept_spans == spans and kept == meta:
-                return plan
+            if len(kept) == size and kept_spans == spans:
+                if mine is None:
+                    mine = meta.tobytes()  # (bytes compare at memory speed, a memoryview item by item)
+                if kept == mine:
+                    return plan
         return None
 
     def learn(self, meta: memoryview, spans: list) -> None:
         """Make the plan of this body's layout, when it is one of :func:`encode_outcome` and fits
         the file's layout (else keep that it has none). Call only once the file has its layout."""
-        if any(len(kept) == meta.nbytes and kept_spans == spans and kept == meta for kept, kept_spans, _ in self._plans):
+        mine = meta.tobytes()
+        if any(len(kept) == len(mine) and kept_spans == spans and kept == mine for kept, kept_spans, _ in self._plans):
             return
         plan = None
         if _MARK in bytes(meta[:96]) and not any(left_out for _, _, left_out in spans):
             read = _LayoutReader(io.BytesIO(meta), buffers=[b""] * len(spans)).load()
             if type(read) is _Layout:
-                plan = _plan_of(bytes(meta), spans, read.layout, self.file)
+                plan = _plan_of(mine, spans, read.layout, self.file)
         if len(self._plans) >= _PLANS_KEPT:
             del self._plans[0]
-        self._plans.append((bytes(meta), list(spans), plan))
+        self._plans.append((mine, list(spans), plan))
 
 
 def _plan_of(meta: bytes, spans: list, layout: tuple, sweep_file: Any) -> _Plan | None:
