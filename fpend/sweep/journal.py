@@ -21,7 +21,8 @@ becomes of the process, so the only damage is a *torn last record*: a prefix of 
 was being written (a write to a file is cut short by a fatal signal, never reordered). A record
 ``PNT3`` (this version) therefore carries its head a second time at its end, and its head holds
 the CRC-32 of the body's first ``_CHECKED_BYTES`` (the encoding's header and the pickle of
-everything but the arrays): a torn record lacks its end (or its length runs past the end of the
+everything but the arrays, or its first part when it is longer, as the layout of
+:mod:`.planned` is with its coords): a torn record lacks its end (or its length runs past the end of the
 file) and is dropped, with nothing after it; a foreign or misplaced one fails the CRC. A write
 cut short by a full disk raises (nothing is appended after a torn record). The arrays' bytes are
 not checksummed: no kill can change bytes that were written, and computing a CRC of each point's
