@@ -220,7 +220,10 @@ class PointBlock:
 
     def write_staged(self, index: tuple[int, ...], staged: list[Any]) -> None:
         """The staged values (:meth:`stage`) of consecutive points from ``index`` on along the
-        last swept axis, in one write."""
+        last swept axis, in one write (none for a block of no bytes: a dataset of an empty
+        axis, which HDF5 stores no data of, and which cannot be written past it)."""
+        if not self.nbytes:
+            return
         if self._raw is not None:
             self._write_raw(index, staged[0] if len(staged) == 1 else b"".join(staged))
         else:

@@ -429,9 +429,13 @@ class SweepFile:
             if k == len(waiting) or waiting[k][0][:-1] != waiting[k - 1][0][:-1] or waiting[k][0][-1] != waiting[k - 1][0][-1] + 1:
                 runs.append(waiting[start:k])
                 start = k
-        blocks = list(dict.fromkeys(block for _, small, _, _ in waiting for block in small))
-        for block in blocks:
-            for run in runs:
+        for run in runs:
+            first = run[0][1].keys()
+            if all(small.keys() == first for _, small, _, _ in run):  # (the rule: every point the same blocks)
+                for block in first:
+                    block.write_staged(run[0][0], [small[block] for _, small, _, _ in run])
+                continue
+            for block in dict.fromkeys(block for _, small, _, _ in run for block in small):
                 if all(block in small for _, small, _, _ in run):
                     block.write_staged(run[0][0], [small[block] for _, small, _, _ in run])
                 else:  # some points lack it (their fill value stays): the others one by one

@@ -176,11 +176,10 @@ def encode_outcome(outcome: PointOutcome) -> tuple[list[Any], int]:
     except _NotPlanned:
         return encode(outcome)
     meta_buffers: list[Any] = []
-    sink = io.BytesIO()
-    pickle.Pickler(sink, protocol=5, buffer_callback=meta_buffers.append).dump(_Call(layout, buffers))
+    meta = pickle.dumps(_Call(layout, buffers), protocol=5, buffer_callback=meta_buffers.append)
     if len(meta_buffers) != len(buffers):  # an object of the layout went out of band: it would not be structure
         return encode(outcome)
-    return body_pieces(sink.getvalue(), [b.raw() for b in meta_buffers])
+    return body_pieces(meta, [b.raw() for b in meta_buffers])
 
 
 def _laid_out(outcome: PointOutcome) -> tuple[tuple, list[Any]]:
