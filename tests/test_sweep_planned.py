@@ -193,6 +193,8 @@ def _plans_of(sweep_file: SweepFile, body: bytes) -> planned.Plans:
     plans = planned.Plans(sweep_file)
     meta, spans, _ = transfer.body_layout(body)
     plans.learn(meta, spans)
+    assert plans.match(meta, spans) is None  # seen once: no plan yet
+    plans.learn(meta, spans)
     assert plans.match(meta, spans) is not None
     return plans
 
@@ -242,6 +244,7 @@ def test_a_layout_that_does_not_fit_the_file_gets_no_plan(creep_outcomes, sweep_
     body = _planned_body(shorter)
     meta, spans, _ = transfer.body_layout(body)
     plans.learn(meta, spans)
+    plans.learn(meta, spans)
     assert not _matches(plans, body)  # decoded at every point, and refused there as ever
 
 
@@ -269,6 +272,8 @@ SWEEPS = {
                  "element.0.stiffness=1.0,2.0,3.0,4.0,5.0", {"workers": 1}),
     "modes": (_config("three_pendula.toml"), "element.0.stiffness=0.5,0.75,1.0,1.25,1.5,1.75", {"workers": 1,
                                                                                                 "command": "modes"}),
+    "stability": (_config("thermo_stability_chart.toml"), "element.0.stiffness=0.3,0.4,0.5,0.6,0.7,0.8",
+                  {"workers": 1, "command": "stability"}),
 }
 
 

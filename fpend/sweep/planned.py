@@ -284,39 +284,52 @@ class _Plan:
 
 class Plans:
     """The parent's plans of the layouts it has read (at most ``_PLANS_KEPT``; see the notes
-    above), for one sweep file: a plan is made once the file has its layout."""
+    above), for one sweep file: a layout's plan is made when a body of it comes a second time
+    (a layout that comes once, such as a worker's first point, costs only the keeping of its
+    bytes), and only once the file has its layout."""
 
     def __init__(self, sweep_file: Any) -> None:
         self.file = sweep_file
-        self._plans: list[tuple[bytes, list, _Plan | None]] = []  # (meta, spans, plan or None: no plan)
+        # (meta, spans, plan): plan None for a layout that has none, _SEEN for one seen once
+        self._plans: list[list] = []
+
+    def _entry(self, meta: memoryview, spans: list) -> list | None:
+        size = meta.nbytes
+        mine = None
+        for entry in self._plans:
+            if len(entry[0]) == size and entry[1] == spans:
+                if mine is None:
+                    mine = meta.tobytes()  # (bytes compare at memory speed, a memoryview item by item)
+                if entry[0] == mine:
+                    return entry
+        return None
 
     def match(self, meta: memoryview, spans: list) -> _Plan | None:
         """The plan of a body whose meta pickle and buffers are ``meta`` and ``spans`` (as
         :func:`.transfer.body_layout` reads them), or None."""
-        size = meta.nbytes
-        mine = None
-        for kept, kept_spans, plan in self._plans:
-            if len(kept) == size and kept_spans == spans:
-                if mine is None:
-                    mine = meta.tobytes()  # (bytes compare at memory speed, a memoryview item by item)
-                if kept == mine:
-                    return plan
-        return None
+        entry = self._entry(meta, spans)
+        return None if entry is None or entry[2] is _SEEN else entry[2]
 
     def learn(self, meta: memoryview, spans: list) -> None:
-        """Make the plan of this body's layout, when it is one of :func:`encode_outcome` and fits
-        the file's layout (else keep that it has none). Call only once the file has its layout."""
-        mine = meta.tobytes()
-        if any(len(kept) == len(mine) and kept_spans == spans and kept == mine for kept, kept_spans, _ in self._plans):
+        """Note this body's layout; the second time, make its plan when it is a layout of
+        :func:`encode_outcome` that fits the file's layout (else keep that it has none). Call
+        only once the file has its layout."""
+        entry = self._entry(meta, spans)
+        if entry is None:
+            if len(self._plans) >= _PLANS_KEPT:
+                del self._plans[0]
+            self._plans.append([meta.tobytes(), list(spans), _SEEN])
             return
-        plan = None
+        if entry[2] is not _SEEN:
+            return
+        entry[2] = None
         if _MARK in bytes(meta[:96]) and not any(left_out for _, _, left_out in spans):
             read = _LayoutReader(io.BytesIO(meta), buffers=[b""] * len(spans)).load()
             if type(read) is _Layout:
-                plan = _plan_of(mine, spans, read.layout, self.file)
-        if len(self._plans) >= _PLANS_KEPT:
-            del self._plans[0]
-        self._plans.append((mine, list(spans), plan))
+                entry[2] = _plan_of(entry[0], spans, read.layout, self.file)
+
+
+_SEEN = object()  # a layout seen once (Plans)
 
 
 def _plan_of(meta: bytes, spans: list, layout: tuple, sweep_file: Any) -> _Plan | None:
