@@ -40,7 +40,7 @@ import pickle
 import struct
 from typing import Any
 
-from .transfer import _array, body_pieces, encode
+from .transfer import _array, body_layout, body_pieces, decode_laid_out, encode
 from .worker import PointOutcome
 
 _TAG = "fpend-outcome"  # the layout's first item, with its version
@@ -303,6 +303,23 @@ class Plans:
                 if entry[0] == mine:
                     return entry
         return None
+
+    def read(self, body: bytes | memoryview) -> tuple[PointOutcome, tuple, _Plan | None, list | None]:
+        """(outcome, the body's layout, its plan, its buffers) of a body of the sweep: by the plan
+        of its layout when there is one (the outcome without its snapshot, which the plan writes
+        from the buffers), else decoded (:func:`.transfer.decode_laid_out`; its layout noted,
+        :meth:`learn`). Call only once the file has its layout."""
+        laid_out = body_layout(body)
+        meta, spans, _ = laid_out
+        plan = self.match(meta, spans)
+        if plan is not None:
+            view = memoryview(body).cast("B")
+            buffers = [view[pos : pos + length] for pos, length, _ in spans]
+            return plan.outcome(buffers[0]), laid_out, plan, buffers
+        outcome, laid_out = decode_laid_out(body, laid_out)
+        if outcome.status == 0:
+            self.learn(meta, spans)
+        return outcome, laid_out, None, None
 
     def match(self, meta: memoryview, spans: list) -> _Plan | None:
         """The plan of a body whose meta pickle and buffers are ``meta`` and ``spans`` (as

@@ -29,7 +29,7 @@ from .executors import batched, points_per_task
 from .journal import Journal, fingerprint, journal_path
 from .planned import Plans
 from .signals import Signals as _Signals
-from .transfer import body_layout, decode_laid_out, leave_out, leave_out_buffers
+from .transfer import decode_laid_out, leave_out, leave_out_buffers
 from .worker import (
     CheckTask,
     PackedOutcome,
@@ -239,7 +239,7 @@ class _Collector:
             for outcome, packed in zip(outcomes, batch, strict=True):
                 self.add(outcome, packed=packed, slots=slots)
             return
-        read = [self._read(packed.body(slots)) for packed in batch]
+        read = [self.plans.read(packed.body(slots)) for packed in batch]
         for (outcome, _, _, _), packed in zip(read, batch, strict=True):
             self._account(outcome, packed)
         with self.signals.critical():
@@ -276,22 +276,6 @@ class _Collector:
                     self.flush()
         self.timing["write_seconds"] += time.perf_counter() - start
         self.timing["write_cpu_seconds"] += time.thread_time() - cpu
-
-    def _read(self, body: bytes | memoryview) -> tuple[PointOutcome, tuple, object, list | None]:
-        """(outcome, the body's layout, its plan, its buffers): by the plan of its layout when
-        there is one (the outcome without its snapshot, which the plan writes from the buffers),
-        else decoded (and its layout's plan made for the next bodies)."""
-        laid_out = body_layout(body)
-        meta, spans, _ = laid_out
-        plan = self.plans.match(meta, spans)
-        if plan is not None:
-            view = memoryview(body).cast("B")
-            buffers = [view[pos : pos + length] for pos, length, _ in spans]
-            return plan.outcome(buffers[0]), laid_out, plan, buffers
-        outcome, laid_out = decode_laid_out(body, laid_out)
-        if outcome.status == 0:
-            self.plans.learn(meta, spans)
-        return outcome, laid_out, None, None
 
     def _account(self, outcome: PointOutcome, packed: PackedOutcome | None) -> None:
         """The worker's timers and the point's warnings into the sweep's totals (a point that ran)."""
