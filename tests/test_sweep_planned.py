@@ -151,6 +151,8 @@ STRUCTURE = {
     "a number's type": lambda o: o.snapshot.attrs.update(steps=float(o.snapshot.attrs["steps"])),
     "a root text's length": lambda o: o.snapshot.attrs.update(warnings="inaccurate"),
     "a new root attribute": lambda o: o.snapshot.attrs.update(extra=1),
+    "a root text that is not UTF-8": lambda o: o.snapshot.attrs.update(backend="time\udcffstep"),
+    "an array attribute": lambda o: o.snapshot.groups["trajectory"].attrs.update(levels=np.arange(3.0)),
     "the number of warnings": lambda o: setattr(o, "warnings", ("inaccurate",)),
     "the first point of a worker": lambda o: setattr(o, "first_in_worker", True),
     "a kept /system text": lambda o: _set_group(o, "system", _kept_with_text(o.snapshot.groups["system"], "crept")),

@@ -72,7 +72,10 @@ class _Encoder:
         if code is None:
             if not (text and kind is str):
                 return ("c", value)
-            value = value.encode("utf-8")
+            try:
+                value = value.encode("utf-8")
+            except UnicodeEncodeError:  # (a lone surrogate: kept as it is, in the layout)
+                return ("c", value)
             code = (f"{len(value)}s", "s")
         elif kind is int and not _INT64[0] <= value <= _INT64[1]:
             return ("c", value)
