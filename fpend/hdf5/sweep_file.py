@@ -241,7 +241,10 @@ class SweepFile:
                 if key in self.dims or not isinstance(ds, h5py.Dataset):
                     continue
                 if ds.is_scale:
-                    self._own_coords.setdefault(gname, {})[key] = ds[()]
+                    # a text coordinate (the nodes' names) comes back as bytes objects: as str, it
+                    # compares equal with a point's own (numpy str) coordinate
+                    values = ds.asstr()[()].astype(str) if h5py.check_string_dtype(ds.dtype) is not None else ds[()]
+                    self._own_coords.setdefault(gname, {})[key] = values
                 elif gname != SWEEP or key not in ("status", "message"):
                     entries[key] = (str(_decode(ds.attrs.get("fpend_source", key))),
                                     str(_decode(ds.attrs.get("fpend_kind", "data"))))
