@@ -285,6 +285,12 @@ def simulate_stages(
             from .backends.grid import output_count
 
             out.expect_rows(output_count(run.config.solve.t_end, run.config.solve.output_step), 2 * n)
+
+            def row_target(start: int, count: int):
+                # the rows the compiled loop may write in place: the writer's own (backends/row_target.py)
+                return None if writer is None else writer.spare_rows(start, count)
+        else:
+            row_target = None
         spatial = None
         if run.model.spherical is not None:
             from .spherical import SphericalSamples  # spherical motion only
@@ -329,7 +335,7 @@ def simulate_stages(
             return group
 
         yield "solve"
-        backend, counters, solve_seconds, note = _run_backend(run, sink, progress, restart, open_group)
+        backend, counters, solve_seconds, note = _run_backend(run, sink, progress, restart, open_group, row_target)
         solve_seconds -= io_seconds
         yield "finish"
         for name, (coords, data_vars, attrs) in backend.groups.items():
@@ -350,8 +356,9 @@ def simulate_stages(
                    getattr(backend, "solve_cpu_seconds", 0.0) - io_seconds)
 
 
-def _run_backend(run: Run, sink, progress, restart=None, open_group=None):
+def _run_backend(run: Run, sink, progress, restart=None, open_group=None, row_target=None):
     """Choose the back end of `solve.backend` and run it: (backend, counters, seconds, note).
+    ``row_target``: where the back end may write the rows it hands ``sink`` (its ``row_target``).
 
     With `auto`, a NumericalError of the exact route (raised before any output) hands over to
     the time stepper; with an exact route asked for by name, the error says to use the stepper.
@@ -367,7 +374,7 @@ def _run_backend(run: Run, sink, progress, restart=None, open_group=None):
         sink(t, q, v)
 
     try:
-        backend, counters, seconds = _solve(backend_class, run, counted, progress, restart, open_group)
+        backend, counters, seconds = _solve(backend_class, run, counted, progress, restart, open_group, row_target)
     except NumericalError as err:
         if backend_class.name == "timestep" or delivered:
             raise
@@ -376,17 +383,18 @@ def _run_backend(run: Run, sink, progress, restart=None, open_group=None):
                                  " (--set solve.backend=timestep)") from None
         note = (f"auto tried {backend_class.name}, which failed numerically: {err}; so auto fell back to timestep")
         resources.check(run.loaded, "simulate", "timestep")
-        backend, counters, seconds = _solve(REGISTRY["timestep"], run, sink, progress, restart, open_group)
+        backend, counters, seconds = _solve(REGISTRY["timestep"], run, sink, progress, restart, open_group, row_target)
     return backend, counters, seconds, note
 
 
-def _solve(backend_class, run: Run, sink, progress, restart=None, open_group=None):
+def _solve(backend_class, run: Run, sink, progress, restart=None, open_group=None, row_target=None):
     """Prepare (untimed) and run one back end: (backend, counters, seconds). ``restart`` clears
     what the sink received when an accuracy-controlled run is repeated at a smaller step;
     ``open_group`` opens a streamed output group (None: the back end writes no extra group)."""
     backend = backend_class(run.model, stepper_options(run))
     backend.restart = restart
     backend.open_group = open_group
+    backend.row_target = row_target
     backend.prepare()
     cpu = time.thread_time()  # (the CPU clock, a system call, outside the timed span)
     start = time.perf_counter()

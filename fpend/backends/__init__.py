@@ -33,6 +33,9 @@ class Backend(ABC):
         self.restart: Any = None  # callable rewinding the sink (a repeated accuracy-controlled run)
         # callable opening a streamed output group (hdf5.OutputFile.write_group); None: no file
         self.open_group: Any = None
+        # where the rows of angles and rates may be written in place (.row_target.RowTarget);
+        # None, or a back end that takes none: its own buffers
+        self.row_target: Any = None
 
     @classmethod
     @abstractmethod
@@ -66,7 +69,7 @@ class TimestepBackend(Backend):
             warm_up(self.model, self.options)
 
     def simulate(self, sink: Sink, progress: Progress | None = None) -> dict[str, float]:
-        return integrate(self.model, self.options, sink, progress, restart=self.restart)
+        return integrate(self.model, self.options, sink, progress, restart=self.restart, row_target=self.row_target)
 
 
 class SeriesBackend(Backend):

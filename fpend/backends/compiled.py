@@ -20,6 +20,7 @@ from .history_blocks import block_layout
 from .linsolve import to_symmetric_banded
 from .memory_terms import CreepTerm
 from .plan_arrays import Segments, batches
+from .row_target import RowTarget, target_rows
 from .step_plan import (
     NEWTON_MAX_ITERATIONS,
     NEWTON_TOLERANCE,
@@ -173,25 +174,41 @@ def compiled_chunks(
     progress: Progress | None = None,
     chunk_rows: int = 4096,
     steps_per_call: int = 50_000,
+    row_target: RowTarget | None = None,
 ) -> Iterator[Chunk]:
     """Output rows of the compiled loop, in chunks; at most ``steps_per_call`` steps per kernel
-    call so that progress and Ctrl-C are seen within a fraction of a second."""
+    call so that progress and Ctrl-C are seen within a fraction of a second.
+
+    With ``row_target`` (:mod:`.row_target`), each call's rows are written straight into the rows
+    the target gives for them, and the chunk handed on is those arrays themselves (no copy); a
+    call whose rows it does not give (none left, another form) writes into the loop's own buffer,
+    whose rows are handed on as copies, as without a target. The first row (the initial state)
+    is always a copy of its own."""
     _, _, min_step, blocks = plan_run(model, options)  # the plan read once: its smallest step, then its blocks
     state = KernelState(model, options, min_step)
-    out_q = np.empty((chunk_rows, model.n))
-    out_v = np.empty((chunk_rows, model.n))
+    n = model.n
+    own: list[np.ndarray] = []  # the loop's own (out_q, out_v) of chunk_rows rows, made when first needed
     yield np.array([0.0]), state.q[None, :].copy(), state.v[None, :].copy()
     steps = 0
     t_done = 0.0
+    written = 1  # rows handed on so far (the initial state's)
 
     def run(batch: Segments) -> Chunk:
-        nonlocal steps, t_done
+        nonlocal steps, t_done, written
         seg_t, seg_h, seg_count, seg_output = batch
         # segment k runs from the end of segment k-1 (the first from where the last call ended);
         # without time functions their values are zeros, wherever the segments start
         seg_start = None if state.excitation is None else np.concatenate([[t_done], seg_t[:-1]])
         fn_left, fn_right = state.values(seg_start, seg_h, seg_count)
         t_done = float(seg_t[-1])
+        # the call writes one row per output segment, at most chunk_rows (plan_arrays.batches)
+        in_place = target_rows(row_target, written, int(np.count_nonzero(seg_output)), n)
+        if in_place is not None:
+            out_q, out_v = in_place
+        else:
+            if not own:
+                own.extend((np.empty((chunk_rows, n)), np.empty((chunk_rows, n))))
+            out_q, out_v = own
         code, where, rows = state.run(seg_h, seg_count, seg_output, out_q, out_v, fn_left, fn_right)
         if code == kernel.ERR_NOT_FINITE:
             raise NumericalError(f"the solution diverged (non-finite angles) at t = {seg_t[where]:.6g} s")
@@ -204,6 +221,11 @@ def compiled_chunks(
             )
         steps += int(seg_count.sum())
         counters["steps"] = float(steps)  # kept current: an abandoned run's steps are still counted
+        written += rows
+        if in_place is not None:
+            if rows != len(out_q):  # (one row per output segment: a run that went through fills them all)
+                raise RuntimeError(f"the compiled loop wrote {rows} rows of the {len(out_q)} it was given")
+            return seg_t[seg_output], out_q, out_v
         return seg_t[seg_output], out_q[:rows].copy(), out_v[:rows].copy()
 
     # batches of at most about steps_per_call steps and chunk_rows outputs (plan_arrays.batches)

@@ -46,6 +46,7 @@ from .step_plan import (  # re-exported: the names this module has always offere
     plan_steps,
 )
 from .propagator import propagator_applies, propagator_chunks
+from .row_target import RowTarget
 
 if TYPE_CHECKING:
     import scipy.sparse as sp  # imported by the stepper that builds sparse matrices: ~0.2 s of start-up
@@ -379,13 +380,14 @@ def _stack(rows: list[tuple[float, np.ndarray, np.ndarray]]) -> Chunk:
 
 def run_chunks(
     model: Model, options: StepperOptions, counters: dict, progress: Progress | None = None,
-    chunk_rows: int = 4096, compiled: bool = True,
+    chunk_rows: int = 4096, compiled: bool = True, row_target: RowTarget | None = None,
 ) -> Iterator[Chunk]:
     """Output rows of one run at options.dt: the step as a matrix for small linear memory-free
     models (:mod:`.propagator`), else the compiled loop where it applies, else Python.
 
     Chunks hold at most ``chunk_rows`` rows and about 4 MiB per array, so memory stays flat
-    however many rows a run writes.
+    however many rows a run writes. ``row_target`` (:mod:`.row_target`): where the compiled
+    loop may write its rows in place (the other routes ignore it).
     """
     chunk_rows = max(16, min(chunk_rows, CHUNK_BYTES // (8 * max(model.n, 1))))
     if compiled and propagator_applies(model, options):  # small linear memory-free: no numba to load
@@ -393,7 +395,7 @@ def run_chunks(
     if compiled and compiled_applies(model, options):
         from .compiled import compiled_chunks
 
-        return compiled_chunks(model, options, counters, progress, chunk_rows)
+        return compiled_chunks(model, options, counters, progress, chunk_rows, row_target=row_target)
     return python_chunks(model, options, counters, progress, chunk_rows)
 
 def richardson_chunks(
@@ -465,11 +467,14 @@ def integrate(
     chunk_rows: int = 4096,
     compiled: bool = True,
     restart: Callable[[], None] | None = None,
+    row_target: RowTarget | None = None,
 ) -> dict[str, float]:
     """Step from 0 to t_end; hand the output samples to ``sink`` in chunks of rows.
 
     With ``options.accuracy`` the step is chosen by :func:`.accuracy.controlled_integrate`
     (``restart`` rewinds the sink when a production run has to be repeated).
+    ``row_target``: where a plain run's rows may be written in place (:mod:`.row_target`; not
+    with accuracy control or Richardson extrapolation, whose rows are repeated or combined).
 
     Returns counters (steps taken, smallest step; with Richardson extrapolation also the largest
     error estimate ``estimated_error``) for the run summary. Models with SOE (or no) memory and a
@@ -490,7 +495,7 @@ def integrate(
             sink(*chunk)
         counters["estimated_error"] = worst
     else:
-        for chunk in run_chunks(model, options, counters, progress, chunk_rows, compiled):
+        for chunk in run_chunks(model, options, counters, progress, chunk_rows, compiled, row_target):
             sink(*chunk)
     if progress is not None:
         progress(options.t_end)

@@ -28,9 +28,9 @@ from typing import Any
 import h5py
 import numpy as np
 
-from fpend.jit import lazy_njit
 from fpend.result import SystemTable
 
+from .finite_rows import all_finite, copy_finite, same_memory
 from .groups import GroupWriters, plan_group
 from .output_file import root_attrs
 from .streamed import StreamedGroup
@@ -198,11 +198,23 @@ class MemoryDataset:
             return values  # one element: a numpy scalar
         return values[()] if values.ndim == 0 else values.copy()
 
+    def spare_rows(self, start: int, count: int) -> np.ndarray | None:
+        """The rows ``[start, start + count)`` of the dataset's own storage, writable, for rows
+        that are to be appended next (``start`` is its row count) and fit in the rows it holds
+        already (no growth would move them); None otherwise. Rows written there and then passed
+        to :meth:`write_rows` as they lie are taken where they are, checked and not copied."""
+        buffer = self._buffer
+        if (self._final or not self._resizable or start != self._rows or count <= 0
+                or buffer.ndim < 2 or start + count > buffer.shape[0] or buffer.dtype.kind == "O"):
+            return None
+        return buffer[start : start + count]
+
     def write_rows(self, start: int, values: np.ndarray) -> bool:
         """``self[start:] = values`` for the rows the last resize added, written whole (what the
         row writers do), and whether every value is finite: numbers in one pass that copies and
-        checks them (:func:`_copy_finite`, once numba is loaded in this process: a sweep's worker),
-        else a copy and a check."""
+        checks them (:func:`copy_finite`, once numba is loaded in this process: a sweep's worker),
+        else a copy and a check. ``values`` that are those very rows (written in place, through
+        :meth:`spare_rows`) are only checked (:func:`all_finite`), not copied."""
         if self._final:
             raise RuntimeError(f"{self.name}: the run is over, nothing more is written")
         if self._unset != (start, self._rows) or values.shape != (self._rows - start, *self._buffer.shape[1:]):
@@ -210,9 +222,15 @@ class MemoryDataset:
             return values.dtype.kind not in "fc" or bool(np.all(np.isfinite(values)))
         target = self._buffer[start : self._rows]
         self._unset = None
+        if values.dtype == target.dtype and same_memory(values, target):  # written in place (spare_rows)
+            if target.dtype.kind not in "fc":
+                return True
+            if target.dtype == np.float64 and target.flags.c_contiguous and "numba" in sys.modules:
+                return bool(all_finite(target.reshape(-1)))
+            return bool(np.all(np.isfinite(target)))
         if (values.dtype == np.float64 and target.dtype == np.float64 and values.flags.c_contiguous
                 and "numba" in sys.modules):
-            return bool(_copy_finite(values.reshape(-1), target.reshape(-1)))
+            return bool(copy_finite(values.reshape(-1), target.reshape(-1)))
         target[...] = values
         return target.dtype.kind not in "fc" or bool(np.all(np.isfinite(target)))
 
@@ -224,18 +242,6 @@ class MemoryDataset:
             self._unset = None
             return
         self._view()[key] = value
-
-
-@lazy_njit(cache=True)
-def _copy_finite(source: np.ndarray, target: np.ndarray) -> bool:
-    """Copy ``source`` into ``target`` (1-D float64 of one size); True when no value is NaN or inf
-    (``x - x`` is 0 exactly for a finite x, NaN otherwise)."""
-    finite = True
-    for i in range(source.size):
-        value = source[i]
-        target[i] = value
-        finite &= (value - value) == 0.0
-    return finite
 
 
 def _stored_data(name: str, data: Any) -> np.ndarray:

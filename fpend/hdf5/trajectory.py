@@ -139,6 +139,22 @@ class TrajectoryWriter:
         """Number of rows written so far."""
         return int(self._time.shape[0])
 
+    def spare_rows(self, start: int, count: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """Writable storage of the next ``count`` rows of ``angle`` and of ``angular_velocity``
+        (``start``: the rows written so far), where rows written and then appended as they lie
+        are stored without a copy (checked all the same: nothing non-finite is stored); None
+        when the datasets have no such rows (a file, rows past those held, another start)."""
+        if start != self.rows:
+            return None
+        rows = []
+        for ds in self._vars:
+            spare = getattr(ds, "spare_rows", None)  # (a dataset in memory, .memory.MemoryDataset)
+            view = spare(start, count) if spare is not None else None
+            if view is None:
+                return None
+            rows.append(view)
+        return rows[0], rows[1]
+
     def rewind(self) -> None:
         """Drop every row written so far (a run repeated at a smaller step starts over)."""
         self._time.resize((0,))
