@@ -288,9 +288,12 @@ def simulate_stages(
 
             def row_target(start: int, count: int):
                 # the rows the compiled loop may write in place: the writer's own (backends/row_target.py)
-                return None if writer is None else writer.spare_rows(start, count)
+                rows = None if writer is None else writer.spare_rows(start, count)
+                given[:] = rows or ()
+                return rows
         else:
             row_target = None
+        given: list[np.ndarray] = []  # the rows last given to the back end: handed back as they are, all finite
         spatial = None
         if run.model.spherical is not None:
             from .spherical import SphericalSamples  # spherical motion only
@@ -309,6 +312,8 @@ def simulate_stages(
             if clock is not None and len(t):
                 clock.check(float(t[-1]))
             start = time.perf_counter()
+            # the very rows given to the back end, handed back: written in place and finite (backends/row_target.py)
+            checked = bool(given) and q is given[0] and v is given[1]
             if writer is None:
                 writer = out.trajectory_writer(n, nodes=run.model.nodes, spherical=spatial is not None, energy=with_energy,
                                                elements=table)
@@ -320,7 +325,7 @@ def simulate_stages(
             else:
                 # columns past n are massless-node displacements (their rates are not state)
                 writer.append(t, q[:, :n], v[:, :n], q[:, n:] if run.model.nodes else None, energy=energy,
-                              elements=elements)
+                              elements=elements, checked=checked)
             io_seconds += time.perf_counter() - start
 
         def restart() -> None:

@@ -82,8 +82,14 @@ def _simulate(config: str, overrides: list[str], in_place: bool, monkeypatch) ->
 
 
 def test_the_kernel_writes_its_rows_into_the_arena_and_the_output_holds_them_there(monkeypatch):
+    """... and the sink takes them as they lie, with no pass over them: the kernel checked them."""
+    from fpend.hdf5 import memory
+
     kernel = _Kernel(monkeypatch)
+    passes = []
+    monkeypatch.setattr(memory, "all_finite", lambda values: passes.append(values.size) or True)
     out, arenas = _simulate(CREEP, [], True, monkeypatch)
+    assert passes == []
     (arena,) = arenas.arenas
     assert kernel.outputs  # the compiled loop ran
     for out_q, out_v in kernel.outputs:  # no chunk buffer of its own: every row written into the arena
@@ -173,17 +179,34 @@ def test_a_diverging_run_fails_with_the_same_error_on_both_paths(case, monkeypat
     assert messages[0] == messages[1] and messages[0].startswith(expected)
 
 
+def test_the_kernel_counts_the_rows_it_stores_with_a_nan_or_inf():
+    """The kernel checks the angles of every step, not the rates; the rows it stores it checks
+    whole as it stores them. An output segment of no steps stores the state as it is: here one
+    with a NaN rate, then one with an infinite angle."""
+    run = _run(CREEP, [])
+    state = compiled.KernelState(run.model, api.stepper_options(run), 1e-3)
+    out_q, out_v = np.zeros((3, 12)), np.zeros((3, 12))
+    one = (np.array([1e-3]), np.array([0], dtype=np.int64), np.array([True]))
+    assert state.run(*one, out_q, out_v) == (0, 1, 1, 0)
+    state.v[4] = np.nan
+    assert state.run(*one, out_q[1:], out_v[1:]) == (0, 1, 1, 1)
+    state.v[4], state.q[7] = 0.0, -np.inf
+    assert state.run(*one, out_q[2:], out_v[2:]) == (0, 1, 1, 1)
+    assert np.isnan(out_v[1, 4]) and out_q[2, 7] == -np.inf and np.isfinite(out_q[:2]).all()
+
+
 def test_rates_that_are_not_finite_are_refused_as_on_the_copying_path(monkeypatch):
-    """The kernel checks the angles of every step, not the rates: a rate that overflowed to inf
-    (poked into the kernel's output here) is refused by the sink's check of the rows in place,
-    with the copying path's message, and nothing of the run is kept."""
+    """A rate that overflowed to inf (put into the kernel's output here, and counted as the
+    kernel counts it) is handed on as a copy and refused by the sink, with the copying path's
+    message; nothing of the run is kept."""
     real = compiled.KernelState.run
 
     def overflowing(state, seg_h, seg_count, seg_output, out_q, out_v, *rest):
-        code, where, rows = real(state, seg_h, seg_count, seg_output, out_q, out_v, *rest)
+        code, where, rows, not_finite = real(state, seg_h, seg_count, seg_output, out_q, out_v, *rest)
         if rows > 250:
             out_v[250, 3] = np.inf
-        return code, where, rows
+            not_finite += 1
+        return code, where, rows, not_finite
 
     monkeypatch.setattr(compiled.KernelState, "run", overflowing)
     messages = []

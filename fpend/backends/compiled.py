@@ -148,7 +148,9 @@ class KernelState:
         self.h_arm = np.asarray(hset.arms, dtype=float)
         self.h_long = np.asarray(hset.params["stiffness_long"], dtype=float)
 
-    def run(self, seg_h, seg_count, seg_output, out_q, out_v, fn_left=None, fn_right=None) -> tuple[int, int, int]:
+    def run(self, seg_h, seg_count, seg_output, out_q, out_v, fn_left=None, fn_right=None) -> tuple[int, int, int, int]:
+        """:func:`.kernel.run_schedule` over these segments: (error code, failing segment, rows
+        written, rows written that hold a NaN or inf)."""
         if fn_left is None:
             fn_left = fn_right = np.zeros((1, self.n_functions))
         if self._arguments is None:  # the arrays the kernel reads or advances in place: gathered once
@@ -180,10 +182,11 @@ def compiled_chunks(
     call so that progress and Ctrl-C are seen within a fraction of a second.
 
     With ``row_target`` (:mod:`.row_target`), each call's rows are written straight into the rows
-    the target gives for them, and the chunk handed on is those arrays themselves (no copy); a
-    call whose rows it does not give (none left, another form) writes into the loop's own buffer,
-    whose rows are handed on as copies, as without a target. The first row (the initial state)
-    is always a copy of its own."""
+    the target gives for them, and the chunk handed on is those arrays themselves (no copy) when
+    every value the kernel stored there is finite (it checks each as it stores it), else copies
+    of them; a call whose rows the target does not give (none left, another form) writes into
+    the loop's own buffer, whose rows are handed on as copies, as without a target. The first row
+    (the initial state) is always a copy of its own."""
     _, _, min_step, blocks = plan_run(model, options)  # the plan read once: its smallest step, then its blocks
     state = KernelState(model, options, min_step)
     n = model.n
@@ -209,7 +212,7 @@ def compiled_chunks(
             if not own:
                 own.extend((np.empty((chunk_rows, n)), np.empty((chunk_rows, n))))
             out_q, out_v = own
-        code, where, rows = state.run(seg_h, seg_count, seg_output, out_q, out_v, fn_left, fn_right)
+        code, where, rows, not_finite = state.run(seg_h, seg_count, seg_output, out_q, out_v, fn_left, fn_right)
         if code == kernel.ERR_NOT_FINITE:
             raise NumericalError(f"the solution diverged (non-finite angles) at t = {seg_t[where]:.6g} s")
         if code == kernel.ERR_NEWTON:
@@ -225,6 +228,8 @@ def compiled_chunks(
         if in_place is not None:
             if rows != len(out_q):  # (one row per output segment: a run that went through fills them all)
                 raise RuntimeError(f"the compiled loop wrote {rows} rows of the {len(out_q)} it was given")
+            if not_finite:  # handed on as copies, which the consumer checks (and refuses) as any rows
+                return seg_t[seg_output], out_q.copy(), out_v.copy()
             return seg_t[seg_output], out_q, out_v
         return seg_t[seg_output], out_q[:rows].copy(), out_v[:rows].copy()
 

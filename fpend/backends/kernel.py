@@ -37,7 +37,7 @@ from .kernel_parts import (
     newton,
     scatter,
     step_workspace,
-    store_row,
+    store_row_finite,
     tangent,
     thermo_tangent,
 )
@@ -66,7 +66,7 @@ def run_schedule(
     (``c_block``: first element of each full block, ``c_tail``: the others). Nonlinear steps start Newton from the increment
     extrapolated from the last step (``h (v + dv/2)``, exact for constant acceleration) and reuse
     the Jacobian factor across steps (``factor_state``, see :func:`newton`).
-    Returns (error code, failing segment, rows written).
+    Returns (error code, failing segment, rows written, rows written that hold a NaN or inf).
 
     Thermo elements (th_*) and loads (ld_*) read the values of the model's time functions at the
     two ends of step k of this call from ``fn_left[k]`` and ``fn_right[k]``; when they vary
@@ -100,6 +100,7 @@ def run_schedule(
     t_cw = np.zeros((n_hered, n_terms))
     dv_last = np.zeros(n)
     rows = 0
+    not_finite = 0  # rows stored with a NaN or inf (the angles are checked every step, the rates are not)
     h_prev = -1.0
     fresh = False
     n_thermo = th_i.shape[0]
@@ -137,7 +138,7 @@ def run_schedule(
                 if n_thermo > 0:
                     thermo_tangent(a_band, w, n, 0.5 * h, fn_right[k], th_i, th_j, th_arm, th_c, th_a, th_f)
                 if not cholesky_banded(a_band, w, u_band):
-                    return ERR_NOT_POSITIVE, s, rows
+                    return ERR_NOT_POSITIVE, s, rows, not_finite
             if h != h_prev:
                 fresh = True
                 factor_state[0] = 0
@@ -149,7 +150,7 @@ def run_schedule(
                 tangent(q, 0.5 * h, base_band, w, g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, qe, a_band)
                 thermo_tangent(a_band, w, n, 0.5 * h, fn_right[k], th_i, th_j, th_arm, th_c, th_a, th_f)
                 if not cholesky_banded(a_band, w, u_band):
-                    return ERR_NOT_POSITIVE, s, rows
+                    return ERR_NOT_POSITIVE, s, rows, not_finite
             for i in range(n):
                 qe[i] = q[i]
             # increment form (no cancellation of q1 - q0): rhs = 2 M v + s h f(q) - B^T (base + coef x_old),
@@ -197,7 +198,7 @@ def run_schedule(
                 if not newton(q, dq, q1, rhs, h, base_band, j_band, u_band, w, g_moment, exact_gravity, s_i, s_j,
                                s_arm, s_c, s_eps, qe, f_new, resid, corr, newton_tol, newton_max, factor_state,
                                fn_right[k], th_i, th_j, th_arm, th_c, th_a, th_l0, th_f, ld_p, ld_f, exc_right):
-                    return ERR_NEWTON, s, rows
+                    return ERR_NEWTON, s, rows, not_finite
             for i in range(n):
                 q1[i] = q[i] + dq[i]
             q1[n] = 0.0
@@ -206,7 +207,7 @@ def run_schedule(
                 if not math.isfinite(q1[i]):
                     finite = False
             if not finite:
-                return ERR_NOT_FINITE, s, rows
+                return ERR_NOT_FINITE, s, rows, not_finite
             for e in range(n_creep):
                 g = c_group[e]
                 xt = c_arm[e] * (q1[c_j[e]] - q1[c_i[e]]) - c_off[e]
@@ -231,6 +232,7 @@ def run_schedule(
             conservative(q, g_moment, exact_gravity, s_i, s_j, s_arm, s_c, s_eps, qe, f_old)
             k += 1
         if seg_output[s]:
-            store_row(out_q[rows], out_v[rows], q, v)
+            if not store_row_finite(out_q[rows], out_v[rows], q, v):
+                not_finite += 1
             rows += 1
-    return ERR_OK, seg_h.shape[0], rows
+    return ERR_OK, seg_h.shape[0], rows, not_finite

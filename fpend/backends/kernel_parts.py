@@ -65,6 +65,19 @@ def base_matrix(c_band, inertia, h, w, out):
 
 
 @njit
+def store_row_finite(out_q, out_v, q, v):
+    """:func:`store_row`, and whether every value stored is finite (checked as it is stored, while
+    it is at hand: no pass over the rows afterwards)."""
+    finite = True
+    for i in range(q.shape[0]):
+        out_q[i] = q[i]
+        out_v[i] = v[i]
+        if not (math.isfinite(q[i]) and math.isfinite(v[i])):
+            finite = False
+    return finite
+
+
+@njit
 def store_row(out_q, out_v, q, v):
     """One output row: out_q[:] = q, out_v[:] = v (rows of the caller's output arrays)."""
     for i in range(q.shape[0]):

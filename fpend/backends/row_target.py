@@ -6,9 +6,12 @@ sweep point, laid out in a shared slot) hands the back end a :data:`RowTarget`: 
 ``target(start, count)``, it gives two writable float64 arrays of ``count`` rows each, the rows
 ``[start, start + count)`` of the coordinates and of the rates, or None when it has no such rows
 (then the back end writes into its own buffer, as without a target). The back end writes the rows
-there and hands the consumer those very arrays as its chunk; what the consumer makes of them
-(taking them as already stored, checking them) is its own business, and the rows are the same
-numbers wherever they were written. A back end knows nothing of where the memory lies.
+there and hands the consumer those very arrays as its chunk, and only when every value in them is
+finite: rows holding a NaN or inf it hands on as copies, which the consumer checks (and refuses)
+as any rows. So a consumer that gets back the arrays its target gave may take them as stored and
+finite, with no pass over them (after a long solve they are no longer in the processor's caches:
+reading them again costs about as much as a copy). The rows are the same numbers wherever they
+were written; a back end knows nothing of where the memory lies.
 
 Only the compiled step loop (:func:`fpend.backends.compiled.compiled_chunks`) takes a target; the
 other routes, and runs whose rows are combined or repeated (Richardson extrapolation, accuracy

@@ -209,12 +209,13 @@ class MemoryDataset:
             return None
         return buffer[start : start + count]
 
-    def write_rows(self, start: int, values: np.ndarray) -> bool:
+    def write_rows(self, start: int, values: np.ndarray, checked: bool = False) -> bool:
         """``self[start:] = values`` for the rows the last resize added, written whole (what the
         row writers do), and whether every value is finite: numbers in one pass that copies and
         checks them (:func:`copy_finite`, once numba is loaded in this process: a sweep's worker),
         else a copy and a check. ``values`` that are those very rows (written in place, through
-        :meth:`spare_rows`) are only checked (:func:`all_finite`), not copied."""
+        :meth:`spare_rows`) are not copied: only checked (:func:`all_finite`), unless ``checked``
+        (the caller vouches that they are finite)."""
         if self._final:
             raise RuntimeError(f"{self.name}: the run is over, nothing more is written")
         if self._unset != (start, self._rows) or values.shape != (self._rows - start, *self._buffer.shape[1:]):
@@ -223,7 +224,7 @@ class MemoryDataset:
         target = self._buffer[start : self._rows]
         self._unset = None
         if values.dtype == target.dtype and same_memory(values, target):  # written in place (spare_rows)
-            if target.dtype.kind not in "fc":
+            if checked or target.dtype.kind not in "fc":
                 return True
             if target.dtype == np.float64 and target.flags.c_contiguous and "numba" in sys.modules:
                 return bool(all_finite(target.reshape(-1)))

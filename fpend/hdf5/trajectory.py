@@ -168,9 +168,13 @@ class TrajectoryWriter:
         self, time: np.ndarray, angle: np.ndarray, angular_velocity: np.ndarray,
         node_displacement: np.ndarray | None = None, spherical: Mapping[str, np.ndarray] | None = None,
         energy: np.ndarray | None = None, elements: tuple[np.ndarray, np.ndarray] | None = None,
+        checked: bool = False,
     ) -> None:
         """Append k rows: ``time`` (k,), ``angle`` and ``angular_velocity`` (k, n), and for a writer
-        made with nodes ``node_displacement`` (k, nodes); with elements (elongation, force) (k, K) each."""
+        made with nodes ``node_displacement`` (k, nodes); with elements (elongation, force) (k, K) each.
+        ``checked``: the caller vouches that ``angle`` and ``angular_velocity`` are finite; rows
+        that lie where they go (:meth:`spare_rows`) are then stored without a pass over them
+        (any other rows are checked all the same)."""
         t = np.asarray(time, dtype=float).reshape(-1)
         k = t.shape[0]
         blocks = []
@@ -207,7 +211,7 @@ class TrajectoryWriter:
             finite = self._time.write_rows(start, t)
             for ds, arr in zip(self._vars, blocks, strict=True):
                 ds.resize((start + k, self.n_pendula))
-                finite = ds.write_rows(start, arr) and finite
+                finite = ds.write_rows(start, arr, checked) and finite
             if not finite:
                 self._time.resize((start,))
                 for ds in self._vars:
