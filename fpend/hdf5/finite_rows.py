@@ -31,6 +31,7 @@ def all_finite(values: np.ndarray) -> bool:
 
 
 def same_memory(values: np.ndarray, target: np.ndarray) -> bool:
-    """``values`` is ``target``'s memory itself: the same first byte, shape and strides."""
-    return (values.shape == target.shape and values.strides == target.strides
+    """``values`` is ``target``'s memory itself: the same first byte, shape and strides (the
+    addresses, some microseconds to read, only of arrays whose bounds overlap)."""
+    return (values.shape == target.shape and values.strides == target.strides and np.may_share_memory(values, target)
             and values.__array_interface__["data"][0] == target.__array_interface__["data"][0])
