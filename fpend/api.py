@@ -288,7 +288,7 @@ def simulate_stages(
 
             def row_target(start: int, count: int):
                 # the rows the compiled loop may write in place: the writer's own (backends/row_target.py)
-                rows = None if writer is None else writer.spare_rows(start, count)
+                rows = open_writer().spare_rows(start, count)
                 given[:] = rows or ()
                 return rows
         else:
@@ -307,16 +307,23 @@ def simulate_stages(
 
             table = element_table(run.model)
 
-        def sink(t: np.ndarray, q: np.ndarray, v: np.ndarray) -> None:
+        def open_writer():
             nonlocal io_seconds, writer
+            if writer is None:  # (its time is the sink's I/O)
+                start = time.perf_counter()
+                writer = out.trajectory_writer(n, nodes=run.model.nodes, spherical=spatial is not None, energy=with_energy,
+                                               elements=table)
+                io_seconds += time.perf_counter() - start
+            return writer
+
+        def sink(t: np.ndarray, q: np.ndarray, v: np.ndarray) -> None:
+            nonlocal io_seconds
             if clock is not None and len(t):
                 clock.check(float(t[-1]))
+            open_writer()
             start = time.perf_counter()
             # the very rows given to the back end, handed back: written in place and finite (backends/row_target.py)
             checked = bool(given) and q is given[0] and v is given[1]
-            if writer is None:
-                writer = out.trajectory_writer(n, nodes=run.model.nodes, spherical=spatial is not None, energy=with_energy,
-                                               elements=table)
             q, energy, elements = _split_columns(run, t, q, v)
             if spatial is not None:  # rows hold the directions u and rates u' (docs/MODEL.md §5)
                 samples = spatial(q, v)

@@ -99,7 +99,7 @@ def test_the_kernel_writes_its_rows_into_the_arena_and_the_output_holds_them_the
     buffer = np.frombuffer(arenas.buffers[0], dtype=np.uint8)
     for name in ("angle", "angular_velocity"):
         assert np.shares_memory(trajectory[name].values, buffer)
-    # rows 1.. are the kernel's, in place; row 0 (the initial state) was copied there by the sink
+    # rows 1.. are the kernel's, in place; row 0 (the initial state) was written there by the driver
     assert np.shares_memory(kernel.outputs[0][0], trajectory["angle"].values[1:])
     assert trajectory["angle"].values[0].tolist() == [0.1] + [0.0] * 10 + [-0.1]
 
@@ -263,12 +263,14 @@ def test_a_target_that_stops_giving_rows_or_gives_another_form_is_not_written_pa
         return storage[0][start:start + count], storage[1][start:start + count]
 
     chunks = list(compiled.compiled_chunks(run.model, options, {}, None, 256, 700, row_target=target))
-    assert len(given) >= 2 and len(chunks) == len(plain) >= 4
-    for (t, q, v), (t0, q0, v0) in zip(chunks, plain, strict=True):
-        assert t.tobytes() == t0.tobytes() and q.tobytes() == q0.tobytes() and v.tobytes() == v0.tobytes()
+    assert len(plain[0][0]) == 1 and len(plain) >= 4  # without a target: the initial state alone first
+    assert len(given) >= 2 and given[0][0] == 0 and len(chunks) == len(plain) - 1  # with one: it leads the first rows
+    assert np.shares_memory(chunks[0][1], storage[0])
+    for i in range(3):
+        assert np.concatenate([c[i] for c in chunks]).tobytes() == np.concatenate([c[i] for c in plain]).tobytes()
+    assert [len(c[0]) for c in chunks[: len(given)]] == [c for _, c in given]  # the target's rows, as given
     start, count = given[-1]
-    assert np.isfinite(storage[0][1 : start + count]).all() and np.isnan(storage[0][start + count :]).all()
-    assert np.shares_memory(chunks[1][1], storage[0])
+    assert np.isfinite(storage[0][: start + count]).all() and np.isnan(storage[0][start + count :]).all()
     rows = np.zeros((8, 12))
     assert target_rows(lambda s, c: (rows[:c], rows[:c]), 0, 4, 12) is None  # one memory for both
     assert target_rows(lambda s, c: (rows[:c, :6], rows[:c, 6:]), 0, 4, 6) is None  # not contiguous
@@ -278,6 +280,32 @@ def test_a_target_that_stops_giving_rows_or_gives_another_form_is_not_written_pa
     read_only.flags.writeable = False
     assert target_rows(lambda s, c: (read_only, rows[:c]), 0, 4, 12) is None
     assert target_rows(lambda s, c: (rows[:c], rows[4:4 + c]), 0, 4, 12) is not None
+
+
+def test_an_initial_state_that_is_not_finite_is_handed_on_alone_as_a_copy(monkeypatch):
+    """(The config refuses such a state; the driver does not rely on it.) The first row goes
+    alone, as a copy the sink checks, and the rows after it are asked for from row 1."""
+    real = compiled.KernelState.__init__
+
+    def nan_rate(state, *args):
+        real(state, *args)
+        state.v[2] = np.nan
+
+    monkeypatch.setattr(compiled.KernelState, "__init__", nan_rate)
+    run = _run(CREEP, [])
+    storage = np.zeros((401, 12)), np.zeros((401, 12))
+    given = []
+
+    def target(start, count):
+        given.append((start, count))
+        return storage[0][start:start + count], storage[1][start:start + count]
+
+    chunks = compiled.compiled_chunks(run.model, api.stepper_options(run), {}, row_target=target)
+    t, _, v = next(chunks)
+    assert t.tolist() == [0.0] and np.isnan(v[0, 2]) and not np.shares_memory(v, storage[1])
+    with pytest.raises(NumericalError, match="diverged"):
+        next(chunks)
+    assert [start for start, _ in given] == [0, 1]
 
 
 @pytest.fixture

@@ -186,17 +186,24 @@ def compiled_chunks(
     every value the kernel stored there is finite (it checks each as it stores it), else copies
     of them; a call whose rows the target does not give (none left, another form) writes into
     the loop's own buffer, whose rows are handed on as copies, as without a target. The first row
-    (the initial state) is always a copy of its own."""
+    (the initial state) leads the first rows written in place; without them it is handed on
+    alone, as a copy of its own, before the first call."""
     _, _, min_step, blocks = plan_run(model, options)  # the plan read once: its smallest step, then its blocks
     state = KernelState(model, options, min_step)
     n = model.n
     own: list[np.ndarray] = []  # the loop's own (out_q, out_v) of chunk_rows rows, made when first needed
-    yield np.array([0.0]), state.q[None, :].copy(), state.v[None, :].copy()
     steps = 0
     t_done = 0.0
-    written = 1  # rows handed on so far (the initial state's)
+    written = 0  # rows handed on so far
 
-    def run(batch: Segments) -> Chunk:
+    def first_row() -> Chunk:
+        nonlocal written
+        written = 1
+        return np.array([0.0]), state.q[None, :].copy(), state.v[None, :].copy()
+
+    def run(batch: Segments, in_place: tuple[np.ndarray, np.ndarray] | None, lead: int) -> Chunk:
+        """One kernel call; ``in_place``: the target's rows for it, the first ``lead`` of them
+        (the initial state) written already."""
         nonlocal steps, t_done, written
         seg_t, seg_h, seg_count, seg_output = batch
         # segment k runs from the end of segment k-1 (the first from where the last call ended);
@@ -204,10 +211,8 @@ def compiled_chunks(
         seg_start = None if state.excitation is None else np.concatenate([[t_done], seg_t[:-1]])
         fn_left, fn_right = state.values(seg_start, seg_h, seg_count)
         t_done = float(seg_t[-1])
-        # the call writes one row per output segment, at most chunk_rows (plan_arrays.batches)
-        in_place = target_rows(row_target, written, int(np.count_nonzero(seg_output)), n)
         if in_place is not None:
-            out_q, out_v = in_place
+            out_q, out_v = in_place[0][lead:], in_place[1][lead:]
         else:
             if not own:
                 own.extend((np.empty((chunk_rows, n)), np.empty((chunk_rows, n))))
@@ -224,22 +229,41 @@ def compiled_chunks(
             )
         steps += int(seg_count.sum())
         counters["steps"] = float(steps)  # kept current: an abandoned run's steps are still counted
-        written += rows
-        if in_place is not None:
-            if rows != len(out_q):  # (one row per output segment: a run that went through fills them all)
-                raise RuntimeError(f"the compiled loop wrote {rows} rows of the {len(out_q)} it was given")
-            if not_finite:  # handed on as copies, which the consumer checks (and refuses) as any rows
-                return seg_t[seg_output], out_q.copy(), out_v.copy()
-            return seg_t[seg_output], out_q, out_v
-        return seg_t[seg_output], out_q[:rows].copy(), out_v[:rows].copy()
+        written += lead + rows
+        if in_place is None:
+            return seg_t[seg_output], out_q[:rows].copy(), out_v[:rows].copy()
+        if rows != len(out_q):  # (one row per output segment: a run that went through fills them all)
+            raise RuntimeError(f"the compiled loop wrote {rows} rows of the {len(out_q)} it was given")
+        times = np.concatenate([[0.0], seg_t[seg_output]]) if lead else seg_t[seg_output]
+        if not_finite:  # handed on as copies, which the consumer checks (and refuses) as any rows
+            return times, in_place[0].copy(), in_place[1].copy()
+        return times, in_place[0], in_place[1]
 
+    lead = 1  # the initial state, not handed on yet: at the head of the first rows written in place, else alone
     # batches of at most about steps_per_call steps and chunk_rows outputs (plan_arrays.batches)
     for batch in batches(blocks, steps_per_call, chunk_rows):
-        chunk = run(batch)
+        in_place = None
+        if row_target is not None:
+            # the call writes one row per output segment, at most chunk_rows (plan_arrays.batches)
+            count = int(np.count_nonzero(batch.output))
+            in_place = target_rows(row_target, written, lead + count, n)
+            if in_place is not None and lead:
+                in_place[0][0], in_place[1][0] = state.q, state.v
+                if not (np.isfinite(in_place[0][0]).all() and np.isfinite(in_place[1][0]).all()):
+                    in_place = None  # (then handed on alone, as a copy the consumer checks)
+        if lead and in_place is None:
+            yield first_row()
+            lead = 0
+            if row_target is not None:
+                in_place = target_rows(row_target, written, count, n)
+        chunk = run(batch, in_place, lead)
+        lead = 0
         if len(chunk[0]):
             yield chunk
         if progress is not None and (batch.count.sum() >= steps_per_call or batch.output.sum() >= chunk_rows):
             progress(float(batch.end[-1]))
+    if lead:  # (no steps at all)
+        yield first_row()
     counters.update(steps=float(steps), min_step=float(min_step))
     if state.factor_state[1]:
         counters.update(newton_iterations=float(state.factor_state[1]), jacobian_factorizations=float(state.factor_state[2]))
