@@ -235,6 +235,10 @@ def test_rows_appended_where_they_lie_are_checked_not_copied(monkeypatch, numba_
         writer.append(t[1:5], q, v)  # taken where they are
         stored = out.h5["trajectory"]["angle"]
         assert np.shares_memory(stored._buffer, q) and stored[()].tolist() == [[0.0] * 3] + [[1.0] * 3] * 4
+        bad = np.full((4, 3), np.nan)
+        with pytest.raises(NumericalError):  # rows not in place are checked, whatever the caller says
+            writer.append(t[5:], bad, bad, checked=True)
+        assert writer.rows == 5
         q, v = writer.spare_rows(5, 4)
         q[:], v[:] = 3.0, 4.0
         v[2, 1] = np.nan
@@ -251,7 +255,8 @@ def test_a_target_that_stops_giving_rows_or_gives_another_form_is_not_written_pa
     are the same bits as without a target."""
     run = _run(CREEP, [])
     options = api.stepper_options(run)
-    plain = list(compiled.compiled_chunks(run.model, options, {}, None, 256, 700))
+    seen: dict[bool, list[float]] = {False: [], True: []}
+    plain = list(compiled.compiled_chunks(run.model, options, {}, seen[False].append, 256, 700))
     total = sum(len(t) for t, _, _ in plain)
     storage = np.full((total, 12), np.nan), np.full((total, 12), np.nan)
     given = []
@@ -262,7 +267,8 @@ def test_a_target_that_stops_giving_rows_or_gives_another_form_is_not_written_pa
         given.append((start, count))
         return storage[0][start:start + count], storage[1][start:start + count]
 
-    chunks = list(compiled.compiled_chunks(run.model, options, {}, None, 256, 700, row_target=target))
+    chunks = list(compiled.compiled_chunks(run.model, options, {}, seen[True].append, 256, 700, row_target=target))
+    assert seen[True] == seen[False] and len(seen[True]) >= 3  # progress (and Ctrl-C) after each call, as before
     assert len(plain[0][0]) == 1 and len(plain) >= 4  # without a target: the initial state alone first
     assert len(given) >= 2 and given[0][0] == 0 and len(chunks) == len(plain) - 1  # with one: it leads the first rows
     assert np.shares_memory(chunks[0][1], storage[0])
