@@ -306,6 +306,15 @@ def simulate_stages(
             from .backends.grid import output_count
 
             out.expect_rows(output_count(run.config.solve.t_end, run.config.solve.output_step), 2 * n)
+
+            def row_target(start: int, count: int):
+                # the rows the compiled loop may write in place: the writer's own (backends/row_target.py)
+                rows = open_writer().spare_rows(start, count)
+                given[:] = rows or ()
+                return rows
+        else:
+            row_target = None
+        given: list[np.ndarray] = []  # the rows last given to the back end: handed back as they are, all finite
         spatial = None
         if run.model.spherical is not None:
             from .spherical import SphericalSamples  # spherical motion only
@@ -319,14 +328,23 @@ def simulate_stages(
 
             table = element_table(run.model)
 
-        def sink(t: np.ndarray, q: np.ndarray, v: np.ndarray) -> None:
+        def open_writer():
             nonlocal io_seconds, writer
-            if clock is not None and len(t):
-                clock.check(float(t[-1]))
-            start = time.perf_counter()
-            if writer is None:
+            if writer is None:  # (its time is the sink's I/O)
+                start = time.perf_counter()
                 writer = out.trajectory_writer(n, nodes=run.model.nodes, spherical=spatial is not None, energy=with_energy,
                                                elements=table)
+                io_seconds += time.perf_counter() - start
+            return writer
+
+        def sink(t: np.ndarray, q: np.ndarray, v: np.ndarray) -> None:
+            nonlocal io_seconds
+            if clock is not None and len(t):
+                clock.check(float(t[-1]))
+            open_writer()
+            start = time.perf_counter()
+            # the very rows given to the back end, handed back: written in place and finite (backends/row_target.py)
+            checked = bool(given) and q is given[0] and v is given[1]
             q, energy, elements = _split_columns(run, t, q, v)
             if spatial is not None:  # rows hold the directions u and rates u' (docs/MODEL.md §5)
                 samples = spatial(q, v)
@@ -335,7 +353,7 @@ def simulate_stages(
             else:
                 # columns past n are massless-node displacements (their rates are not state)
                 writer.append(t, q[:, :n], v[:, :n], q[:, n:] if run.model.nodes else None, energy=energy,
-                              elements=elements)
+                              elements=elements, checked=checked)
             io_seconds += time.perf_counter() - start
 
         def restart() -> None:
@@ -350,7 +368,7 @@ def simulate_stages(
             return group
 
         yield "solve"
-        backend, counters, solve_seconds, note = _run_backend(run, sink, progress, restart, open_group)
+        backend, counters, solve_seconds, note = _run_backend(run, sink, progress, restart, open_group, row_target)
         solve_seconds -= io_seconds
         yield "finish"
         for name, (coords, data_vars, attrs) in backend.groups.items():
@@ -371,8 +389,9 @@ def simulate_stages(
                    getattr(backend, "solve_cpu_seconds", 0.0) - io_seconds)
 
 
-def _run_backend(run: Run, sink, progress, restart=None, open_group=None):
+def _run_backend(run: Run, sink, progress, restart=None, open_group=None, row_target=None):
     """Choose the back end of `solve.backend` and run it: (backend, counters, seconds, note).
+    ``row_target``: where the back end may write the rows it hands ``sink`` (its ``row_target``).
 
     With `auto`, a NumericalError of the exact route (raised before any output) hands over to
     the time stepper; with an exact route asked for by name, the error says to use the stepper.
@@ -388,7 +407,7 @@ def _run_backend(run: Run, sink, progress, restart=None, open_group=None):
         sink(t, q, v)
 
     try:
-        backend, counters, seconds = _solve(backend_class, run, counted, progress, restart, open_group)
+        backend, counters, seconds = _solve(backend_class, run, counted, progress, restart, open_group, row_target)
     except NumericalError as err:
         if backend_class.name == "timestep" or delivered:
             raise
@@ -397,17 +416,18 @@ def _run_backend(run: Run, sink, progress, restart=None, open_group=None):
                                  " (--set solve.backend=timestep)") from None
         note = (f"auto tried {backend_class.name}, which failed numerically: {err}; so auto fell back to timestep")
         resources.check(run.loaded, "simulate", "timestep")
-        backend, counters, seconds = _solve(REGISTRY["timestep"], run, sink, progress, restart, open_group)
+        backend, counters, seconds = _solve(REGISTRY["timestep"], run, sink, progress, restart, open_group, row_target)
     return backend, counters, seconds, note
 
 
-def _solve(backend_class, run: Run, sink, progress, restart=None, open_group=None):
+def _solve(backend_class, run: Run, sink, progress, restart=None, open_group=None, row_target=None):
     """Prepare (untimed) and run one back end: (backend, counters, seconds). ``restart`` clears
     what the sink received when an accuracy-controlled run is repeated at a smaller step;
     ``open_group`` opens a streamed output group (None: the back end writes no extra group)."""
     backend = backend_class(run.model, stepper_options(run))
     backend.restart = restart
     backend.open_group = open_group
+    backend.row_target = row_target
     backend.prepare()
     cpu = time.thread_time()  # (the CPU clock, a system call, outside the timed span)
     start = time.perf_counter()

@@ -139,6 +139,22 @@ class TrajectoryWriter:
         """Number of rows written so far."""
         return int(self._time.shape[0])
 
+    def spare_rows(self, start: int, count: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """Writable storage of the next ``count`` rows of ``angle`` and of ``angular_velocity``
+        (``start``: the rows written so far), where rows written and then appended as they lie
+        are stored without a copy (checked all the same: nothing non-finite is stored); None
+        when the datasets have no such rows (a file, rows past those held, another start)."""
+        if start != self.rows:
+            return None
+        rows = []
+        for ds in self._vars:
+            spare = getattr(ds, "spare_rows", None)  # (a dataset in memory, .memory.MemoryDataset)
+            view = spare(start, count) if spare is not None else None
+            if view is None:
+                return None
+            rows.append(view)
+        return rows[0], rows[1]
+
     def rewind(self) -> None:
         """Drop every row written so far (a run repeated at a smaller step starts over)."""
         self._time.resize((0,))
@@ -152,9 +168,13 @@ class TrajectoryWriter:
         self, time: np.ndarray, angle: np.ndarray, angular_velocity: np.ndarray,
         node_displacement: np.ndarray | None = None, spherical: Mapping[str, np.ndarray] | None = None,
         energy: np.ndarray | None = None, elements: tuple[np.ndarray, np.ndarray] | None = None,
+        checked: bool = False,
     ) -> None:
         """Append k rows: ``time`` (k,), ``angle`` and ``angular_velocity`` (k, n), and for a writer
-        made with nodes ``node_displacement`` (k, nodes); with elements (elongation, force) (k, K) each."""
+        made with nodes ``node_displacement`` (k, nodes); with elements (elongation, force) (k, K) each.
+        ``checked``: the caller vouches that ``angle`` and ``angular_velocity`` are finite; rows
+        that lie where they go (:meth:`spare_rows`) are then stored without a pass over them
+        (any other rows are checked all the same)."""
         t = np.asarray(time, dtype=float).reshape(-1)
         k = t.shape[0]
         blocks = []
@@ -191,7 +211,7 @@ class TrajectoryWriter:
             finite = self._time.write_rows(start, t)
             for ds, arr in zip(self._vars, blocks, strict=True):
                 ds.resize((start + k, self.n_pendula))
-                finite = ds.write_rows(start, arr) and finite
+                finite = ds.write_rows(start, arr, checked) and finite
             if not finite:
                 self._time.resize((start,))
                 for ds in self._vars:
