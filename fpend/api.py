@@ -345,6 +345,10 @@ def simulate_stages(
             start = time.perf_counter()
             # the very rows given to the back end, handed back: written in place and finite (backends/row_target.py)
             checked = bool(given) and q is given[0] and v is given[1]
+            if checked:  # (a plain model, row_target: the rows are angle and angular_velocity whole, as handed out)
+                writer.append(t, q, v, checked=True)
+                io_seconds += time.perf_counter() - start
+                return
             q, energy, elements = _split_columns(run, t, q, v)
             if spatial is not None:  # rows hold the directions u and rates u' (docs/MODEL.md §5)
                 samples = spatial(q, v)

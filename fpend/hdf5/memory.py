@@ -122,6 +122,7 @@ class MemoryDataset:
         self._unset: tuple[int, int] | None = None  # rows [start, stop) added by a resize, not yet made 0
         self._resizable = resizable
         self._final = False  # the run is over: whole reads give a read-only view, not a copy
+        self._handed: tuple | None = None  # (rows, buffer, start) last handed out by spare_rows
         self.dims = [MemoryDimension() for _ in range(array.ndim)]
 
     @property
@@ -207,7 +208,9 @@ class MemoryDataset:
         if (self._final or not self._resizable or start != self._rows or count <= 0
                 or buffer.ndim < 2 or start + count > buffer.shape[0] or buffer.dtype.kind == "O"):
             return None
-        return buffer[start : start + count]
+        rows = buffer[start : start + count]
+        self._handed = (rows, buffer, start)
+        return rows
 
     def write_rows(self, start: int, values: np.ndarray, checked: bool = False) -> bool:
         """``self[start:] = values`` for the rows the last resize added, written whole (what the
@@ -223,7 +226,11 @@ class MemoryDataset:
             return values.dtype.kind not in "fc" or bool(np.all(np.isfinite(values)))
         target = self._buffer[start : self._rows]
         self._unset = None
-        if values.dtype == target.dtype and same_memory(values, target):  # written in place (spare_rows)
+        handed, self._handed = self._handed, None
+        # written in place: the very rows spare_rows handed out (of this buffer, at this start), or
+        # any view of the same memory
+        if ((handed is not None and values is handed[0] and handed[1] is self._buffer and handed[2] == start)
+                or (values.dtype == target.dtype and same_memory(values, target))):
             if checked or target.dtype.kind not in "fc":
                 return True
             if target.dtype == np.float64 and target.flags.c_contiguous and "numba" in sys.modules:
