@@ -348,7 +348,10 @@ def main() -> None:
             scaling(folder, 1, 200, t_end=5.0)
         else:
             scaling_ok = scaling(folder, 1 if quick else 3, 4 if quick else 8)
-        ok = [scaling_ok, overhead(folder, 8 if quick else 24, 1 if quick else 3), startup(folder, 3 if quick else 7)]
+        # section 2 grows the sweep by 72 points (3 -> 75): what a sweep pays once (the pool's start
+        # and stop, its threads) spreads by some 10 ms from run to run, +-0.4 ms a point over 24
+        # points added but +-0.14 over 72 (benchmarks/README.md, section 2)
+        ok = [scaling_ok, overhead(folder, 8 if quick else 72, 1 if quick else 3), startup(folder, 3 if quick else 7)]
     print(f"\nload average at end {load()}; {sum(ok)} of {len(ok)} goals met")
 
 
