@@ -26,24 +26,35 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-_MAX_POINTS_PER_TASK = 4  # points handed to a worker in one task (fewer round trips through the executor)
+_MAX_POINTS_PER_TASK = 8  # points handed to a worker in one task (fewer round trips through the executor)
 _TASKS_PER_WORKER = 8  # ... while every worker still gets at least this many tasks
+_TAIL_TASKS_PER_WORKER = 2  # near the end, a task takes at most this share of what is left per worker
 
 
 def points_per_task(todo: int, workers: int) -> int:
-    """How many points go to a worker in one task: each round trip through the executor costs
-    about a millisecond of CPU in the parent and the worker (queues, threads, pickling), so a
-    task takes up to ``_MAX_POINTS_PER_TASK`` points, as long as every worker still gets
-    ``_TASKS_PER_WORKER`` tasks to share out the sweep (a short sweep sends its points one by one)."""
+    """How many points go to a worker in one task (at most; :func:`tapered` sends fewer at the
+    end): each round trip through the executor costs the parent's pool threads about half a
+    millisecond of CPU (queues, wake-ups, pickling) and the worker some more, so a task takes up to
+    ``_MAX_POINTS_PER_TASK`` points, as long as every worker still gets ``_TASKS_PER_WORKER``
+    tasks to share out the sweep (a short sweep sends its points one by one)."""
     return max(1, min(_MAX_POINTS_PER_TASK, todo // (_TASKS_PER_WORKER * workers)))
 
 
-def batched(tasks: Iterable[PointTask], size: int) -> Iterator[tuple[PointTask, ...]]:
-    """``tasks`` in tuples of ``size`` (the last one shorter), one executor task each."""
+def tapered(tasks: Iterable[PointTask], todo: int, workers: int) -> Iterator[tuple[PointTask, ...]]:
+    """``tasks`` (``todo`` of them) in tuples of :func:`points_per_task` points while many are
+    left, then smaller ones (guided scheduling: a tuple takes at most 1/``_TAIL_TASKS_PER_WORKER``
+    of what is left per worker, down to single points), so that the workers run out of work
+    together: a large last task would leave the other workers idle while it runs. Which points
+    go together never changes a point's bits (:func:`.stages.run_points`)."""
+    size = points_per_task(todo, workers)
+    left = todo
     batch: list[PointTask] = []
     for task in tasks:
+        if not batch:
+            want = max(1, min(size, left // (_TAIL_TASKS_PER_WORKER * workers)))
         batch.append(task)
-        if len(batch) == size:
+        if len(batch) == want:
+            left -= want
             yield tuple(batch)
             batch = []
     if batch:

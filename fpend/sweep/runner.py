@@ -25,7 +25,7 @@ from fpend.errors import ConfigError, Interrupted, UsageError
 
 from . import spec
 from .commands import POINT_COMMANDS
-from .executors import batched, points_per_task
+from .executors import points_per_task, tapered
 from .journal import Journal, fingerprint, journal_path
 from .planned import Plans
 from .signals import Signals as _Signals
@@ -468,7 +468,7 @@ def _run(request: SweepRequest, stack: ExitStack, executor, started: bool, grid:
                         # (LocalExecutor.run keeps up to 2 x window - 1 tasks a worker out)
                         executor.offer_slots(point_bytes, min(todo, ((2 * window - 1) * per_task + 1) * executor.workers))
                     slots = getattr(executor, "slots", None)
-                    results = executor.run(batched(tasks, per_task), window=window * executor.workers,
+                    results = executor.run(tapered(tasks, todo, executor.workers), window=window * executor.workers,
                                            function=run_points_packed)
                     for batch in results:
                         collector.add_task(batch, slots)
