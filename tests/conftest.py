@@ -26,3 +26,17 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if "slow" in item.keywords:
             item.add_marker(skip)
+
+
+@pytest.fixture
+def slots(monkeypatch):
+    """Shared slots in this process, as a local pool's worker has them (``fpend.sweep.worker._slots``)."""
+    import multiprocessing
+
+    from fpend.sweep import transfer, worker
+
+    shared = transfer.SharedSlots(multiprocessing.get_context("spawn"))
+    shared.offer(400 << 10, 8)
+    monkeypatch.setattr(worker, "_slots", shared)
+    yield shared
+    shared.close()

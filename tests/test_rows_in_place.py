@@ -7,8 +7,6 @@ falls back to the copying path instead of writing past it."""
 
 from __future__ import annotations
 
-import multiprocessing
-
 import numpy as np
 import pytest
 from test_memory_output import CONFIGS, assert_same_snapshot
@@ -23,7 +21,7 @@ from fpend.errors import NumericalError
 from fpend.hdf5 import MemoryOutput, read_snapshot
 from fpend.hdf5.arena import RowArena
 from fpend.hdf5.trajectory import TrajectoryWriter
-from fpend.sweep import stages, transfer, worker
+from fpend.sweep import stages
 from fpend.sweep.worker import PointTask
 
 # (config file or text, overrides): the creep chain of the sweep tests, hereditary elements, thermo
@@ -312,16 +310,6 @@ def test_an_initial_state_that_is_not_finite_is_handed_on_alone_as_a_copy(monkey
     with pytest.raises(NumericalError, match="diverged"):
         next(chunks)
     assert [start for start, _ in given] == [0, 1]
-
-
-@pytest.fixture
-def slots(monkeypatch):
-    """Shared slots in this process, as a local pool's worker has them (its _slots)."""
-    shared = transfer.SharedSlots(multiprocessing.get_context("spawn"))
-    shared.offer(400 << 10, 8)
-    monkeypatch.setattr(worker, "_slots", shared)
-    yield shared
-    shared.close()
 
 
 def test_a_sweep_points_rows_written_into_its_slot_travel_as_the_copying_paths(slots, monkeypatch):

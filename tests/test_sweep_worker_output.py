@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import multiprocessing
 import time
 
 import numpy as np
@@ -61,16 +60,6 @@ def _same_snapshot(mine, theirs) -> None:
                 assert got.dims == var.dims and got.attrs == var.attrs, (gname, vname)
                 assert got.values.dtype == var.values.dtype and got.values.shape == var.values.shape, (gname, vname)
                 assert got.values.tobytes() == var.values.tobytes(), (gname, vname)
-
-
-@pytest.fixture
-def slots(monkeypatch):
-    """Shared slots in this process, as a local pool's worker has them (its _slots)."""
-    shared = transfer.SharedSlots(multiprocessing.get_context("spawn"))
-    shared.offer(400 << 10, 8)
-    monkeypatch.setattr(worker, "_slots", shared)
-    yield shared
-    shared.close()
 
 
 def _alone(tasks):
