@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from .backends import REGISTRY, Backend, choose_backend
+from .backends import REGISTRY, choose_backend
 from .errors import FpendError, NumericalError, UsageError
 from .backends.accuracy import DEFAULT_ACCURACY, fixed_dt_warning, memory_tolerance
 from .backends.timestep import StepperOptions
@@ -233,20 +233,19 @@ def _backend_for(run: Run):
     return choose_backend(name, run.model)
 
 
-def simulate_checks(run: Run) -> tuple[type[Backend], str] | None:
+def simulate_checks(run: Run) -> None:
     """Every refusal of :func:`simulate` before it opens its file, as ConfigErrors at their keys:
     the back end (with what ``output.energy`` and ``output.elements`` need) and the resource
-    limits, or an ensemble's own (:func:`_ensemble_options`; None is returned for it). A sweep's
+    limits, or an ensemble's own (:func:`_ensemble_options`). A sweep's
     validation runs the same function on every point (fpend/sweep/commands.py), so that a point is
     refused up front exactly where ``--set`` would refuse its single run."""
     if run.config.ensemble is not None:
         _ensemble_options(run)
-        return None
+        return
     backend_class, note = _backend_for(run)
     if backend_class is None:
         raise run.loaded.error("solve.backend", note)
     resources.check(run.loaded, "simulate", backend_class.name)
-    return backend_class, note
 
 
 def preflight(run: Run, output: str | os.PathLike | None = None) -> Path:
@@ -357,7 +356,7 @@ def simulate_stages(
             else:
                 # columns past n are massless-node displacements (their rates are not state)
                 writer.append(t, q[:, :n], v[:, :n], q[:, n:] if run.model.nodes else None, energy=energy,
-                              elements=elements, checked=checked)
+                              elements=elements)
             io_seconds += time.perf_counter() - start
 
         def restart() -> None:
@@ -693,6 +692,7 @@ def _nonlinear_surface_error(run: Run) -> Exception:
         if getattr(element, "cubic", 0.0):
             return run.loaded.error(f"element.{index}.cubic", f"{why}: the surfaces need cubic = 0")
     return run.loaded.error("surface", why)
+
 
 def _stability_refusal(run: Run, err: Exception) -> FpendError:
     key = "element" if run.model.creep else "temperature"

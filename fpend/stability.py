@@ -68,8 +68,9 @@ class Floquet:
         return bool(np.max(np.abs(self.multipliers)) <= 1.0 + 1e-9)
 
 
-def periodic_system(model: Model) -> PeriodicSystem:
-    """The linearized homogeneous equations of ``model`` as ``A0 + sum_f T_f A_f`` (see module doc)."""
+def _refuse_kind(model: Model) -> None:
+    """StabilityRefusal for a model Floquet theory here does not take (nodes, exact geometry,
+    spherical motion, creep)."""
     if model.nodes or model.geometry != "small" or model.motion != "planar":
         raise StabilityRefusal("Floquet analysis takes planar small-angle models without massless nodes (the others are not implemented yet)")
     if model.creep:
@@ -77,6 +78,11 @@ def periodic_system(model: Model) -> PeriodicSystem:
             "creep elements have a fractional (infinite-dimensional) memory: the Floquet multipliers of a "
             "finite monodromy matrix do not describe them; use fpend simulate to follow the motion"
         )
+
+
+def periodic_system(model: Model) -> PeriodicSystem:
+    """The linearized homogeneous equations of ``model`` as ``A0 + sum_f T_f A_f`` (see module doc)."""
+    _refuse_kind(model)
     lin = linearized(model)
     n = lin.n
     inv_m = 1.0 / lin.inertia
@@ -169,8 +175,7 @@ def monodromy(
 def refusal(model: Model) -> None:
     """Raise the StabilityRefusal :func:`floquet` would raise before integrating (the model's
     kind, then its temperatures' period), without forming its matrices."""
-    if model.nodes or model.geometry != "small" or model.motion != "planar" or model.creep:
-        periodic_system(model)  # (raises; its messages kept in one place)
+    _refuse_kind(model)
     period_of(model)
 
 

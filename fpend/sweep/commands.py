@@ -43,10 +43,17 @@ def _pendula(run) -> int:
     return run.config.system.pendula
 
 
-def _check_simulate(run) -> None:
-    from fpend.api import simulate_checks  # the single run's own refusals, the same function
+def _api_check(name: str) -> Callable:
+    """The check that calls ``fpend.api.<name>``: the single run's own refusals before its file,
+    the same function (imported when first called: fpend.api is not needed to list commands)."""
 
-    simulate_checks(run)
+    def check(run) -> None:
+        from fpend import api
+
+        getattr(api, name)(run)
+
+    check.__name__ = f"check_{name}"
+    return check
 
 
 def _simulate_bytes(run) -> int:
@@ -60,35 +67,17 @@ def _modes_bytes(run) -> int:
     return 8 * (n * n + 8 * n)
 
 
-def _check_surface(run) -> None:
-    from fpend.api import surface_checks
-
-    surface_checks(run)
-
-
-def _check_modes(run) -> None:
-    from fpend.api import modes_checks
-
-    modes_checks(run)
-
-
-def _check_stability(run) -> None:
-    from fpend.api import stability_checks
-
-    stability_checks(run)
-
-
 def _surface_bytes(run) -> int:
     return 16 * _output_samples(run) * len(run.config.surface.alpha_values())
 
 
-register(PointCommand("simulate", "simulate", _check_simulate, _simulate_bytes))
-register(PointCommand("modes", "modes", _check_modes, _modes_bytes))
-register(PointCommand("surface", "surface", _check_surface, _surface_bytes))
+register(PointCommand("simulate", "simulate", _api_check("simulate_checks"), _simulate_bytes))
+register(PointCommand("modes", "modes", _api_check("modes_checks"), _modes_bytes))
+register(PointCommand("surface", "surface", _api_check("surface_checks"), _surface_bytes))
 
 
 def _stability_bytes(run) -> int:
     return 8 * (3 * 4 * _pendula(run) + 16)  # 2n multipliers (more with memory states), three datasets
 
 
-register(PointCommand("stability", "stability", _check_stability, _stability_bytes))
+register(PointCommand("stability", "stability", _api_check("stability_checks"), _stability_bytes))
